@@ -1,0 +1,1 @@
+"""unicontact_planner."""

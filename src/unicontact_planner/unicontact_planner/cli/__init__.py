@@ -1,0 +1,45 @@
+"""`unicontact` command line: one module per subcommand, each with `register(subparsers)`.
+
+A subcommand module defines `register(subparsers) -> None`, which adds its parser and
+sets `func=handler` (handler(args) -> int exit status). Add new modules to COMMANDS.
+Imports of heavy libraries happen inside handlers so `unicontact --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Subcommand modules, in --help order (relative to this package).
+COMMANDS = [
+    "robots_cmd",
+    "bench_cmd",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="unicontact",
+        description="UniContact: contact synthesis for arbitrary manipulators "
+                    "(object cloud + target wrench + URDF -> contacts, forces, joints).")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        importlib.import_module(f"{__name__}.{name}").register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

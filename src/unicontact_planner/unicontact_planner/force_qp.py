@@ -1,0 +1,221 @@
+"""Contact force optimisation at fixed contacts (paper §3.3, eq. (2) + minimum force).
+
+Variables: the local contact forces f = (f_1, ..., f_K), f_i = (f_t1, f_t2, f_n) [N] in
+the frame R_i = [t1 t2 n] of `wrench.tangent_basis`. Constraints are linear: the facets of
+the inscribed polyhedral cone (A f_i <= 0, `wrench.friction_cone_facets`) and
+eta <= f_n <= f_max. (The same cone as non-negative edge coefficients, with 3K instead of
+k_f K variables, so the minimum-force problem is strictly convex and its solution unique.)
+
+1. Residual QP, eq. (2): min ½ ||W (Σ G(p_i) f_i - w)||², W = diag(1,1,1,1/L,1/L,1/L).
+2. If the residual is within tolerance, the minimum-force QP (Boyd & Wegbreit 2007):
+   min ½ Σ ||f_i||² s.t. Σ G(p_i) f_i = w (exact equality, so the final residual is
+   at solver precision), same cone. Kept only if it solves and does not worsen the residual.
+3. Polish: each force is clipped into the circular cone of mu_opt and [eta, f_max], which
+   moves it by solver precision only, so returned forces are inside the true cone exactly.
+
+Both QPs are proxsuite dense QPs created once per K and warm-started across calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from proxsuite import proxqp
+
+from unicontact_perception.errors import InvalidInput, OptimizationFailed
+from unicontact_perception.wrench import friction_cone_facets, tangent_basis, wrench_basis
+
+from .refine_config import RefineConfig, characteristic_length
+
+_INF = 1e20
+_SOLVED = (proxqp.QPSolverOutput.PROXQP_SOLVED,)
+
+
+@dataclass(frozen=True)
+class WrenchResidual:
+    """Norms of (achieved - target) wrench: force [N], torque [N m], weighted [N]."""
+
+    force: float
+    torque: float
+    weighted: float
+
+    def within(self, config: RefineConfig) -> bool:
+        return self.force <= config.tol_force and self.torque <= config.tol_torque
+
+
+@dataclass(frozen=True)
+class ForceSolution:
+    """Forces at fixed contacts. Object frame; forces are applied by the robot."""
+
+    forces: np.ndarray          # [K, 3] object frame [N]
+    forces_local: np.ndarray    # [K, 3] (f_t1, f_t2, f_n) [N]
+    wrench_achieved: np.ndarray  # [6] Σ G f about com [N; N m]
+    residual: WrenchResidual
+    feasible: bool              # residual within the config tolerances
+    minimal: bool               # the minimum-force QP was solved and kept
+    wrench_margin: float        # see `wrench_margin`; [N] in the weighted metric
+
+
+class _DenseQP:
+    """One proxsuite dense QP of fixed size: init once, then update + warm start."""
+
+    def __init__(self, n: int, n_eq: int, n_in: int, config: RefineConfig) -> None:
+        self.qp = proxqp.dense.QP(n, n_eq, n_in)
+        self.qp.settings.eps_abs = config.qp_eps_abs
+        self.qp.settings.eps_rel = 0.0
+        self.qp.settings.max_iter = config.qp_max_iter
+        self.qp.settings.verbose = False
+        self.ready = False
+        self.warm_failures = 0
+
+    def solve(self, H, g, A=None, b=None, C=None, l=None, u=None) -> tuple[np.ndarray, bool]:
+        if self.ready:
+            self.qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            self.qp.update(H, g, A, b, C, l, u, update_preconditioner=True)
+            self.qp.solve()
+            if self.qp.results.info.status in _SOLVED:
+                return np.array(self.qp.results.x), True
+            self.warm_failures += 1  # proxsuite's infeasibility test can misfire from a warm start
+        self.qp.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
+        self.qp.init(H, g, A, b, C, l, u)
+        self.ready = True
+        self.qp.solve()
+        return np.array(self.qp.results.x), self.qp.results.info.status in _SOLVED
+
+
+def residual_norms(achieved: np.ndarray, target: np.ndarray, weights: np.ndarray) -> WrenchResidual:
+    e = achieved - target
+    return WrenchResidual(float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:])),
+                          float(np.linalg.norm(weights * e)))
+
+
+def cone_constraints(num_contacts: int, config: RefineConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C, l, u) with l <= C f <= u: polyhedral cone facets and eta <= f_n <= f_max."""
+    facets = friction_cone_facets(config.mu_opt, config.num_edges)
+    k = facets.shape[0]
+    rows = k + 1
+    C = np.zeros((rows * num_contacts, 3 * num_contacts))
+    l = np.empty(rows * num_contacts)
+    u = np.empty(rows * num_contacts)
+    for i in range(num_contacts):
+        C[rows * i:rows * i + k, 3 * i:3 * i + 3] = facets
+        C[rows * i + k, 3 * i + 2] = 1.0
+        l[rows * i:rows * i + k], u[rows * i:rows * i + k] = -_INF, 0.0
+        l[rows * i + k], u[rows * i + k] = config.eta_opt, config.f_max
+    return C, l, u
+
+
+def polish_forces(forces_local: np.ndarray, config: RefineConfig) -> np.ndarray:
+    """Clip solver-precision violations: f_n into [eta, f_max], ||f_t|| <= mu_opt f_n."""
+    f = np.array(forces_local, dtype=np.float64)
+    f[:, 2] = np.clip(f[:, 2], config.eta_opt, config.f_max)
+    ft = np.linalg.norm(f[:, :2], axis=1)
+    limit = config.mu_opt * f[:, 2]
+    scale = np.where(ft > limit, limit / np.maximum(ft, 1e-300), 1.0)
+    f[:, :2] *= scale[:, None]
+    return f
+
+
+def wrench_margin(G: np.ndarray, forces_local: np.ndarray, weights: np.ndarray,
+                  config: RefineConfig) -> float:
+    """Radius r [N] of wrench perturbations the contacts certainly absorb.
+
+    Let ρ = min over contacts and facets of the distance of f_i to the facets of the
+    polyhedral cone of the TRUE mu (inscribed, so inside the circular cone), and σ the
+    smallest singular value of W [G_1 .. G_K] (6 x 3K). Then every target w + δw with
+    ||W δw|| <= σ ρ is produced by forces inside the true cone: f + (W G)^+ W δw (each
+    force moves by at most ρ). r > 0 needs rank 6 and forces strictly inside, which the
+    error-tolerance mode provides (mu_opt < mu cos(π/k_f), f_n >= eta > 0). With w = 0 a
+    positive r certifies force closure: the wrench cone of the contacts then contains a
+    ball around 0, hence every wrench. (f_max is not part of this certificate.)
+    """
+    facets = friction_cone_facets(config.mu, config.num_edges)
+    facets = facets / np.linalg.norm(facets, axis=1, keepdims=True)
+    rho = float(np.min(-forces_local @ facets.T))
+    if rho <= 0.0:
+        return 0.0
+    WG = weights[:, None] * np.concatenate(list(G), axis=1)
+    sigma = np.linalg.svd(WG, compute_uv=False)
+    return float(sigma[5] * rho) if sigma.size >= 6 else 0.0
+
+
+class ContactForceSolver:
+    """Eq. (2) and the minimum-force problem for K contacts, with warm-started QPs."""
+
+    def __init__(self, num_contacts: int, config: RefineConfig) -> None:
+        if num_contacts < 1:
+            raise InvalidInput("need at least one contact", K=num_contacts)
+        self.K = num_contacts
+        self.config = config
+        self.C, self.l, self.u = cone_constraints(num_contacts, config)
+        n, n_in = 3 * num_contacts, self.C.shape[0]
+        self._residual_qp = _DenseQP(n, 0, n_in, config)
+        self._min_force_qps: dict[int, _DenseQP] = {}  # by rank of W G (K = 2 has rank 5)
+        self._eye = np.eye(n)
+
+    def solve(self, G: np.ndarray, frames: np.ndarray, wrench: np.ndarray,
+              weights: np.ndarray) -> ForceSolution:
+        """G [K, 6, 3] about com, frames [K, 3, 3], wrench [6] [N; N m], weights [6]."""
+        cfg = self.config
+        Gm = np.concatenate(list(G), axis=1)  # 6 x 3K
+        WG = weights[:, None] * Gm
+        H = WG.T @ WG
+        g = -WG.T @ (weights * wrench)
+        f, ok = self._residual_qp.solve(H, g, None, None, self.C, self.l, self.u)
+        if not ok or not np.all(np.isfinite(f)):
+            i = self._residual_qp.qp.results.info
+            raise OptimizationFailed("contact force QP (eq. 2) did not solve",
+                                     status=str(i.status), iter=i.iter, pri=i.pri_res, dua=i.dua_res)
+        f_local = polish_forces(f.reshape(self.K, 3), cfg)
+        residual = residual_norms(Gm @ f_local.ravel(), wrench, weights)
+        minimal = False
+        if residual.within(cfg) and cfg.minimize_force:
+            # Equalities in the orthonormal range basis of W G: same constraint set, full
+            # row rank (proxsuite misreads rank-deficient equalities as infeasible).
+            U, sv, _ = np.linalg.svd(WG, full_matrices=False)
+            rank = int(np.sum(sv > 1e-9 * sv[0]))
+            qp = self._min_force_qps.get(rank)
+            if qp is None:
+                qp = self._min_force_qps[rank] = _DenseQP(3 * self.K, rank, self.C.shape[0], cfg)
+            Ur = U[:, :rank]
+            f_min, ok = qp.solve(self._eye, np.zeros(3 * self.K), Ur.T @ WG,
+                                 Ur.T @ (weights * wrench), self.C, self.l, self.u)
+            if ok and np.all(np.isfinite(f_min)):
+                f_min_local = polish_forces(f_min.reshape(self.K, 3), cfg)
+                res_min = residual_norms(Gm @ f_min_local.ravel(), wrench, weights)
+                if res_min.within(cfg) and res_min.weighted <= max(residual.weighted, 1e-7):
+                    f_local, residual, minimal = f_min_local, res_min, True
+        achieved = Gm @ f_local.ravel()
+        return ForceSolution(
+            forces=np.einsum("kij,kj->ki", frames, f_local),
+            forces_local=f_local,
+            wrench_achieved=achieved,
+            residual=residual,
+            feasible=residual.within(cfg),
+            minimal=minimal,
+            wrench_margin=wrench_margin(G, f_local, weights, cfg),
+        )
+
+
+def solve_contact_forces(points: np.ndarray, normals: np.ndarray, wrench: np.ndarray,
+                         com: np.ndarray, config: RefineConfig | None = None) -> ForceSolution:
+    """Best forces at fixed contacts: points [K, 3] [m], inward normals [K, 3], target
+    wrench [6] [N; N m] about com [3] [m]. Never raises for an unreachable wrench: check
+    `feasible` (residual within tolerance); forces are always inside the friction cone."""
+    config = config or RefineConfig()
+    points = np.asarray(points, dtype=np.float64)
+    wrench = np.asarray(wrench, dtype=np.float64)
+    com = np.asarray(com, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] < 1:
+        raise InvalidInput(f"contact points must have shape [K >= 1, 3], got {points.shape}",
+                           shape=points.shape)
+    if wrench.shape != (6,) or com.shape != (3,):
+        raise InvalidInput(f"wrench must be [6] and com [3], got {wrench.shape} and {com.shape}",
+                           wrench=wrench.shape, com=com.shape)
+    if not (np.all(np.isfinite(points)) and np.all(np.isfinite(wrench)) and np.all(np.isfinite(com))):
+        raise InvalidInput("contact points, wrench and com must be finite")
+    frames = tangent_basis(normals)
+    G = wrench_basis(points, normals, com, frames=frames)
+    weights = config.weights(characteristic_length(points, com, config))
+    return ContactForceSolver(points.shape[0], config).solve(G, frames, wrench, weights)

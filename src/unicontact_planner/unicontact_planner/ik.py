@@ -1,0 +1,267 @@
+"""Collision-free two-stage inverse kinematics (paper §3.4).
+
+    result = solve_contact_ik(robot, contact_points, contact_normals,
+                              object_points, object_normals, IKConfig())
+
+Frames: everything in the model's world frame, i.e. the object frame for a floating hand
+(the returned base pose is the palm/root link pose in it) and the robot's root link frame
+(MOVO: base_link) for a fixed-base arm. Lengths [m].
+
+Per candidate (assignment, seed; ik_seeds.py, best first):
+  stage one (ik_stage_one.py): the contact point of each assigned link (the pad centre,
+     ContactSurface.tip_index, fixed) to its target; joint limits as QP bounds;
+  stage two (ik_stage_two.py): fingertips locked, null-space descent of the object
+     potential P(l) = n.(l - p) (potential_field.py) until every link sample is outside;
+  final self-collision check with coal (robot.self_collisions).
+The first candidate passing all three is returned; otherwise the failure that got furthest
+(unreachable < joint_limits < collision < self_collision).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from unicontact_perception.errors import InvalidInput, NoIKSolution
+
+from .ik_config import IKConfig
+from .ik_kinematics import BoxedLeastSquares, PointKinematics, tangent_bounds
+from .ik_seeds import Candidate, fixed_candidates, floating_candidates, named_poses
+from .ik_stage_one import ContactTask, blocked_by_limits, stage_one
+from .ik_stage_two import counted_samples, stage_two
+from .potential_field import PotentialField
+
+__all__ = ["IKConfig", "IKResult", "solve_contact_ik", "solve_contact_ik_or_raise",
+           "PotentialField", "FAILURE_REASONS"]
+
+FAILURE_REASONS = ("unreachable", "joint_limits", "collision", "self_collision")
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Outcome of solve_contact_ik. Arrays in the world/object frame unless stated.
+
+    q [nq]: configuration (stage two's, or the best reached on failure); base_position [3],
+    base_orientation_xyzw [4]: root link pose; joint_positions: every non-fixed joint
+    (mimic included); assignment[i]: link touching contact i; link_points [K,3]: the contact
+    point in that link's frame; reach_error [K] [m]; max_penetration [m]: deepest counted link
+    sample inside the object by the potential field; iterations: (stage one, stage two) of
+    the returned attempt; stage_one_q: where stage one ended for it.
+    """
+
+    success: bool
+    q: np.ndarray
+    base_position: np.ndarray
+    base_orientation_xyzw: np.ndarray
+    joint_positions: dict[str, float]
+    assignment: tuple[str, ...]
+    link_points: np.ndarray
+    reach_error: np.ndarray
+    max_penetration: float
+    iterations: tuple[int, int]
+    time_ms: float
+    failure_reason: str | None
+    attempts: int
+    self_collisions: tuple[tuple[str, str], ...]
+    stage_one_q: np.ndarray
+    message: str
+
+    def raise_for_failure(self) -> None:
+        if not self.success:
+            raise NoIKSolution(self.message, reason=self.failure_reason,
+                               reach_error=self.reach_error.tolist(),
+                               max_penetration=self.max_penetration)
+
+
+_DEFAULT_COLLISIONS: dict[int, tuple[object, frozenset]] = {}
+
+
+def default_collisions(robot) -> frozenset:
+    """Pairs already colliding at robot.neutral(): overlapping URDF collision bodies, ignored
+    by the self-collision check (MoveIt setup assistant's 'Default' rule)."""
+    entry = _DEFAULT_COLLISIONS.get(id(robot))
+    if entry is None or entry[0] is not robot:
+        entry = (robot, frozenset(robot.self_collisions(robot.neutral())))
+        _DEFAULT_COLLISIONS[id(robot)] = entry
+    return entry[1]
+
+
+def _as_k3(name: str, array) -> np.ndarray:
+    a = np.asarray(array, dtype=float)
+    if a.ndim != 2 or a.shape[1] != 3 or len(a) == 0:
+        raise InvalidInput(f"{name} must be [K,3] with K >= 1, got shape {a.shape}",
+                           shape=a.shape)
+    if not np.all(np.isfinite(a)):
+        raise InvalidInput(f"{name} contains NaN/inf")
+    return a
+
+
+def _validate(robot, contact_points, contact_normals, assignment):
+    p = _as_k3("contact_points", contact_points)
+    n = _as_k3("contact_normals", contact_normals)
+    if n.shape != p.shape:
+        raise InvalidInput(f"contact_normals {n.shape} do not match contact_points {p.shape}")
+    norms = np.linalg.norm(n, axis=1)
+    if np.any(norms < 1e-9):
+        raise InvalidInput("contact_normals contain zero vectors")
+    if len(p) > len(robot.contact_frames):
+        raise InvalidInput(f"{len(p)} contacts but robot {robot.name} has only "
+                           f"{len(robot.contact_frames)} contact links",
+                           contacts=len(p), contact_frames=list(robot.contact_frames))
+    if assignment is not None:
+        assignment = list(assignment)
+        unknown = [a for a in assignment if a not in robot.contact_frames]
+        if len(assignment) != len(p) or unknown or len(set(assignment)) != len(assignment):
+            raise InvalidInput("assignment must name K distinct contact frames",
+                               assignment=assignment, contact_frames=list(robot.contact_frames))
+    return p, n / norms[:, None], assignment
+
+
+def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed_assignment):
+    frames = list(robot.contact_frames)
+    surfaces = [robot.contact_surfaces[f] for f in frames]
+    tip_frames = np.array([s.frame_id for s in surfaces])
+    tip_points = np.array([s.points[s.tip_index] for s in surfaces])
+    tip_normals = np.array([s.normals[s.tip_index] for s in surfaces])
+    max_perm = config.max_permutations
+    if robot.floating_base:
+        joint_seeds = [robot.mid_configuration()]
+        if seed_q is not None:
+            joint_seeds.insert(0, robot.clamp(np.asarray(seed_q, dtype=float)))
+        cands = floating_candidates(robot, kin, joint_seeds, tip_frames, tip_points,
+                                    tip_normals, contacts, normals, field.points.mean(axis=0),
+                                    max_perm, config.roll_angles)
+    else:
+        seeds = [robot.clamp(np.asarray(seed_q, dtype=float))] if seed_q is not None else []
+        seeds += named_poses(robot) + [robot.mid_configuration()]
+        seeds += [robot.random_configuration(rng) for _ in range(config.random_seeds)]
+        cands = fixed_candidates(robot, kin, seeds, tip_frames, tip_points, tip_normals,
+                                 contacts, normals, max_perm)
+    if seed_q is not None and robot.floating_base:
+        # the given state as it is (warm start of a refinement loop), best assignment there
+        kin.update(np.asarray(seed_q, dtype=float))
+        tips = kin.positions(tip_frames, tip_points)
+        from .ik_seeds import hungarian_assignment
+        sigma = hungarian_assignment(np.linalg.norm(contacts[:, None] - tips[None], axis=2))
+        cands.insert(0, Candidate(-1.0, sigma, np.asarray(seed_q, dtype=float).copy()))
+    if fixed_assignment is not None:
+        wanted = tuple(frames.index(a) for a in fixed_assignment)
+        cands = [c for c in cands if c.assignment == wanted] or [
+            Candidate(c.cost, wanted, c.q) for c in cands]
+    # drop repeats of the same (assignment, seed)
+    seen, out = set(), []
+    for c in cands:
+        key = (c.assignment, np.round(c.q, 6).tobytes())
+        if key not in seen:
+            seen.add(key)
+            out.append(c)
+    return out, tip_frames, tip_points, tip_normals
+
+
+def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
+                     object_normals=None, config: IKConfig | None = None, seed_q=None,
+                     rng: np.random.Generator | None = None, *,
+                     field: PotentialField | None = None,
+                     assignment: Sequence[str] | None = None) -> IKResult:
+    """Two-stage collision-free IK; returns an IKResult (success or a named failure).
+
+    contact_points [K,3] / contact_normals [K,3] (inward): targets in the world frame [m];
+    object_points [N,3] / object_normals [N,3] (inward): the object cloud, or pass a
+    prebuilt `field` (PotentialField) to reuse its KD-tree; seed_q [nq]: current state;
+    rng: random fixed-base seeds (default: seeded 0, deterministic); assignment: force the
+    link of each contact. Raises InvalidInput on malformed input.
+    """
+    start = time.perf_counter()
+    config = config or IKConfig()
+    rng = rng if rng is not None else np.random.default_rng(0)
+    contacts, normals, fixed_assignment = _validate(robot, contact_points, contact_normals,
+                                                    assignment)
+    if field is None:
+        if object_points is None or object_normals is None:
+            raise InvalidInput("give object_points and object_normals, or a field")
+        field = PotentialField(object_points, object_normals)
+    if seed_q is not None and np.asarray(seed_q).shape != (robot.model.nq,):
+        raise InvalidInput(f"seed_q must have shape ({robot.model.nq},)",
+                           shape=np.asarray(seed_q).shape)
+    kin = PointKinematics(robot.model)
+    solver = BoxedLeastSquares(robot.model.nv)
+    bounds = tangent_bounds(robot.model, robot.lower, robot.upper, config.joint_step,
+                            config.base_translation_step, config.base_rotation_step)
+    cands, tip_frames, tip_points, tip_normals = _candidates(
+        robot, kin, contacts, normals, field, config, seed_q, rng, fixed_assignment)
+    ignored = default_collisions(robot) if config.check_self_collision else frozenset()
+
+    best = None  # (rank, -quality, fields...)
+    attempts = 0
+    for cand in cands[:config.max_attempts]:
+        if attempts and time.perf_counter() - start > config.time_budget_s:
+            break
+        attempts += 1
+        sigma = list(cand.assignment)
+        task = ContactTask(frame_ids=tip_frames[sigma], link_points=tip_points[sigma],
+                           link_normals=tip_normals[sigma], targets=contacts,
+                           target_normals=normals)
+        one = stage_one(robot, kin, solver, bounds, task, cand.q, config)
+        if not one.reached:
+            outcome = (0, -float(one.reach_error.max()), "unreachable", one.q, one.q,
+                       one.reach_error, np.nan, (one.iterations, 0), task, sigma, ())
+        else:
+            samples = counted_samples(robot.link_samples, task, config)
+            two = stage_two(robot, kin, bounds, field, task, samples, one.q, config)
+            reached = bool(two.reach_error.max() < config.reach_tolerance)
+            pairs: tuple = ()
+            if reached and two.clear and config.check_self_collision:
+                pairs = tuple(p for p in robot.self_collisions(two.q) if p not in ignored)
+            if not reached or not two.clear:
+                outcome = (2, -two.max_violation, "collision", two.q, one.q, two.reach_error,
+                           two.max_penetration, (one.iterations, two.iterations), task, sigma,
+                           ())
+            elif pairs:
+                outcome = (3, -len(pairs), "self_collision", two.q, one.q, two.reach_error,
+                           two.max_penetration, (one.iterations, two.iterations), task, sigma,
+                           pairs)
+            else:
+                outcome = (4, 0.0, None, two.q, one.q, two.reach_error, two.max_penetration,
+                           (one.iterations, two.iterations), task, sigma, ())
+        if best is None or outcome[:2] > best[:2]:
+            best = outcome
+        if outcome[2] is None:
+            break
+    rank, _, reason, q, q_one, reach, pen, iters, task, sigma, pairs = best
+    if reason == "unreachable" and blocked_by_limits(robot, kin, solver, bounds, task, q,
+                                                     config):
+        reason = "joint_limits"
+    if np.isnan(pen):
+        kin.update(q)
+        samples = counted_samples(robot.link_samples, task, config)
+        pen = field.penetration(kin.positions(samples.frame_ids, samples.points))
+    messages = {
+        None: "ok",
+        "unreachable": f"contacts not reached: worst error {reach.max() * 1e3:.2f} mm",
+        "joint_limits": "contacts reachable only beyond the joint limits "
+                        f"(worst error {reach.max() * 1e3:.2f} mm within them)",
+        "collision": f"could not move the robot out of the object (penetration "
+                     f"{pen * 1e3:.2f} mm, reach error {reach.max() * 1e3:.2f} mm)",
+        "self_collision": f"self-collision between {', '.join('/'.join(p) for p in pairs)}",
+    }
+    position, orientation = robot.base_pose(q)
+    frames = list(robot.contact_frames)
+    return IKResult(
+        success=reason is None, q=q, base_position=np.asarray(position, dtype=float),
+        base_orientation_xyzw=np.asarray(orientation, dtype=float),
+        joint_positions=robot.joint_positions(q),
+        assignment=tuple(frames[j] for j in sigma), link_points=task.link_points.copy(),
+        reach_error=reach, max_penetration=float(pen), iterations=iters,
+        time_ms=(time.perf_counter() - start) * 1e3, failure_reason=reason,
+        attempts=attempts, self_collisions=tuple(pairs), stage_one_q=q_one,
+        message=messages[reason])
+
+
+def solve_contact_ik_or_raise(*args, **kwargs) -> IKResult:
+    """solve_contact_ik that raises NoIKSolution (details['reason']) on failure."""
+    result = solve_contact_ik(*args, **kwargs)
+    result.raise_for_failure()
+    return result

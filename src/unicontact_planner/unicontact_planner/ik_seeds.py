@@ -1,0 +1,218 @@
+"""Seeds and finger-to-contact assignments for the IK (paper §3.4 search around stage one).
+
+A candidate is (assignment, seed configuration). The assignment maps contact i to one of the
+robot's contact frames (injective). Few assignments (K! C(F,K) <= max_permutations) are all
+enumerated; many are reduced to the Hungarian optimum of a distance-after-seed cost.
+
+Floating hands: the palm is placed outside the object, behind the contacts along the approach
+direction u (the mean inward normal when it is well defined, else the direction to the object
+centroid / the normal of the contacts' plane), and rotated by a weighted Kabsch fit that maps
+the seed's fingertip points onto the contacts and the palm origin onto c - h u (c: contact
+centroid, h: palm-to-fingertip distance), so the fingers point along u.
+Fixed-base arms: the given state, the named poses of movo_facts.md §1.6 (homed, tuck, stow),
+the mid configuration and a few random ones.
+Candidates are ordered by the Kabsch misfit (+ a pad-orientation term), best first.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial.transform import Rotation
+
+from .ik_kinematics import PointKinematics
+
+# movo_facts.md §1.6, right arm order (pan, lift, arm_half, elbow, ws1, ws2, w3) [rad];
+# the left arm uses the sign-flipped values.
+ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "arm_half_joint", "elbow_joint",
+              "wrist_spherical_1_joint", "wrist_spherical_2_joint", "wrist_3_joint")
+NAMED_ARM_POSES: dict[str, tuple[float, ...]] = {
+    "homed": (-1.5, -0.2, -0.15, -2.0, 2.0, -1.2354, -1.1),
+    "tuck": (-1.6, -1.5, 0.4, -2.7, 0.0, 0.5, -1.7),
+    "stow": (-2.6, 2.0, 0.0, 2.0, 0.0, 0.0, 1.0),
+}
+ORIENTATION_COST = 0.01  # [m] of misfit per unit of (1 - cos) pad misalignment
+
+
+@dataclass(frozen=True)
+class Candidate:
+    cost: float
+    assignment: tuple[int, ...]   # contact i -> index into robot.contact_frames
+    q: np.ndarray
+
+
+def all_assignments(num_contacts: int, num_frames: int) -> list[tuple[int, ...]]:
+    return list(itertools.permutations(range(num_frames), num_contacts))
+
+
+def assignment_count(num_contacts: int, num_frames: int) -> int:
+    return math.perm(num_frames, num_contacts)
+
+
+def hungarian_assignment(cost: np.ndarray) -> tuple[int, ...]:
+    """Min-cost injective map contact i -> frame j for a cost matrix [K,F]."""
+    rows, cols = linear_sum_assignment(cost)
+    out = np.empty(cost.shape[0], dtype=int)
+    out[rows] = cols
+    return tuple(int(c) for c in out)
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray, float]:
+    """R, t minimising sum w ||R src + t - dst||^2; also the weighted rms residual [m]."""
+    w = weights / weights.sum()
+    cs, cd = w @ src, w @ dst
+    H = (src - cs).T @ ((dst - cd) * w[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
+    R = Vt.T @ D @ U.T
+    t = cd - R @ cs
+    res = float(np.sqrt(w @ np.sum((src @ R.T + t - dst) ** 2, axis=1)))
+    return R, t, res
+
+
+def _unit(v: np.ndarray) -> np.ndarray | None:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-9 else None
+
+
+def approach_directions(contacts: np.ndarray, normals: np.ndarray,
+                        object_centroid: np.ndarray) -> list[np.ndarray]:
+    """Directions u (the fingers point along u, the palm sits at -u) worth seeding."""
+    c = contacts.mean(axis=0)
+    out: list[np.ndarray] = []
+    mean_n = normals.mean(axis=0)
+    if np.linalg.norm(mean_n) > 0.2:
+        out.append(_unit(mean_n))
+    to_centre = _unit(object_centroid - c)
+    spread = float(np.linalg.norm(contacts - c, axis=1).max()) if len(contacts) > 1 else 0.0
+    if to_centre is not None and np.linalg.norm(object_centroid - c) > 0.2 * spread:
+        out.append(to_centre)
+    if len(contacts) >= 2:
+        _, _, Vt = np.linalg.svd(contacts - c)
+        # normal of the contacts' plane (K >= 3) or directions across the segment (K = 2)
+        axes = [Vt[2]] if len(contacts) >= 3 else [Vt[1], Vt[2]]
+        for a in axes:
+            ref = mean_n if np.linalg.norm(mean_n) > 1e-6 else (object_centroid - c)
+            out.append(a if a @ ref >= 0 else -a)
+            if len(contacts) == 2:
+                out.append(-out[-1])
+    if not out:
+        out = [np.array(v, dtype=float) for v in ((0, 0, -1), (1, 0, 0), (0, 1, 0))]
+    unique: list[np.ndarray] = []
+    for u in out:
+        if all(float(u @ v) < 0.97 for v in unique):
+            unique.append(u)
+    return unique
+
+
+def _tips(kin: PointKinematics, q: np.ndarray, tip_frames, tip_points, tip_normals):
+    kin.update(q)
+    return (kin.positions(tip_frames, tip_points),
+            np.einsum("lij,lj->li", kin.rotations(tip_frames), tip_normals))
+
+
+def _assignments(num_contacts: int, num_frames: int, max_permutations: int,
+                 cost_matrix: np.ndarray) -> list[tuple[int, ...]]:
+    if assignment_count(num_contacts, num_frames) <= max_permutations:
+        return all_assignments(num_contacts, num_frames)
+    return [hungarian_assignment(cost_matrix)]
+
+
+def floating_candidates(robot, kin: PointKinematics, joint_seeds: list[np.ndarray],
+                        tip_frames, tip_points, tip_normals, contacts: np.ndarray,
+                        normals: np.ndarray, object_centroid: np.ndarray,
+                        max_permutations: int, roll_angles: int) -> list[Candidate]:
+    """Palm poses facing the contacts (module docstring), for every assignment."""
+    K, F = len(contacts), len(tip_frames)
+    c = contacts.mean(axis=0)
+    dirs = approach_directions(contacts, normals, object_centroid)
+    out: list[Candidate] = []
+    for q_joints in joint_seeds:
+        q0 = robot.with_base_pose(q_joints, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+        tips0, tip_n0 = _tips(kin, q0, tip_frames, tip_points, tip_normals)
+        palm0 = np.zeros(3)  # root link origin (base at identity)
+        reach = float(np.linalg.norm(tips0.mean(axis=0) - palm0))
+        for u in dirs:
+            # Hungarian cost: tips rotated so their mean direction points along u
+            align = _rotation_between(_unit(tips0.mean(axis=0) - palm0), u)
+            moved = (tips0 - tips0.mean(axis=0)) @ align.T + c
+            cost = np.linalg.norm(contacts[:, None, :] - moved[None, :, :], axis=2)
+            for sigma in _assignments(K, F, max_permutations, cost):
+                src = np.vstack([tips0[list(sigma)], palm0])
+                dst = np.vstack([contacts, c - reach * u])
+                weights = np.concatenate([np.ones(K), [max(1.0, 0.5 * K)]])
+                R, t, res = kabsch(src, dst, weights)
+                rolls = [0.0] if K >= 2 else np.linspace(0, 2 * np.pi, roll_angles,
+                                                         endpoint=False)
+                for angle in rolls:
+                    Rr = Rotation.from_rotvec(angle * u).as_matrix() @ R
+                    tr = t if angle == 0.0 else (c - reach * u) - Rr @ palm0
+                    misalign = 1.0 - np.einsum("ij,ij->i", tip_n0[list(sigma)] @ Rr.T, normals)
+                    quat = Rotation.from_matrix(Rr).as_quat()  # xyzw
+                    q = robot.with_base_pose(q_joints, tr, quat)
+                    out.append(Candidate(res + ORIENTATION_COST * float(misalign.mean()),
+                                         tuple(sigma), q))
+    out.sort(key=lambda cand: cand.cost)
+    return out
+
+
+def _rotation_between(a: np.ndarray | None, b: np.ndarray) -> np.ndarray:
+    """Smallest rotation taking unit a onto unit b (identity if a is undefined)."""
+    if a is None:
+        return np.eye(3)
+    axis = np.cross(a, b)
+    s, cth = float(np.linalg.norm(axis)), float(a @ b)
+    if s < 1e-9:
+        if cth > 0:
+            return np.eye(3)
+        perp = _unit(np.cross(a, [1.0, 0, 0])) if abs(a[0]) < 0.9 else _unit(np.cross(a, [0, 1.0, 0]))
+        return Rotation.from_rotvec(np.pi * perp).as_matrix()
+    return Rotation.from_rotvec(axis / s * math.atan2(s, cth)).as_matrix()
+
+
+def named_poses(robot) -> list[np.ndarray]:
+    """The movo_facts.md §1.6 arm poses that apply to this robot's joints (may be empty)."""
+    names = set(robot.joint_names)
+    out = []
+    for values in NAMED_ARM_POSES.values():
+        pose: dict[str, float] = {}
+        for side, sign in (("right_", 1.0), ("left_", -1.0)):
+            for joint, value in zip(ARM_JOINTS, values):
+                if side + joint in names:
+                    pose[side + joint] = sign * value
+        if pose:
+            base = robot.joint_positions(robot.mid_configuration())
+            base.update(pose)
+            out.append(robot.clamp(robot.configuration_from(base)))
+    return out
+
+
+def fixed_candidates(robot, kin: PointKinematics, seeds: list[np.ndarray], tip_frames,
+                     tip_points, tip_normals, contacts: np.ndarray, normals: np.ndarray,
+                     max_permutations: int) -> list[Candidate]:
+    """Candidates in a diagonal order: assignment rank (by shape misfit) + seed rank."""
+    K, F = len(contacts), len(tip_frames)
+    scored: dict[tuple[int, ...], float] = {}
+    per_seed = []
+    for q in seeds:
+        tips, tip_n = _tips(kin, q, tip_frames, tip_points, tip_normals)
+        cost = np.linalg.norm(contacts[:, None, :] - tips[None, :, :], axis=2)
+        for sigma in _assignments(K, F, max_permutations, cost):
+            if K >= 2:
+                _, _, shape = kabsch(tips[list(sigma)], contacts, np.ones(K))
+            else:
+                shape = 0.0
+            misalign = 1.0 - np.einsum("ij,ij->i", tip_n[list(sigma)], normals)
+            c = shape + ORIENTATION_COST * float(misalign.mean())
+            scored[sigma] = min(scored.get(sigma, np.inf), c)
+        per_seed.append(q)
+    ranked = sorted(scored, key=scored.get)
+    out = [Candidate(float(a_rank + s_rank), sigma, q)
+           for a_rank, sigma in enumerate(ranked) for s_rank, q in enumerate(per_seed)]
+    out.sort(key=lambda cand: cand.cost)
+    return out

@@ -1,0 +1,110 @@
+"""IK stage one (paper §3.4): fingertip contact points to the target contact points.
+
+Each iteration solves the bounded damped least-squares step
+    min_dq ||J dq - e||^2 + w^2 ||J_o dq - e_o||^2 + lambda ||dq||^2
+    s.t.   max(lower - q, -step) <= dq <= min(upper - q, step)
+with J [3K,nv] the translational Jacobians of the K fingertip contact points, e the
+(capped) position errors, and (J_o, e_o) the optional pad-orientation term that turns the
+contact point's outward link normal towards the object's inward normal (weight w decaying
+to 0, so the reach converges exactly). The object is ignored here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .ik_config import IKConfig
+from .ik_kinematics import BoxedLeastSquares, PointKinematics, TangentBounds
+
+
+@dataclass(frozen=True)
+class ContactTask:
+    """K fingertip points to place. Link quantities in the link frame, targets in world.
+
+    frame_ids [K] pinocchio frames of the assigned links; link_points [K,3] [m];
+    link_normals [K,3] outward unit normals at those points; targets [K,3] [m];
+    target_normals [K,3] inward object normals at the targets.
+    """
+
+    frame_ids: np.ndarray
+    link_points: np.ndarray
+    link_normals: np.ndarray
+    targets: np.ndarray
+    target_normals: np.ndarray
+
+
+@dataclass(frozen=True)
+class StageOneResult:
+    q: np.ndarray
+    reach_error: np.ndarray  # [K] [m]
+    iterations: int
+    reached: bool
+
+
+def contact_errors(kin: PointKinematics, task: ContactTask) -> np.ndarray:
+    """[K,3] target - current fingertip point, after kin.update(q)."""
+    return task.targets - kin.positions(task.frame_ids, task.link_points)
+
+
+def _capped(e: np.ndarray, cap: float) -> np.ndarray:
+    norms = np.linalg.norm(e, axis=1, keepdims=True)
+    return e * np.minimum(1.0, cap / np.maximum(norms, 1e-12))
+
+
+def stage_one(robot, kin: PointKinematics, solver: BoxedLeastSquares, bounds: TangentBounds,
+              task: ContactTask, q0: np.ndarray, config: IKConfig,
+              respect_limits: bool = True, orientation: bool = True,
+              max_iterations: int | None = None) -> StageOneResult:
+    """Run stage one from q0; `respect_limits=False` drops the joint limits (diagnosis)."""
+    q = q0.copy()
+    weight = config.orientation_weight if orientation else 0.0
+    iterations = max_iterations or config.stage_one_max_iterations
+    best_q, best_err = q.copy(), np.inf
+    stall = 0
+    err = np.full(len(task.targets), np.inf)
+    it = 0
+    for it in range(1, iterations + 1):
+        kin.update(q)
+        e = contact_errors(kin, task)
+        err = np.linalg.norm(e, axis=1)
+        worst = float(err.max())
+        if worst < best_err - 1e-6:
+            best_q, best_err, stall = q.copy(), worst, 0
+        else:
+            stall += 1
+        if worst < config.stage_one_tolerance or stall >= 12:
+            break
+        J = kin.jacobians(task.frame_ids, task.link_points).reshape(-1, kin.model.nv)
+        rhs = _capped(e, config.max_reach_step).ravel()
+        if weight > 1e-5:
+            d, Jd = kin.direction_jacobians(task.frame_ids, task.link_normals)
+            J = np.vstack([J, weight * Jd.reshape(-1, kin.model.nv)])
+            rhs = np.concatenate([rhs, weight * (task.target_normals - d).ravel()])
+            weight *= config.orientation_decay
+        lb, ub = bounds.box(q, respect_limits)
+        dq = solver.solve(J, rhs, config.damping, lb, ub)
+        q = robot.integrate(q, dq)
+        if respect_limits:
+            q = robot.clamp(q)
+    else:
+        kin.update(q)
+        err = np.linalg.norm(contact_errors(kin, task), axis=1)
+        if float(err.max()) < best_err:
+            best_q, best_err = q.copy(), float(err.max())
+    kin.update(best_q)
+    err = np.linalg.norm(contact_errors(kin, task), axis=1)
+    return StageOneResult(q=best_q, reach_error=err, iterations=it,
+                          reached=bool(err.max() < config.reach_tolerance))
+
+
+def blocked_by_limits(robot, kin: PointKinematics, solver: BoxedLeastSquares,
+                      bounds: TangentBounds, task: ContactTask, q: np.ndarray,
+                      config: IKConfig) -> bool:
+    """True when the targets become reachable from q once the joint limits are dropped."""
+    if len(bounds.limited_v) == 0:
+        return False
+    free = stage_one(robot, kin, solver, bounds, task, q, config, respect_limits=False,
+                     orientation=False)
+    return free.reached

@@ -1,0 +1,141 @@
+"""IK stage two (paper §3.4): fingertips locked, the rest pushed out of the object.
+
+Potential of a link sample l: P(l) = n . (l - p) (potential_field.py). The truncated loss is
+taken over the samples that are inside or within `clearance + activation_band` of the
+surface, L_p = sum P(l). The fingertip points are held like ball joints: the update lives in
+the null space of the fingertip Jacobian J_t [3K,nv], N = I - J_t^+ J_t, plus the min-norm
+correction J_t^+ e_t of any fingertip drift e_t:
+    gradient (paper):  dq = J_t^+ e_t - alpha N grad L_p,   grad L_p = sum_l J_l^T n_l
+    gauss_newton:      dq = J_t^+ e_t + N z,  z = argmin ||A N z + r||^2 + mu ||z||^2
+with A rows n_l^T J_l and r_l = P(l) + clearance + overshoot (the linearised potential of
+every active sample brought to -clearance). Joints that would leave their limits are frozen
+(their columns removed) and the step recomputed. Stops when every counted sample has
+P <= -clearance (contact-link samples: <= -contact_link_clearance) and the fingertips are
+within the reach tolerance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .ik_config import IKConfig
+from .ik_kinematics import PointKinematics, TangentBounds
+from .ik_stage_one import ContactTask, contact_errors
+from .potential_field import PotentialField
+
+
+@dataclass(frozen=True)
+class SampleSet:
+    """Link samples counted by stage two: frames [L], local points [L,3], required
+    clearance [L] [m] (the sample must end at P <= -clearance)."""
+
+    frame_ids: np.ndarray
+    points: np.ndarray
+    clearance: np.ndarray
+
+
+@dataclass(frozen=True)
+class StageTwoResult:
+    q: np.ndarray
+    iterations: int
+    clear: bool                 # every counted sample outside by its clearance
+    max_penetration: float      # max(0, max P) over counted samples [m]
+    max_violation: float        # max(P + clearance) [m] (<= 0 when clear)
+    reach_error: np.ndarray     # [K] [m]
+
+
+def counted_samples(link_samples, task: ContactTask, config: IKConfig) -> SampleSet:
+    """Samples counted by stage two and in max_penetration.
+
+    Excluded: samples of an assigned contact link closer than contact_exclusion_radius (in
+    the link frame) to that link's contact point. Other samples of assigned contact links
+    need contact_link_clearance, all the remaining samples need `clearance`.
+    """
+    frames = np.asarray(link_samples.frame_ids)
+    points = np.asarray(link_samples.points, dtype=float)
+    keep = np.ones(len(frames), dtype=bool)
+    clearance = np.full(len(frames), config.clearance)
+    for frame_id, point in zip(task.frame_ids, task.link_points):
+        on_link = frames == frame_id
+        near = on_link & (np.linalg.norm(points - point, axis=1) < config.contact_exclusion_radius)
+        keep &= ~near
+        clearance[on_link] = config.contact_link_clearance
+    return SampleSet(frame_ids=frames[keep], points=points[keep], clearance=clearance[keep])
+
+
+def _freeze_limited(dq: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+    return (dq < lb - 1e-12) | (dq > ub + 1e-12)
+
+
+def _null_space_step(J_t: np.ndarray, e_t: np.ndarray, A: np.ndarray, r: np.ndarray,
+                     config: IKConfig) -> np.ndarray:
+    """One locked-fingertip step on the columns given (see module docstring)."""
+    nv = J_t.shape[1]
+    J_pinv = np.linalg.pinv(J_t, rcond=config.null_space_rcond)
+    N = np.eye(nv) - J_pinv @ J_t
+    correction = J_pinv @ e_t
+    if len(r) == 0:
+        return correction
+    if config.stage_two_step == "gradient":
+        grad = A.T @ np.ones(len(r))            # grad L_p = sum_l J_l^T n_l
+        d = -N @ grad
+        rate = A @ d                            # predicted change of each active P
+        if rate.min() >= -1e-12:
+            return correction
+        alpha = config.gradient_rate * float(r.max()) / float(-rate.min())
+        return correction + alpha * d
+    AN = A @ N
+    H = AN.T @ AN
+    H[np.diag_indices_from(H)] += config.field_damping
+    z = np.linalg.solve(H, -AN.T @ r)
+    return correction + N @ z
+
+
+def stage_two(robot, kin: PointKinematics, bounds: TangentBounds, field: PotentialField,
+              task: ContactTask, samples: SampleSet, q0: np.ndarray,
+              config: IKConfig) -> StageTwoResult:
+    """Run stage two from the stage-one configuration q0."""
+    q = q0.copy()
+    nv = kin.model.nv
+    violation = np.inf
+    values = None
+    for it in range(config.stage_two_max_iterations + 1):
+        kin.update(q)
+        X = kin.positions(samples.frame_ids, samples.points)
+        values = field.evaluate(X)
+        excess = values.potential + samples.clearance
+        violation = float(excess.max()) if len(excess) else -np.inf
+        e_t = contact_errors(kin, task)
+        drift = float(np.linalg.norm(e_t, axis=1).max())
+        if (violation <= 0.0 and drift < config.stage_one_tolerance) \
+                or it == config.stage_two_max_iterations:
+            break
+        active = np.flatnonzero(excess > -config.activation_band)
+        J_t = kin.jacobians(task.frame_ids, task.link_points).reshape(-1, nv)
+        if len(active):
+            J_l = kin.jacobians(samples.frame_ids[active], samples.points[active])
+            A = np.einsum("li,lij->lj", values.normals[active], J_l)
+            r = excess[active] + config.overshoot
+        else:
+            A, r = np.zeros((0, nv)), np.zeros(0)
+        lb, ub = bounds.box(q, with_step=False)
+        free = np.ones(nv, dtype=bool)
+        dq = np.zeros(nv)
+        for _ in range(3):
+            dq = np.zeros(nv)
+            dq[free] = _null_space_step(J_t[:, free], e_t.ravel(), A[:, free], r, config)
+            frozen = _freeze_limited(dq, lb, ub)
+            if not frozen.any():
+                break
+            free &= ~frozen
+        # uniform scaling keeps the direction (and J_t dq = e_t up to the scale)
+        scale = min(1.0, float(np.min(bounds.step / np.maximum(np.abs(dq), 1e-12))))
+        q = robot.clamp(robot.integrate(q, np.clip(scale * dq, lb, ub)))
+    kin.update(q)
+    reach = np.linalg.norm(contact_errors(kin, task), axis=1)
+    pen = max(0.0, float(values.potential.max())) if values is not None and len(
+        values.potential) else 0.0
+    return StageTwoResult(q=q, iterations=it, clear=bool(violation <= 0.0), max_penetration=pen,
+                          max_violation=violation, reach_error=reach)

@@ -1,0 +1,1 @@
+"""rclpy adapters (the only modules of this package that import rclpy)."""

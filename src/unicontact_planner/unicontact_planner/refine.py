@@ -1,0 +1,265 @@
+"""Refinement of a proposed contact set (paper §3.3): forces, then positions and forces.
+
+Contacts are indices into an object cloud (points [N, 3] [m], inward unit normals [N, 3],
+object frame) with a region label per point, so every refined contact lies exactly on the
+cloud and inside the region it was proposed in.
+
+Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i) f_i - w)||):
+1. Solve eq. (2) at the current contacts (force_qp.ContactForceSolver). Converged when
+   ||force error|| <= tol_force and ||torque error|| <= tol_torque.
+2. Position-force step, eq. (3): the QP in (δf_i ∈ R³, δp_i ∈ R²)
+       min ½ ||W (r0 + Σ G_i δf_i + J_i δp_i)||²,  r0 = Σ G_i f*_i - w,
+       f*_i + δf_i in the cone, eta <= normal force <= f_max, P δp_i <= s cos(π/m),
+   with J_i = d(G_i f*_i)/dδp_i (`wrench_tangent_jacobian`, frame held) and P the
+   inscribed m-gon of the disk ||δp_i|| <= s. If it predicts no decrease (relative
+   < 1e-8), the contacts are a first-order stationary point of r with r above tolerance:
+   stop "infeasible" (no tangent move and no force change reduces the error).
+3. Move p_i by δp_i in its tangent plane and project back onto the cloud: nearest point
+   of the same region (one cKDTree per region) and its normal. If no contact changed
+   point, the step is below the cloud's resolution: retry once with every moving
+   contact pushed at least one point spacing along its step direction.
+4. Re-solve eq. (2) at the projected contacts; accept only if r decreased. On
+   acceptance s doubles (to s_max) when the step used the full trust region; on
+   rejection s halves; s < s_min stops with "step_too_small".
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from unicontact_perception.errors import InvalidInput
+from unicontact_perception.wrench import (inscribed_polygon_halfspaces, tangent_basis,
+                                          wrench_basis, wrench_tangent_jacobian)
+
+from .force_qp import (_INF, ContactForceSolver, ForceSolution, WrenchResidual, _DenseQP,
+                       residual_norms, solve_contact_forces)
+from .refine_config import RefineConfig, characteristic_length
+
+__all__ = ["RefineConfig", "RefineResult", "RegionSurfaces", "WrenchResidual", "ForceSolution",
+           "refine", "solve_contact_forces"]
+
+STOP_REASONS = ("converged", "infeasible", "max_iterations", "step_too_small")
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """Refined contacts. Object frame; forces are applied by the robot to the object."""
+
+    contact_indices: np.ndarray   # [K] indices into the cloud
+    positions: np.ndarray         # [K, 3] [m]
+    normals: np.ndarray           # [K, 3] inward unit normals
+    forces: np.ndarray            # [K, 3] [N]
+    forces_local: np.ndarray      # [K, 3] (f_t1, f_t2, f_n) [N] in tangent_basis frames
+    wrench_achieved: np.ndarray   # [6] Σ [f; (p - com) x f] [N; N m]
+    residual_before: WrenchResidual  # eq. (2) at the proposed contacts
+    residual_after: WrenchResidual
+    optimization_distance: float  # OD: mean ||p_final - p_proposed|| [m]
+    iterations: int               # position-force steps tried
+    time_ms: float
+    stop_reason: str              # one of STOP_REASONS
+    success: bool                 # converged, forces inside the true cone
+    wrench_margin: float          # certified perturbation radius [N], force_qp.wrench_margin
+
+    @property
+    def status(self) -> str:
+        """JSON status of interfaces.md §2 for this stage's outcome."""
+        if self.success:
+            return "SUCCESS"
+        return "INFEASIBLE_WRENCH" if self.stop_reason == "infeasible" else "OPTIMIZATION_FAILED"
+
+
+class RegionSurfaces:
+    """The cloud split by region label, with one cKDTree per region (built on first use).
+
+    Build it once per cloud and pass it to `refine` to reuse the trees across calls.
+    """
+
+    def __init__(self, points: np.ndarray, normals: np.ndarray, labels: np.ndarray) -> None:
+        self.points = np.asarray(points, dtype=np.float64)
+        normals = np.asarray(normals, dtype=np.float64)
+        self.labels = np.asarray(labels)
+        n = self.points.shape[0] if self.points.ndim == 2 else 0
+        if self.points.ndim != 2 or self.points.shape[1] != 3 or n == 0:
+            raise InvalidInput(f"cloud points must have shape [N >= 1, 3], got {self.points.shape}",
+                               shape=self.points.shape)
+        if normals.shape != self.points.shape or self.labels.shape != (n,):
+            raise InvalidInput(f"need one normal and one label per point: points {self.points.shape}, "
+                               f"normals {normals.shape}, labels {self.labels.shape}",
+                               points=self.points.shape, normals=normals.shape, labels=self.labels.shape)
+        if not np.issubdtype(self.labels.dtype, np.integer):
+            raise InvalidInput(f"labels must be integers, got {self.labels.dtype}", dtype=str(self.labels.dtype))
+        if not (np.all(np.isfinite(self.points)) and np.all(np.isfinite(normals))):
+            raise InvalidInput("cloud points and normals must be finite")
+        length = np.linalg.norm(normals, axis=1)
+        if np.any(length < 1e-9):
+            raise InvalidInput("cloud normals must be non-zero", bad=int(np.sum(length < 1e-9)))
+        self.normals = normals / length[:, None]
+        self._regions: dict[int, tuple[cKDTree, np.ndarray]] = {}
+
+    def _region(self, label: int) -> tuple[cKDTree, np.ndarray]:
+        if label not in self._regions:
+            members = np.flatnonzero(self.labels == label)
+            self._regions[label] = (cKDTree(self.points[members]), members)
+        return self._regions[label]
+
+    def nearest(self, label: int, query: np.ndarray) -> int:
+        """Index of the cloud point of region `label` nearest to `query` [3] [m]."""
+        tree, members = self._region(label)
+        return int(members[tree.query(query)[1]])
+
+    def spacing(self, label: int, index: int) -> float:
+        """Distance [m] from point `index` to its nearest other point of its region."""
+        tree, members = self._region(label)
+        if members.size < 2:
+            return 0.0
+        dist, _ = tree.query(self.points[index], k=2)
+        return float(dist[1])
+
+
+class _PositionStep:
+    """The eq. (3) QP for K contacts: x = [δf (3K, local) ; δp (2K, tangent) [m]]."""
+
+    def __init__(self, solver: ContactForceSolver, config: RefineConfig) -> None:
+        K = solver.K
+        self.K = K
+        polygon, self.offset = inscribed_polygon_halfspaces(config.trust_sides)
+        m = polygon.shape[0]
+        nc = solver.C.shape[0]
+        self.C = np.zeros((nc + m * K, 5 * K))
+        self.C[:nc, :3 * K] = solver.C
+        for i in range(K):
+            self.C[nc + m * i:nc + m * (i + 1), 3 * K + 2 * i:3 * K + 2 * i + 2] = polygon
+        self.cone_C, self.cone_l, self.cone_u = solver.C, solver.l, solver.u
+        self.l = np.full(self.C.shape[0], -_INF)
+        self.u = np.empty(self.C.shape[0])
+        self.nc = nc
+        self.qp = _DenseQP(5 * K, 0, self.C.shape[0], config)
+
+    def solve(self, G: np.ndarray, J: np.ndarray, f_local: np.ndarray, r0: np.ndarray,
+              weights: np.ndarray, s: float) -> tuple[np.ndarray, float]:
+        """Tangent steps δp [K, 2] [m] and the model's predicted decrease of ½||W r||²."""
+        M = weights[:, None] * np.concatenate(list(G) + list(J), axis=1)
+        rw = weights * r0
+        H = M.T @ M
+        H[np.diag_indices_from(H)] += 1e-10 * np.max(np.diag(H)) + 1e-14
+        cf = self.cone_C @ f_local.ravel()
+        self.l[:self.nc] = self.cone_l - cf
+        self.u[:self.nc] = self.cone_u - cf
+        self.u[self.nc:] = s * self.offset
+        x, ok = self.qp.solve(H, M.T @ rw, None, None, self.C, self.l, self.u)
+        if not ok or not np.all(np.isfinite(x)):
+            return np.zeros((self.K, 2)), 0.0
+        predicted = 0.5 * (rw @ rw - np.sum((rw + M @ x) ** 2))
+        return x[3 * self.K:].reshape(self.K, 2), float(predicted)
+
+
+def _validate(points, normals, labels, contact_indices, wrench, com) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    idx = np.asarray(contact_indices)
+    if idx.ndim != 1 or idx.size < 1 or not np.issubdtype(idx.dtype, np.integer):
+        raise InvalidInput(f"contact_indices must be a non-empty 1-D integer array, got shape "
+                           f"{idx.shape} dtype {idx.dtype}", shape=idx.shape)
+    n = np.asarray(points).shape[0]
+    if np.any(idx < 0) or np.any(idx >= n):
+        raise InvalidInput(f"contact index out of range [0, {n})", indices=idx.tolist(), n=n)
+    w = np.asarray(wrench, dtype=np.float64)
+    c = np.asarray(com, dtype=np.float64)
+    if w.shape != (6,) or c.shape != (3,) or not (np.all(np.isfinite(w)) and np.all(np.isfinite(c))):
+        raise InvalidInput(f"wrench must be finite [6] and com finite [3], got {w.shape} and {c.shape}",
+                           wrench=w.shape, com=c.shape)
+    return idx.astype(np.int64), w, c
+
+
+def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
+           contact_indices: np.ndarray, wrench: np.ndarray, com: np.ndarray,
+           config: RefineConfig | None = None,
+           surfaces: RegionSurfaces | None = None) -> RefineResult:
+    """Refine the contacts `contact_indices` [K] of the cloud towards target `wrench` [6]
+    ([N; N m] about `com` [3] [m], object frame). `surfaces` (built from the same arrays)
+    reuses the per-region KD-trees between calls. Never raises for an unreachable wrench:
+    the result says why it stopped; only `success` results reach the tolerance."""
+    start = time.perf_counter()
+    config = config or RefineConfig()
+    surfaces = surfaces or RegionSurfaces(points, normals, labels)
+    if surfaces.points.shape != np.shape(points):
+        raise InvalidInput("surfaces were built from another cloud", surfaces=surfaces.points.shape,
+                           points=np.shape(points))
+    idx, w, com = _validate(surfaces.points, surfaces.normals, surfaces.labels, contact_indices, wrench, com)
+    regions = surfaces.labels[idx]
+    weights = config.weights(characteristic_length(surfaces.points, com, config))
+    solver = ContactForceSolver(idx.size, config)
+    stepper = _PositionStep(solver, config)
+
+    def evaluate(indices: np.ndarray) -> tuple[ForceSolution, np.ndarray, np.ndarray]:
+        frames = tangent_basis(surfaces.normals[indices])
+        G = wrench_basis(surfaces.points[indices], surfaces.normals[indices], com, frames=frames)
+        return solver.solve(G, frames, w, weights), G, frames
+
+    sol, G, frames = evaluate(idx)
+    residual_before = sol.residual
+    s, iterations, stop = config.s0, 0, None
+    while stop is None:
+        if sol.feasible:
+            stop = "converged"
+        elif iterations >= config.max_iterations:
+            stop = "max_iterations"
+        if stop:
+            break
+        iterations += 1
+        J = wrench_tangent_jacobian(surfaces.points[idx], surfaces.normals[idx], sol.forces_local,
+                                    com, frames=frames)
+        dp, predicted = stepper.solve(G, J, sol.forces_local, sol.wrench_achieved - w, weights, s)
+        if predicted <= 1e-8 * 0.5 * sol.residual.weighted ** 2:
+            stop = "infeasible"
+            break
+        moves = np.einsum("kij,kj->ki", frames[:, :, :2], dp)
+        candidate = _project(surfaces, regions, surfaces.points[idx] + moves)
+        if np.array_equal(candidate, idx):
+            candidate = _project(surfaces, regions, surfaces.points[idx] + _at_least_spacing(surfaces, regions, idx, moves))
+        trial = evaluate(candidate) if not np.array_equal(candidate, idx) else None
+        if trial is not None and trial[0].residual.weighted < sol.residual.weighted:
+            used_full = np.max(np.linalg.norm(dp, axis=1)) >= 0.9 * s
+            idx, (sol, G, frames) = candidate, trial
+            if used_full:
+                s = min(2.0 * s, config.s_max)
+        else:
+            s *= 0.5
+            if s < config.s_min:
+                stop = "step_too_small"
+
+    start_points = surfaces.points[np.asarray(contact_indices, dtype=np.int64)]
+    od = float(np.mean(np.linalg.norm(surfaces.points[idx] - start_points, axis=1)))
+    return RefineResult(
+        contact_indices=idx.copy(), positions=surfaces.points[idx].copy(),
+        normals=surfaces.normals[idx].copy(), forces=sol.forces, forces_local=sol.forces_local,
+        wrench_achieved=sol.wrench_achieved, residual_before=residual_before,
+        residual_after=sol.residual, optimization_distance=od, iterations=iterations,
+        time_ms=1e3 * (time.perf_counter() - start), stop_reason=stop,
+        success=stop == "converged", wrench_margin=sol.wrench_margin)
+
+
+def _project(surfaces: RegionSurfaces, regions: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    return np.array([surfaces.nearest(int(r), q) for r, q in zip(regions, targets)], dtype=np.int64)
+
+
+def _at_least_spacing(surfaces: RegionSurfaces, regions: np.ndarray, idx: np.ndarray,
+                      moves: np.ndarray) -> np.ndarray:
+    """Moves lengthened to at least one point spacing (only those that move at all)."""
+    out = moves.copy()
+    for k, (r, i) in enumerate(zip(regions, idx)):
+        length = np.linalg.norm(moves[k])
+        if length > 1e-9:
+            out[k] *= max(1.0, 1.01 * surfaces.spacing(int(r), int(i)) / length)
+    return out
+
+
+def residual_of(points: np.ndarray, forces: np.ndarray, wrench: np.ndarray, com: np.ndarray,
+                config: RefineConfig | None = None) -> WrenchResidual:
+    """Residual of world-frame forces [K, 3] at points [K, 3] against `wrench` about com."""
+    from unicontact_perception.wrench import net_wrench
+    config = config or RefineConfig()
+    weights = config.weights(characteristic_length(points, np.asarray(com, dtype=np.float64), config))
+    return residual_norms(net_wrench(points, forces, com), np.asarray(wrench, dtype=np.float64), weights)

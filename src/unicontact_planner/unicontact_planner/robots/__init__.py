@@ -1,0 +1,23 @@
+"""Robot models from any URDF (issue 3): pinocchio kinematics, coal collision geometry,
+fingertip contact surfaces and link surface samples.
+
+    from unicontact_planner.robots import load_robot, bundled_robots
+    robot = load_robot("allegro")          # bundled name, URDF path or URDF XML string
+
+API as agreed in robot_api.md, with these small additions (no deviations):
+- load_robot(..., *, locked_joints: dict[str, float] | None = None) overrides the joints a
+  bundled robot freezes (MOVO: linear_joint 0.0 m, pan_joint 0, tilt_joint 0).
+- RobotModel.joint_names also lists locked joints; joint_positions(q) reports them at their
+  locked value; configuration_from() accepts them (they must equal the locked value).
+- RobotModel.velocity_limits: {independent joint: URDF velocity limit [rad/s or m/s]};
+  RobotModel.independent_joints; RobotModel.frame_id(name|id); RobotModel.description.
+- neutral() is pinocchio's neutral configuration clamped into the joint limits.
+Data files: see robots/README.md (setup.py package_data glob: "robots/data/*").
+"""
+
+from .catalog import bundled_robots
+from .loader import detect_contact_frames, load_robot
+from .model import ContactSurface, JointInfo, LinkSamples, RobotModel
+
+__all__ = ["load_robot", "bundled_robots", "RobotModel", "ContactSurface", "LinkSamples",
+           "JointInfo", "detect_contact_frames"]

@@ -1,0 +1,103 @@
+"""The bundled robots: every `data/<name>.urdf` and/or `data/<name>.yaml`.
+
+A YAML sidecar is optional and may hold:
+  urdf: path relative to data/, absolute, or package://PKG/...  (default: <name>.urdf)
+  floating_base: bool          (default true: a hand alone)
+  contact_frames: [link, ...]  (default: detected leaf links of finger chains)
+  locked_joints: {joint: value} (joints frozen out of the model, e.g. MOVO torso/head)
+  description: one line
+  pad_direction: [x, y, z]     (fingertip pad normal in each contact link's frame; or
+  pad_directions: {link: [x, y, z]}; default: toward the centroid of the contact frames)
+See robots/README.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from unicontact_perception.errors import RobotModelError
+
+from .urdf_text import default_package_dirs, resolve_mesh_path
+
+DATA_DIR = Path(__file__).resolve().parent / "data"
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    name: str
+    urdf: Path
+    floating_base: bool = True
+    contact_frames: tuple[str, ...] | None = None
+    locked_joints: dict[str, float] = field(default_factory=dict)
+    description: str = ""
+    pad_directions: dict[str, tuple[float, ...]] = field(default_factory=dict)  # "*" = all
+
+
+def read_sidecar(path: Path) -> dict:
+    """Parsed YAML sidecar (empty dict when absent)."""
+    if not path.is_file():
+        return {}
+    import yaml
+
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise RobotModelError(f"robot sidecar {path} is not valid YAML: {exc}",
+                              path=str(path)) from exc
+    if not isinstance(data, dict):
+        raise RobotModelError(f"robot sidecar {path} must be a mapping", path=str(path))
+    return data
+
+
+def spec_from_sidecar(name: str, urdf_default: Path, side: dict) -> RobotSpec:
+    urdf = urdf_default
+    if "urdf" in side:
+        ref = str(side["urdf"])
+        found = resolve_mesh_path(ref, urdf_default.parent, default_package_dirs())
+        if found is None:
+            raise RobotModelError(f"robot '{name}': URDF '{ref}' not found", urdf=ref)
+        urdf = found
+    frames = side.get("contact_frames")
+    return RobotSpec(
+        name=name, urdf=urdf.resolve(),
+        floating_base=bool(side.get("floating_base", True)),
+        contact_frames=tuple(frames) if frames else None,
+        locked_joints={str(k): float(v) for k, v in (side.get("locked_joints") or {}).items()},
+        description=str(side.get("description", "")),
+        pad_directions=_pad_directions(name, side))
+
+
+def _pad_directions(name: str, side: dict) -> dict[str, tuple[float, ...]]:
+    raw = dict(side.get("pad_directions") or {})
+    if "pad_direction" in side:
+        raw["*"] = side["pad_direction"]
+    out = {}
+    for link, vec in raw.items():
+        if not (isinstance(vec, (list, tuple)) and len(vec) == 3):
+            raise RobotModelError(f"robot '{name}': pad direction of '{link}' must be "
+                                  f"[x, y, z], got {vec!r}", link=link)
+        out[str(link)] = tuple(float(v) for v in vec)
+    return out
+
+
+def bundled_specs() -> dict[str, RobotSpec]:
+    names = sorted({p.stem for p in DATA_DIR.glob("*.urdf")}
+                   | {p.stem for p in DATA_DIR.glob("*.yaml")})
+    return {n: spec_from_sidecar(n, DATA_DIR / f"{n}.urdf", read_sidecar(DATA_DIR / f"{n}.yaml"))
+            for n in names}
+
+
+def bundled_robots() -> list[dict]:
+    """interfaces.md §2 listing: name, urdf (absolute), floating_base, contact_frames,
+    dof, description. Loads each robot (cached) to report its detected frames and dof."""
+    from .loader import load_robot
+
+    out = []
+    for name, spec in bundled_specs().items():
+        robot = load_robot(name)
+        out.append({"name": name, "urdf": str(spec.urdf),
+                    "floating_base": robot.floating_base,
+                    "contact_frames": list(robot.contact_frames), "dof": robot.dof,
+                    "description": spec.description})
+    return out

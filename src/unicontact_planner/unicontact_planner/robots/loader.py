@@ -1,0 +1,212 @@
+"""load_robot: any URDF (bundled name, file path or XML string) -> RobotModel.
+
+Steps: read + check the URDF text, resolve mesh paths (package:// and relative), build the
+pinocchio model (free-flyer root for a floating base, mimic joints as JointModelMimic) and
+the coal collision model, lock joints (MOVO torso/head) with buildReducedModel, pick the
+contact frames, sample the surfaces. Results are cached: models are immutable.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from unicontact_perception.errors import RobotModelError, UnknownRobot
+
+from .catalog import RobotSpec, bundled_specs, read_sidecar, spec_from_sidecar
+from .model import ContactSurface, JointInfo, LinkSamples, RobotModel
+from .samples import SamplingConfig, contact_surface_points, dense_cloud, link_samples
+from .urdf_text import (UrdfTree, default_package_dirs, parse_urdf, resolve_meshes, to_text,
+                        urdf_tree)
+
+HAND_RADIUS = 0.15  # [m] contact frames closer than this at mid-range belong to one hand
+_CACHE: dict[tuple, RobotModel] = {}
+_LOCK = threading.Lock()
+
+
+def _resolve_source(name_or_urdf: str) -> tuple[str, str, RobotSpec]:
+    """(urdf text, label for messages, spec with defaults)."""
+    text_in = name_or_urdf.lstrip()
+    if text_in.startswith("<"):
+        return text_in, "robot_description", RobotSpec(name="robot_description",
+                                                       urdf=Path.cwd() / "robot_description")
+    specs = bundled_specs()
+    if name_or_urdf in specs:
+        spec = specs[name_or_urdf]
+    else:
+        path = Path(name_or_urdf).expanduser()
+        if not path.is_file():
+            raise UnknownRobot(f"unknown robot '{name_or_urdf}': not a bundled robot "
+                               f"({', '.join(specs)}) and not an existing URDF file",
+                               robot=name_or_urdf, bundled=list(specs))
+        path = path.resolve()
+        spec = spec_from_sidecar(path.stem, path, read_sidecar(path.with_suffix(".yaml")))
+        spec = RobotSpec(name=str(path), urdf=path, floating_base=spec.floating_base,
+                         contact_frames=spec.contact_frames,
+                         locked_joints=spec.locked_joints, description=spec.description,
+                         pad_directions=spec.pad_directions)
+    try:
+        text = spec.urdf.read_text()
+    except OSError as exc:
+        raise RobotModelError(f"cannot read URDF {spec.urdf}: {exc}",
+                              urdf=str(spec.urdf)) from exc
+    return text, str(spec.urdf), spec
+
+
+def _build_pinocchio(text: str, source: str, floating: bool):
+    try:
+        if floating:
+            model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer(), mimic=True)
+        else:
+            model = pin.buildModelFromXML(text, mimic=True)
+        gmodel = pin.buildGeomFromUrdfString(model, text, pin.COLLISION)
+    except (ValueError, RuntimeError) as exc:
+        raise RobotModelError(f"pinocchio cannot build URDF {source}: {exc}",
+                              source=source) from exc
+    return model, gmodel
+
+
+def _lock(model, gmodel, locked: dict[str, float], source: str):
+    if not locked:
+        return model, gmodel
+    missing = [j for j in locked if not model.existJointName(j)]
+    if missing:
+        raise RobotModelError(f"URDF {source}: joints to lock {missing} do not exist",
+                              joints=missing)
+    q_ref = pin.neutral(model)
+    ids = []
+    for name, value in locked.items():
+        jid = model.getJointId(name)
+        q_ref[model.joints[jid].idx_q] = value
+        ids.append(jid)
+    return pin.buildReducedModel(model, gmodel, sorted(ids), q_ref)
+
+
+def _joint_infos(model: pin.Model, locked: dict[str, float]) -> list[JointInfo]:
+    by_q: dict[int, str] = {}
+    infos: list[JointInfo] = []
+    for jid in range(1, model.njoints):
+        joint = model.joints[jid]
+        if joint.shortname() in ("JointModelFreeFlyer",):
+            continue
+        if joint.shortname() != "JointModelMimic":
+            by_q[joint.idx_q] = model.names[jid]
+    for jid in range(1, model.njoints):
+        joint, name = model.joints[jid], model.names[jid]
+        kind = joint.shortname()
+        if kind == "JointModelFreeFlyer":
+            continue
+        if kind == "JointModelMimic":
+            mim = joint.extract()
+            infos.append(JointInfo(name, joint.idx_q, 1, by_q[joint.idx_q],
+                                   float(mim.scaling), float(mim.offset)))
+        else:
+            if joint.nv != 1:
+                raise RobotModelError(f"joint '{name}' ({kind}) is not supported; only "
+                                      "revolute, continuous and prismatic joints are")
+            infos.append(JointInfo(name, joint.idx_q, joint.nq))
+    infos += [JointInfo(name, locked_value=value) for name, value in locked.items()]
+    return infos
+
+
+def detect_contact_frames(tree: UrdfTree, locked: dict[str, float]) -> list[str]:
+    """Leaf links of finger chains: links without children that carry collision geometry
+    and move relative to the root through at least one non-locked joint."""
+    out = []
+    for link in tree.leaf_links():
+        movable = [j for j in tree.ancestors_joints(link)
+                   if tree.joint_type[j] != "fixed" and j not in locked]
+        if movable and tree.has_collision.get(link, False):
+            out.append(link)
+    return out
+
+
+def _contact_surfaces(model, gmodel, frames: list[str], cfg: SamplingConfig,
+                      q_mid: np.ndarray, pad_directions: dict[str, tuple[float, ...]]
+                      ) -> dict[str, ContactSurface]:
+    """Fingertip surface per contact link. The pad faces `pad_directions[link]` (link frame,
+    from the sidecar) or else the centroid of the contact frames of the same hand (those
+    within `HAND_RADIUS` of it) at the mid-range configuration."""
+    fids = [model.getFrameId(f) for f in frames]
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q_mid)
+    tips = np.stack([data.oMf[f].translation for f in fids])
+    rng = np.random.default_rng(cfg.seed + 2)
+    out = {}
+    for i, (name, fid) in enumerate(zip(frames, fids)):
+        pad = pad_directions.get(name, pad_directions.get("*"))
+        same_hand = np.linalg.norm(tips - tips[i], axis=1) < HAND_RADIUS
+        if pad is None and same_hand.sum() > 1:
+            pad = data.oMf[fid].actInv(tips[same_hand].mean(axis=0))
+        if pad is not None and np.linalg.norm(pad) > 1e-9:
+            pad = np.asarray(pad, float) / np.linalg.norm(pad)
+        else:
+            pad = None
+        pts, nrm, tip = contact_surface_points(model, gmodel, fid, pad, cfg, rng)
+        out[name] = ContactSurface(name, int(fid), pts, nrm, tip)
+    return out
+
+
+def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
+               floating_base: bool | None = None, *,
+               locked_joints: dict[str, float] | None = None) -> RobotModel:
+    """A RobotModel from a bundled name, a URDF path or a robot_description XML string.
+
+    A URDF path or string defaults to a floating base and detected contact frames (or what
+    a `<stem>.yaml` sidecar next to the file says). `locked_joints` overrides the joints a
+    bundled robot freezes (e.g. {"linear_joint": 0.35} for a raised MOVO torso).
+    Raises UnknownRobot (name neither bundled nor a file) or RobotModelError.
+    """
+    if not isinstance(name_or_urdf, str) or not name_or_urdf.strip():
+        raise UnknownRobot(f"robot must be a name, URDF path or URDF string, got "
+                           f"{name_or_urdf!r}")
+    key = (name_or_urdf, tuple(contact_frames) if contact_frames is not None else None,
+           floating_base, tuple(sorted((locked_joints or {}).items())))
+    with _LOCK:
+        if key in _CACHE:
+            return _CACHE[key]
+    text, source, spec = _resolve_source(name_or_urdf)
+    floating = spec.floating_base if floating_base is None else bool(floating_base)
+    locked = dict(spec.locked_joints)
+    locked.update(locked_joints or {})
+
+    root = parse_urdf(text, source)
+    base_dir = spec.urdf.parent if name_or_urdf.lstrip()[:1] != "<" else None
+    resolve_meshes(root, source, base_dir, [base_dir] * (base_dir is not None)
+                   + default_package_dirs())
+    tree = urdf_tree(root, source)
+    model, gmodel = _build_pinocchio(to_text(root), source, floating)
+    model, gmodel = _lock(model, gmodel, locked, source)
+
+    frames = list(contact_frames) if contact_frames else (
+        list(spec.contact_frames) if spec.contact_frames else detect_contact_frames(tree, locked))
+    bad = [f for f in frames if f not in tree.children]
+    if bad:
+        raise RobotModelError(f"robot {spec.name}: contact frame(s) {bad} do not exist; "
+                              f"links are {sorted(tree.children)}", frames=bad)
+    if not frames:
+        raise RobotModelError(f"robot {spec.name}: no contact frames given and none detected "
+                              "(no leaf link with collision geometry below a movable joint)")
+
+    joints = _joint_infos(model, locked)
+    cfg = SamplingConfig()
+    probe = RobotModel(spec.name, str(spec.urdf), floating, model, gmodel, frames, {},
+                       LinkSamples(np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3)), [],
+                                   np.zeros(0, bool)), joints, spec.description)
+    surfaces = _contact_surfaces(model, gmodel, frames, cfg, probe.mid_configuration(),
+                                 spec.pad_directions)
+    samples = LinkSamples(*link_samples(model, gmodel,
+                                        {s.frame_id for s in surfaces.values()}, cfg))
+    robot = RobotModel(spec.name, str(spec.urdf), floating, model, gmodel, frames, surfaces,
+                       samples, joints, spec.description)
+    with _LOCK:
+        _CACHE[key] = robot
+    return robot
+
+
+def dense_cloud_source(robot: RobotModel):
+    """Lazily built pool for RobotModel.robot_cloud."""
+    return dense_cloud(robot.model, robot.collision_model, SamplingConfig())

@@ -1,0 +1,316 @@
+"""RobotModel: a loaded URDF as pinocchio kinematics + coal collision + contact surfaces.
+
+Frames: "world" is the frame the root link is placed in (the object frame in synthesis).
+Configurations q are pinocchio configurations [nq]; a floating base puts
+q[:7] = (x, y, z [m], qx, qy, qz, qw). Mimic joints are pinocchio `JointModelMimic`
+(no q or v entries of their own), so every q this class produces or reports satisfies them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from unicontact_perception.errors import InvalidInput, RobotModelError
+
+
+@dataclass(frozen=True)
+class ContactSurface:
+    """Where on a contact link a contact may be made (fingertip surface), link frame [m]."""
+
+    link: str
+    frame_id: int
+    points: np.ndarray     # [M,3] candidate contact points on the collision surface
+    normals: np.ndarray    # [M,3] outward unit normals
+    tip_index: int         # default contact point: fingertip pad centre
+
+
+@dataclass(frozen=True)
+class LinkSamples:
+    """Surface samples of every collision body, each local to its parent link frame [m]."""
+
+    frame_ids: np.ndarray        # [L] int, pinocchio frame of the sample's link
+    points: np.ndarray           # [L,3]
+    normals: np.ndarray          # [L,3] outward unit normals
+    link_names: list[str]        # [L]
+    is_contact_link: np.ndarray  # [L] bool
+
+
+@dataclass(frozen=True)
+class JointInfo:
+    """One non-fixed URDF joint as it appears in the model (or locked out of it)."""
+
+    name: str
+    idx_q: int = -1            # -1 for locked joints
+    nq: int = 1                # 2 for continuous (cos, sin)
+    leader: str | None = None  # mimic: value = scaling * leader + offset
+    scaling: float = 1.0
+    offset: float = 0.0
+    locked_value: float | None = None
+
+
+def _skew_batch(r: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(r), 3, 3))
+    out[:, 0, 1], out[:, 0, 2] = -r[:, 2], r[:, 1]
+    out[:, 1, 0], out[:, 1, 2] = r[:, 2], -r[:, 0]
+    out[:, 2, 0], out[:, 2, 1] = -r[:, 1], r[:, 0]
+    return out
+
+
+@dataclass(eq=False)
+class RobotModel:
+    """Immutable after construction (built by `load_robot`)."""
+
+    name: str
+    urdf_path: str
+    floating_base: bool
+    model: pin.Model
+    collision_model: pin.GeometryModel
+    contact_frames: list[str]
+    contact_surfaces: dict[str, ContactSurface]
+    link_samples: LinkSamples
+    joints: list[JointInfo]
+    description: str = ""
+    _cloud_source: tuple | None = field(default=None, repr=False)  # (frame_ids, pts) dense
+
+    def __post_init__(self) -> None:
+        self._data = self.model.createData()
+        self._gdata = pin.GeometryData(self.collision_model)
+        self.joint_names = [j.name for j in self.joints]
+        self._by_name = {j.name: j for j in self.joints}
+        self.independent_joints = [j for j in self.joints
+                                   if j.leader is None and j.locked_value is None]
+        self.dof = int(self.model.nv - (6 if self.floating_base else 0))
+        lo = np.array(self.model.lowerPositionLimit, float)
+        hi = np.array(self.model.upperPositionLimit, float)
+        if self.floating_base:
+            lo[:3], hi[:3] = -np.inf, np.inf
+            lo[3:7], hi[3:7] = -1.0, 1.0
+        for j in self.independent_joints:
+            if j.nq == 2:
+                lo[j.idx_q:j.idx_q + 2], hi[j.idx_q:j.idx_q + 2] = -1.0, 1.0
+        self.lower, self.upper = lo, hi
+        self.velocity_limits = {j.name: float(self.model.velocityLimit[
+            self.model.joints[self.model.getJointId(j.name)].idx_v])
+            for j in self.independent_joints}
+        self._pairs: dict[bool, list[tuple[int, int]]] = {}
+
+    # ----- configurations -------------------------------------------------------------
+    def _angle_range(self, j: JointInfo) -> tuple[float, float]:
+        if j.nq == 2:
+            return -np.pi, np.pi
+        return float(self.lower[j.idx_q]), float(self.upper[j.idx_q])
+
+    def _set(self, q: np.ndarray, j: JointInfo, value: float) -> None:
+        if j.nq == 2:
+            q[j.idx_q:j.idx_q + 2] = np.cos(value), np.sin(value)
+        else:
+            q[j.idx_q] = value
+
+    def _get(self, q: np.ndarray, j: JointInfo) -> float:
+        if j.nq == 2:
+            return float(np.arctan2(q[j.idx_q + 1], q[j.idx_q]))
+        return float(q[j.idx_q])
+
+    def neutral(self) -> np.ndarray:
+        """pinocchio neutral configuration, joints clamped into their limits."""
+        return self.clamp(pin.neutral(self.model))
+
+    def mid_configuration(self) -> np.ndarray:
+        q = pin.neutral(self.model)
+        for j in self.independent_joints:
+            self._set(q, j, 0.5 * sum(self._angle_range(j)))
+        return q
+
+    def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
+        q = pin.neutral(self.model)
+        for j in self.independent_joints:
+            self._set(q, j, rng.uniform(*self._angle_range(j)))
+        return q
+
+    def clamp(self, q: np.ndarray) -> np.ndarray:
+        q = np.clip(np.asarray(q, float), self.lower, self.upper)
+        return pin.normalize(self.model, q)
+
+    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        return pin.integrate(self.model, np.asarray(q, float), np.asarray(dq, float))
+
+    def joint_positions(self, q: np.ndarray) -> dict[str, float]:
+        """Every non-fixed URDF joint [rad or m], mimic and locked joints included."""
+        out: dict[str, float] = {}
+        for j in self.joints:
+            if j.locked_value is not None:
+                out[j.name] = float(j.locked_value)
+            elif j.leader is not None:
+                out[j.name] = j.scaling * self._get(q, self._by_name[j.leader]) + j.offset
+            else:
+                out[j.name] = self._get(q, j)
+        return out
+
+    def configuration_from(self, joint_positions: dict[str, float],
+                           base_position=None, base_orientation_xyzw=None) -> np.ndarray:
+        """q from named joint values; unspecified joints stay at `neutral()`.
+
+        Mimic and locked joints may be given; they must agree with their leader / locked
+        value to 1e-6 (else `InvalidInput`), they cannot be set independently.
+        """
+        q = self.neutral()
+        unknown = [n for n in joint_positions if n not in self._by_name]
+        if unknown:
+            raise InvalidInput(f"robot {self.name}: unknown joints {unknown}", joints=unknown)
+        for name, value in joint_positions.items():
+            j = self._by_name[name]
+            if j.leader is None and j.locked_value is None:
+                self._set(q, j, float(value))
+        got = self.joint_positions(q)
+        for name, value in joint_positions.items():
+            if abs(got[name] - float(value)) > 1e-6 and self._by_name[name].nq == 1:
+                raise InvalidInput(f"robot {self.name}: joint '{name}' = {value} disagrees "
+                                   f"with its mimic leader / locked value ({got[name]})",
+                                   joint=name)
+        if base_position is not None or base_orientation_xyzw is not None:
+            q = self.with_base_pose(q, base_position if base_position is not None else
+                                    np.zeros(3), base_orientation_xyzw if
+                                    base_orientation_xyzw is not None else [0, 0, 0, 1])
+        return q
+
+    def base_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Root link pose in world: position [m], quaternion xyzw."""
+        if self.floating_base:
+            return np.array(q[:3], float), np.array(q[3:7], float)
+        return np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])
+
+    def with_base_pose(self, q: np.ndarray, position, orientation_xyzw) -> np.ndarray:
+        if not self.floating_base:
+            raise InvalidInput(f"robot {self.name} has a fixed base; its pose cannot be set")
+        quat = np.asarray(orientation_xyzw, float)
+        norm = np.linalg.norm(quat)
+        if not np.isfinite(norm) or norm < 1e-9:
+            raise InvalidInput("base orientation quaternion has zero norm", quat=quat.tolist())
+        q = np.array(q, float)
+        q[:3], q[3:7] = np.asarray(position, float), quat / norm
+        return q
+
+    # ----- kinematics -----------------------------------------------------------------
+    def frame_id(self, frame: str | int) -> int:
+        if isinstance(frame, (int, np.integer)):
+            return int(frame)
+        if not self.model.existFrame(frame):
+            raise RobotModelError(f"robot {self.name} has no frame '{frame}'", frame=frame)
+        return int(self.model.getFrameId(frame))
+
+    def frame_placement(self, q: np.ndarray, frame: str | int) -> pin.SE3:
+        fid = self.frame_id(frame)
+        pin.forwardKinematics(self.model, self._data, np.asarray(q, float))
+        return pin.updateFramePlacement(self.model, self._data, fid).copy()
+
+    def _frame_rt(self, frame_ids: np.ndarray):
+        uniq, inv = np.unique(np.asarray(frame_ids, int), return_inverse=True)
+        uniq = [int(f) for f in uniq]
+        rot = np.stack([self._data.oMf[f].rotation for f in uniq])
+        tr = np.stack([self._data.oMf[f].translation for f in uniq])
+        return uniq, inv, rot, tr
+
+    def point_positions(self, q, frame_ids, local_points) -> np.ndarray:
+        """World positions [L,3] of points fixed in the given frames."""
+        pin.framesForwardKinematics(self.model, self._data, np.asarray(q, float))
+        _, inv, rot, tr = self._frame_rt(frame_ids)
+        return np.einsum("lij,lj->li", rot[inv], np.asarray(local_points, float)) + tr[inv]
+
+    def point_jacobians(self, q, frame_ids, local_points) -> np.ndarray:
+        """d(world point)/dv [L,3,nv] (LOCAL_WORLD_ALIGNED translational Jacobians)."""
+        q = np.asarray(q, float)
+        pin.computeJointJacobians(self.model, self._data, q)
+        pin.updateFramePlacements(self.model, self._data)
+        uniq, inv, rot, _ = self._frame_rt(frame_ids)
+        jac = np.stack([pin.getFrameJacobian(self.model, self._data, int(f),
+                                             pin.LOCAL_WORLD_ALIGNED) for f in uniq])
+        r = np.einsum("lij,lj->li", rot[inv], np.asarray(local_points, float))
+        # v_p = v_o + w x r  =>  J_p = J_v - [r]x J_w
+        return jac[inv, :3] - np.einsum("lij,ljk->lik", _skew_batch(r), jac[inv, 3:])
+
+    # ----- clouds and features ------------------------------------------------------
+    def robot_cloud(self, q, num_points: int = 1024, rng: np.random.Generator | None = None
+                    ) -> np.ndarray:
+        """[num_points,3] world surface samples of all collision bodies (area-uniform).
+
+        Without `rng` the first `num_points` of a fixed farthest-point ordering are used,
+        so the same q always gives the same cloud.
+        """
+        from .loader import dense_cloud_source
+
+        if self._cloud_source is None:
+            object.__setattr__(self, "_cloud_source", dense_cloud_source(self))
+        fids, pts = self._cloud_source
+        if rng is None:
+            idx = np.arange(num_points) % len(pts)
+        else:
+            idx = rng.choice(len(pts), size=num_points, replace=num_points > len(pts))
+        return self.point_positions(q, fids[idx], pts[idx])
+
+    def feature_configurations(self) -> np.ndarray:
+        """[2*dof+1, nq]: all mid-range, then each independent joint at lower then upper
+        (others mid), base at identity (paper §3.2)."""
+        mid = self.mid_configuration()
+        rows = [mid]
+        for j in self.independent_joints:
+            for value in self._angle_range(j):
+                q = mid.copy()
+                self._set(q, j, value)
+                rows.append(q)
+        return np.stack(rows)
+
+    # ----- collisions ---------------------------------------------------------------
+    def _collision_pairs(self, ignore_adjacent: bool) -> list[tuple[int, int]]:
+        """Body pairs to test. Bodies of one link are never tested. With `ignore_adjacent`,
+        bodies on the same or directly connected joints are skipped, and so are pairs that
+        collide at the neutral configuration or in >= 90 % of 64 random ones (seeded): the
+        "default" / "always" pairs a MoveIt SRDF would disable (e.g. overlapping boxes of
+        a URDF's thumb base and palm)."""
+        if ignore_adjacent not in self._pairs:
+            objs = self.collision_model.geometryObjects
+            parents = self.model.parents
+            pairs = []
+            for a in range(len(objs)):
+                for b in range(a + 1, len(objs)):
+                    ja, jb = objs[a].parentJoint, objs[b].parentJoint
+                    if objs[a].parentFrame == objs[b].parentFrame:
+                        continue
+                    if ignore_adjacent and (ja == jb or parents[ja] == jb or parents[jb] == ja):
+                        continue
+                    pairs.append((a, b))
+            if ignore_adjacent:
+                rng = np.random.default_rng(0)
+                qs = [self.random_configuration(rng) for _ in range(64)]
+                counts = np.zeros(len(pairs))
+                for q in qs:
+                    counts += self._colliding(q, pairs)
+                pairs = [p for p, c, hit0 in zip(pairs, counts, self._colliding(
+                    self.neutral(), pairs)) if c < 0.9 * len(qs) and not hit0]
+            self._pairs[ignore_adjacent] = pairs
+        return self._pairs[ignore_adjacent]
+
+    def _colliding(self, q, pairs: list[tuple[int, int]]) -> np.ndarray:
+        import coal
+
+        pin.updateGeometryPlacements(self.model, self._data, self.collision_model,
+                                     self._gdata, np.asarray(q, float))
+        objs = self.collision_model.geometryObjects
+        tf = [coal.Transform3s(m.rotation, m.translation) for m in self._gdata.oMg]
+        req = coal.CollisionRequest()
+        out = np.zeros(len(pairs), bool)
+        for i, (a, b) in enumerate(pairs):
+            out[i] = coal.collide(objs[a].geometry, tf[a], objs[b].geometry, tf[b], req,
+                                  coal.CollisionResult())
+        return out
+
+    def self_collisions(self, q, ignore_adjacent: bool = True) -> list[tuple[str, str]]:
+        """Colliding (link, link) pairs at q (coal); see `_collision_pairs` for exclusions."""
+        pairs = self._collision_pairs(ignore_adjacent)
+        objs = self.collision_model.geometryObjects
+        hits = {tuple(sorted((self.model.frames[objs[a].parentFrame].name,
+                              self.model.frames[objs[b].parentFrame].name)))
+                for (a, b), hit in zip(pairs, self._colliding(q, pairs)) if hit}
+        return sorted(hits)
