@@ -8,8 +8,10 @@ no block dominates by the choice of units or object size; w_p, w_n, w_t (default
 re-weight them. Moments are taken about com, the same reference as the wrenches.
 
 Clustering is k-means (scipy kmeans2, k-means++ seeding with a seeded Generator, then
-Lloyd iterations), so labels are deterministic for a given seed. Empty clusters are
-re-seeded at the point farthest from its centroid, so exactly S regions come out.
+Lloyd iterations), restarted `restarts` times from seeds derived from `seed`, keeping the
+lowest within-region sum of squares (k-means has local minima: one run often merges two
+faces of a box). Labels are deterministic for a given seed. Empty clusters are re-seeded
+at the point farthest from its centroid, so exactly S regions come out.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ class SegmentationConfig:
     normal_weight: float = 1.0
     torque_weight: float = 1.0
     iterations: int = 50  # Lloyd iterations per k-means run
+    restarts: int = 4  # k-means runs from different seeds; the lowest inertia wins
 
 
 @dataclass(frozen=True)
@@ -68,7 +71,8 @@ def contact_features(cloud: ObjectCloud, config: SegmentationConfig = Segmentati
     return feats, length
 
 
-def _kmeans(feats: np.ndarray, k: int, seed: int, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+def _kmeans(feats: np.ndarray, k: int, seed: np.random.SeedSequence, iterations: int
+            ) -> tuple[np.ndarray, np.ndarray]:
     from scipy.cluster.vq import kmeans2
 
     rng = np.random.default_rng(seed)
@@ -108,8 +112,12 @@ def segment(cloud: ObjectCloud, config: SegmentationConfig = SegmentationConfig(
     if k == 1:
         labels = np.zeros(n, dtype=np.int64)
     else:
-        _, labels = _kmeans(feats, int(k), config.seed, config.iterations)
-        labels = labels.astype(np.int64)
+        best = np.inf
+        for child in np.random.SeedSequence(config.seed).spawn(max(1, config.restarts)):
+            centroids, run = _kmeans(feats, int(k), child, config.iterations)
+            inertia = float(np.sum((feats - centroids[run]) ** 2))
+            if inertia < best:
+                best, labels = inertia, run.astype(np.int64)
     sizes = np.bincount(labels, minlength=k)
     if np.any(sizes == 0):  # only if re-seeding failed on pathological duplicates
         raise InvalidInput("k-means left empty regions; reduce S", S=int(k),

@@ -124,17 +124,35 @@ def edge_wrenches(points: np.ndarray, normals: np.ndarray, mu: float, num_edges:
 
 def wrench_tangent_jacobian(points: np.ndarray, normals: np.ndarray, forces_local: np.ndarray,
                             com: np.ndarray | None = None,
-                            frames: np.ndarray | None = None) -> np.ndarray:
-    """d(G(p) f)/d(δ1, δ2) [N, 6, 2] for p moving by δ1 t1 + δ2 t2 with the frame held.
+                            frames: np.ndarray | None = None,
+                            shape_operators: np.ndarray | None = None) -> np.ndarray:
+    """d(G(p) f)/d(δ1, δ2) [N, 6, 2] for p moving by δ1 t1 + δ2 t2, local force f held.
 
-    Only the torque rows depend on p: d/dδk [(p - c) x R f] = t_k x (R f).
-    Units: [N/m] for the force rows (zero), [N m / m] = [N] for the torque rows.
+    Without `shape_operators` the frame is held (a flat surface): only the torque rows
+    change, d/dδk [(p - c) x R f] = t_k x (R f).
+    With shape_operators S [N, 2, 2] (dn/dδ = [t1 t2] S, e.g. S = -I/ρ for the inward
+    normal of a sphere of radius ρ) the frame turns with the normal, by the rotation
+    vector ω_k = n x dn/dδk (no twist about n), so the world force R f turns too:
+    d(R f)/dδk = ω_k x (R f) and the torque gains (p - c) x (ω_k x R f).
+    Units: [N/m] for the force rows, [N m / m] = [N] for the torque rows.
     """
-    R = _frames_for(_as_points(points, "points"), normals, frames)
+    p = _as_points(points, "points")
+    R = _frames_for(p, normals, frames)
     f_world = np.einsum("nij,nj->ni", R, np.asarray(forces_local, dtype=np.float64))
     out = np.zeros((R.shape[0], 6, 2))
     for k in range(2):
         out[:, 3:, k] = np.cross(R[:, :, k], f_world)
+    if shape_operators is not None:
+        S = np.asarray(shape_operators, dtype=np.float64)
+        if S.shape != (R.shape[0], 2, 2):
+            raise InvalidInput(f"shape_operators must be [{R.shape[0]}, 2, 2], got {S.shape}", shape=S.shape)
+        c = np.zeros(3) if com is None else np.asarray(com, dtype=np.float64).reshape(3)
+        dn = np.einsum("nim,nmk->nik", R[:, :, :2], S)  # [N, 3, 2]
+        for k in range(2):
+            omega = np.cross(R[:, :, 2], dn[:, :, k])
+            df = np.cross(omega, f_world)
+            out[:, :3, k] += df
+            out[:, 3:, k] += np.cross(p - c, df)
     return out
 
 

@@ -60,12 +60,22 @@ class ForceSolution:
 class _DenseQP:
     """One proxsuite dense QP of fixed size: init once, then update + warm start."""
 
-    def __init__(self, n: int, n_eq: int, n_in: int, config: RefineConfig) -> None:
-        self.qp = proxqp.dense.QP(n, n_eq, n_in)
-        self.qp.settings.eps_abs = config.qp_eps_abs
+    def __init__(self, n: int, n_eq: int, n_in: int, config: RefineConfig,
+                 eps_abs: float | None = None, feasible_by_construction: bool = True) -> None:
+        # PrimalDualLDLT: on these small, rank-deficient Hessians the automatic choice
+        # (PrimalLDLT) sometimes needs thousands of inner iterations or misreports
+        # infeasibility.
+        self.qp = proxqp.dense.QP(n, n_eq, n_in, False, proxqp.dense.HessianType.Dense,
+                                  proxqp.dense.DenseBackend.PrimalDualLDLT)
+        self.qp.settings.eps_abs = config.qp_eps_abs if eps_abs is None else eps_abs
         self.qp.settings.eps_rel = 0.0
         self.qp.settings.max_iter = config.qp_max_iter
+        self.qp.settings.max_iter_in = 50
         self.qp.settings.verbose = False
+        if feasible_by_construction:
+            # proxsuite's infeasibility test misfires on rank-deficient Hessians even at
+            # primal/dual residuals of 1e-10; these problems always have a feasible point.
+            self.qp.settings.eps_primal_inf = 0.0
         self.ready = False
         self.warm_failures = 0
 
@@ -177,7 +187,8 @@ class ContactForceSolver:
             rank = int(np.sum(sv > 1e-9 * sv[0]))
             qp = self._min_force_qps.get(rank)
             if qp is None:
-                qp = self._min_force_qps[rank] = _DenseQP(3 * self.K, rank, self.C.shape[0], cfg)
+                qp = self._min_force_qps[rank] = _DenseQP(3 * self.K, rank, self.C.shape[0], cfg,
+                                                          feasible_by_construction=False)
             Ur = U[:, :rank]
             f_min, ok = qp.solve(self._eye, np.zeros(3 * self.K), Ur.T @ WG,
                                  Ur.T @ (weights * wrench), self.C, self.l, self.u)

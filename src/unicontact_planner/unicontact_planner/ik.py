@@ -8,8 +8,11 @@ Frames: everything in the model's world frame, i.e. the object frame for a float
 (MOVO: base_link) for a fixed-base arm. Lengths [m].
 
 Per candidate (assignment, seed; ik_seeds.py, best first):
-  stage one (ik_stage_one.py): the contact point of each assigned link (the pad centre,
-     ContactSurface.tip_index, fixed) to its target; joint limits as QP bounds;
+  stage one (ik_stage_one.py): the contact point of each assigned link (first the pad
+     centre, ContactSurface.tip_index) to its target, joint limits as QP bounds; then, for
+     up to `realign_rounds`, the contact point moves to the link's surface sample whose
+     outward normal best matches the inward contact normal (tangent contact) and stage
+     one re-converges;
   stage two (ik_stage_two.py): fingertips locked, null-space descent of the object
      potential P(l) = n.(l - p) (potential_field.py) until every link sample is outside;
   final self-collision check with coal (robot.self_collisions).
@@ -30,7 +33,8 @@ from unicontact_perception.errors import InvalidInput, NoIKSolution
 from .ik_config import IKConfig
 from .ik_kinematics import BoxedLeastSquares, PointKinematics, tangent_bounds
 from .ik_seeds import Candidate, fixed_candidates, floating_candidates, named_poses
-from .ik_stage_one import ContactTask, blocked_by_limits, stage_one
+from .ik_stage_one import (ContactTask, StageOneResult, blocked_by_limits,
+                           realign_contact_points, stage_one)
 from .ik_stage_two import counted_samples, stage_two
 from .potential_field import PotentialField
 
@@ -133,7 +137,7 @@ def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed
             joint_seeds.insert(0, robot.clamp(np.asarray(seed_q, dtype=float)))
         cands = floating_candidates(robot, kin, joint_seeds, tip_frames, tip_points,
                                     tip_normals, contacts, normals, field.points.mean(axis=0),
-                                    max_perm, config.roll_angles)
+                                    max_perm, config.roll_angles, config.max_attempts)
     else:
         seeds = [robot.clamp(np.asarray(seed_q, dtype=float))] if seed_q is not None else []
         seeds += named_poses(robot) + [robot.mid_configuration()]
@@ -194,6 +198,7 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
         robot, kin, contacts, normals, field, config, seed_q, rng, fixed_assignment)
     ignored = default_collisions(robot) if config.check_self_collision else frozenset()
 
+    frames = list(robot.contact_frames)
     best = None  # (rank, -quality, fields...)
     attempts = 0
     for cand in cands[:config.max_attempts]:
@@ -205,6 +210,16 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
                            link_normals=tip_normals[sigma], targets=contacts,
                            target_normals=normals)
         one = stage_one(robot, kin, solver, bounds, task, cand.q, config)
+        for _ in range(config.realign_rounds if one.reached else 0):
+            moved = realign_contact_points(kin, task, one.q,
+                                           [robot.contact_surfaces[frames[j]] for j in sigma])
+            if moved is None:
+                break
+            again = stage_one(robot, kin, solver, bounds, moved, one.q, config)
+            if not again.reached:
+                break
+            task, one = moved, StageOneResult(again.q, again.reach_error,
+                                              one.iterations + again.iterations, True)
         if not one.reached:
             outcome = (0, -float(one.reach_error.max()), "unreachable", one.q, one.q,
                        one.reach_error, np.nan, (one.iterations, 0), task, sigma, ())

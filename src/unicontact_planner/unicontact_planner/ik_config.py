@@ -20,17 +20,22 @@ class IKConfig:
     base_rotation_step: float = 0.25       # floating base, per iteration [rad]
     # Secondary term: the contact point's outward link normal should point along the
     # object's inward normal (pad faces the object). Weight in m per unit of normal error;
-    # it decays by `orientation_decay` each iteration so the reach converges exactly.
-    orientation_weight: float = 0.02
-    orientation_decay: float = 0.8
+    # it is held for `orientation_iterations`, then decays by `orientation_decay` per
+    # iteration so the reach converges exactly.
+    orientation_weight: float = 0.03
+    orientation_iterations: int = 15
+    orientation_decay: float = 0.5
+    realign_rounds: int = 2                # contact point re-chosen on the link surface
     # --- stage two: null-space potential-field descent
-    clearance: float = 1e-3                # samples must end at P <= -clearance [m]
+    clearance: float = 1e-3                # stage two aims at P <= -clearance [m] ...
+    penetration_tolerance: float = 0.0     # ... and succeeds when every P <= this [m]
     contact_link_clearance: float = 0.0    # for the other samples of assigned contact links
     contact_exclusion_radius: float = 0.012  # samples of a contact link this close to its
     # contact point (in the link frame) touch the object by design and are not counted [m]
     activation_band: float = 2e-3          # samples with P > -(clearance + band) are active
     overshoot: float = 5e-4                # Gauss-Newton aims at P = -(clearance + overshoot)
     stage_two_max_iterations: int = 60
+    stage_two_patience: int = 6            # stop after this many steps without progress
     stage_two_step: str = "gauss_newton"   # "gauss_newton" | "gradient" (paper's plain step)
     gradient_rate: float = 1.0             # "gradient": fraction of the linear estimate
     null_space_rcond: float = 1e-6         # pinv cut-off of the fingertip Jacobian

@@ -114,64 +114,69 @@ class PointKinematics:
     def __init__(self, model: pin.Model) -> None:
         self.model = model
         self.data = model.createData()
-        self._rot: dict[int, np.ndarray] = {}
-        self._pos: dict[int, np.ndarray] = {}
-        self._jac: dict[int, np.ndarray] = {}
+        self._rot = np.zeros((model.nframes, 3, 3))
+        self._pos = np.zeros((model.nframes, 3))
+        self._jac = np.zeros((model.nframes, 6, model.nv))
+        self._have_pose = np.zeros(model.nframes, dtype=bool)
+        self._have_jac = np.zeros(model.nframes, dtype=bool)
         self.pinocchio_passes = 0
 
     def update(self, q: np.ndarray) -> None:
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
-        self._rot.clear()
-        self._pos.clear()
-        self._jac.clear()
+        self._have_pose[:] = False
+        self._have_jac[:] = False
         self.pinocchio_passes += 1
 
-    def _placements(self, frame_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        for f in np.unique(frame_ids):
-            f = int(f)
-            if f not in self._rot:
-                placement = self.data.oMf[f]
-                self._rot[f] = placement.rotation.copy()
-                self._pos[f] = placement.translation.copy()
-        R = np.stack([self._rot[int(f)] for f in frame_ids])
-        o = np.stack([self._pos[int(f)] for f in frame_ids])
-        return R, o
+    def _ensure_poses(self, frame_ids: np.ndarray) -> None:
+        missing = np.unique(frame_ids[~self._have_pose[frame_ids]])
+        for f in missing:
+            placement = self.data.oMf[int(f)]
+            self._rot[f] = placement.rotation
+            self._pos[f] = placement.translation
+        self._have_pose[missing] = True
+
+    def _ensure_jacobians(self, frame_ids: np.ndarray) -> None:
+        missing = np.unique(frame_ids[~self._have_jac[frame_ids]])
+        for f in missing:
+            self._jac[f] = pin.getFrameJacobian(self.model, self.data, int(f),
+                                                pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        self._have_jac[missing] = True
 
     def rotations(self, frame_ids: np.ndarray) -> np.ndarray:
         """[L,3,3] world rotations of the frames."""
-        return self._placements(np.asarray(frame_ids))[0]
+        frame_ids = np.asarray(frame_ids, dtype=int)
+        self._ensure_poses(frame_ids)
+        return self._rot[frame_ids]
 
     def positions(self, frame_ids: np.ndarray, local: np.ndarray) -> np.ndarray:
         """[L,3] world positions of local points [L,3] fixed to frames [L]."""
-        R, o = self._placements(np.asarray(frame_ids))
-        return np.einsum("lij,lj->li", R, local) + o
+        frame_ids = np.asarray(frame_ids, dtype=int)
+        self._ensure_poses(frame_ids)
+        return np.einsum("lij,lj->li", self._rot[frame_ids], local) + self._pos[frame_ids]
 
     def frame_jacobian(self, frame_id: int) -> np.ndarray:
         """[6,nv] LOCAL_WORLD_ALIGNED Jacobian of a frame (linear rows first)."""
-        frame_id = int(frame_id)
-        if frame_id not in self._jac:
-            self._jac[frame_id] = pin.getFrameJacobian(
-                self.model, self.data, frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        return self._jac[frame_id]
+        self._ensure_jacobians(np.array([frame_id], dtype=int))
+        return self._jac[int(frame_id)]
 
     def jacobians(self, frame_ids: np.ndarray, local: np.ndarray) -> np.ndarray:
         """[L,3,nv] translational Jacobians of points fixed to frames."""
-        frame_ids = np.asarray(frame_ids)
+        frame_ids = np.asarray(frame_ids, dtype=int)
         if len(frame_ids) == 0:
             return np.zeros((0, 3, self.model.nv))
-        R, _ = self._placements(frame_ids)
-        arm = np.einsum("lij,lj->li", R, local)  # R r, world-aligned lever arm
-        J6 = np.stack([self.frame_jacobian(f) for f in frame_ids])
-        Jv, Jw = J6[:, :3, :], J6[:, 3:, :]
-        # -[a]_x Jw, column by column: -(a x Jw_k)
-        return Jv - np.cross(arm[:, :, None], Jw, axis=1)
+        self._ensure_poses(frame_ids)
+        self._ensure_jacobians(frame_ids)
+        arm = np.einsum("lij,lj->li", self._rot[frame_ids], local)  # R r, world-aligned
+        J6 = self._jac[frame_ids]
+        # v = v_o + w x (R r)  ->  J = J_v - [R r]_x J_w
+        return J6[:, :3, :] - np.cross(arm[:, :, None], J6[:, 3:, :], axis=1)
 
     def direction_jacobians(self, frame_ids: np.ndarray, local_dirs: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray]:
         """World directions d = R v [L,3] and their Jacobians d(d)/dq = -[d]_x Jw [L,3,nv]."""
-        frame_ids = np.asarray(frame_ids)
-        R, _ = self._placements(frame_ids)
-        d = np.einsum("lij,lj->li", R, local_dirs)
-        Jw = np.stack([self.frame_jacobian(f)[3:, :] for f in frame_ids])
-        return d, -np.cross(d[:, :, None], Jw, axis=1)
+        frame_ids = np.asarray(frame_ids, dtype=int)
+        self._ensure_poses(frame_ids)
+        self._ensure_jacobians(frame_ids)
+        d = np.einsum("lij,lj->li", self._rot[frame_ids], local_dirs)
+        return d, -np.cross(d[:, :, None], self._jac[frame_ids][:, 3:, :], axis=1)

@@ -35,7 +35,9 @@ NAMED_ARM_POSES: dict[str, tuple[float, ...]] = {
     "tuck": (-1.6, -1.5, 0.4, -2.7, 0.0, 0.5, -1.7),
     "stow": (-2.6, 2.0, 0.0, 2.0, 0.0, 0.0, 1.0),
 }
-ORIENTATION_COST = 0.01  # [m] of misfit per unit of (1 - cos) pad misalignment
+ORIENTATION_COST = 0.05  # [m] of misfit per unit of (1 - cos) pad misalignment
+PAD_SCALE = 0.05         # [m]: weight of the pad normals in the rigid fit
+APPROACH_PENALTY = 0.02  # [m] added to approach-family seeds so rigid fits rank first
 
 
 @dataclass(frozen=True)
@@ -61,18 +63,27 @@ def hungarian_assignment(cost: np.ndarray) -> tuple[int, ...]:
     return tuple(int(c) for c in out)
 
 
-def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray
-           ) -> tuple[np.ndarray, np.ndarray, float]:
-    """R, t minimising sum w ||R src + t - dst||^2; also the weighted rms residual [m]."""
+def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray,
+           src_dirs: np.ndarray | None = None, dst_dirs: np.ndarray | None = None,
+           dir_scale: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """R, t minimising sum w ||R src + t - dst||^2 + dir_scale^2 sum ||R a - b||^2 / K.
+
+    Points src/dst [M,3] with weights [M]; optional unit directions src_dirs/dst_dirs [K,3]
+    (pad normals onto inward contact normals) weighted by the length dir_scale [m].
+    Returns R, t and the rms residual (positions and scaled directions) [m]."""
     w = weights / weights.sum()
     cs, cd = w @ src, w @ dst
     H = (src - cs).T @ ((dst - cd) * w[:, None])
+    if src_dirs is not None and dir_scale > 0:
+        H = H + dir_scale ** 2 / len(src_dirs) * src_dirs.T @ dst_dirs
     U, _, Vt = np.linalg.svd(H)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
     R = Vt.T @ D @ U.T
     t = cd - R @ cs
-    res = float(np.sqrt(w @ np.sum((src @ R.T + t - dst) ** 2, axis=1)))
-    return R, t, res
+    res2 = float(w @ np.sum((src @ R.T + t - dst) ** 2, axis=1))
+    if src_dirs is not None and dir_scale > 0:
+        res2 += dir_scale ** 2 * float(np.mean(np.sum((src_dirs @ R.T - dst_dirs) ** 2, 1)))
+    return R, t, float(np.sqrt(res2))
 
 
 def _unit(v: np.ndarray) -> np.ndarray | None:
@@ -126,39 +137,53 @@ def _assignments(num_contacts: int, num_frames: int, max_permutations: int,
 def floating_candidates(robot, kin: PointKinematics, joint_seeds: list[np.ndarray],
                         tip_frames, tip_points, tip_normals, contacts: np.ndarray,
                         normals: np.ndarray, object_centroid: np.ndarray,
-                        max_permutations: int, roll_angles: int) -> list[Candidate]:
-    """Palm poses facing the contacts (module docstring), for every assignment."""
+                        max_permutations: int, roll_angles: int, limit: int,
+                        pad_scale: float = PAD_SCALE) -> list[Candidate]:
+    """Palm poses for the assignments (module docstring), the best `limit` first.
+
+    Two families: (a) the rigid fit of the seed's fingertip points and pad normals onto the
+    contacts and their inward normals, for every assignment; (b) the approach fit, palm
+    behind the contacts along the approach direction u, for the two best assignments of (a)
+    (its cost carries APPROACH_PENALTY, so it ranks as a fallback).
+    """
     K, F = len(contacts), len(tip_frames)
     c = contacts.mean(axis=0)
-    dirs = approach_directions(contacts, normals, object_centroid)
-    out: list[Candidate] = []
+    fits: list[tuple[float, tuple[int, ...], np.ndarray, np.ndarray, np.ndarray]] = []
+    identity = np.array([0.0, 0.0, 0.0, 1.0])
     for q_joints in joint_seeds:
-        q0 = robot.with_base_pose(q_joints, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
-        tips0, tip_n0 = _tips(kin, q0, tip_frames, tip_points, tip_normals)
+        q0 = robot.with_base_pose(q_joints, np.zeros(3), identity)
+        tips0, pads0 = _tips(kin, q0, tip_frames, tip_points, tip_normals)
         palm0 = np.zeros(3)  # root link origin (base at identity)
         reach = float(np.linalg.norm(tips0.mean(axis=0) - palm0))
-        for u in dirs:
-            # Hungarian cost: tips rotated so their mean direction points along u
-            align = _rotation_between(_unit(tips0.mean(axis=0) - palm0), u)
-            moved = (tips0 - tips0.mean(axis=0)) @ align.T + c
-            cost = np.linalg.norm(contacts[:, None, :] - moved[None, :, :], axis=2)
-            for sigma in _assignments(K, F, max_permutations, cost):
-                src = np.vstack([tips0[list(sigma)], palm0])
+        cost = np.linalg.norm(contacts[:, None, :] - tips0[None, :, :], axis=2)
+        cost = cost + pad_scale * (1.0 - normals @ pads0.T)
+        rigid = []
+        for sigma in _assignments(K, F, max_permutations, cost):
+            sel = list(sigma)
+            R, t, res = kabsch(tips0[sel], contacts, np.ones(K), pads0[sel], normals, pad_scale)
+            rigid.append((res, sigma, R, t, q_joints))
+        rigid.sort(key=lambda f: f[0])
+        fits += rigid
+        for _, sigma, _, _, _ in rigid[:2]:
+            sel = list(sigma)
+            for u in approach_directions(contacts, normals, object_centroid):
+                src = np.vstack([tips0[sel], palm0])
                 dst = np.vstack([contacts, c - reach * u])
                 weights = np.concatenate([np.ones(K), [max(1.0, 0.5 * K)]])
-                R, t, res = kabsch(src, dst, weights)
-                rolls = [0.0] if K >= 2 else np.linspace(0, 2 * np.pi, roll_angles,
-                                                         endpoint=False)
-                for angle in rolls:
-                    Rr = Rotation.from_rotvec(angle * u).as_matrix() @ R
-                    tr = t if angle == 0.0 else (c - reach * u) - Rr @ palm0
-                    misalign = 1.0 - np.einsum("ij,ij->i", tip_n0[list(sigma)] @ Rr.T, normals)
-                    quat = Rotation.from_matrix(Rr).as_quat()  # xyzw
-                    q = robot.with_base_pose(q_joints, tr, quat)
-                    out.append(Candidate(res + ORIENTATION_COST * float(misalign.mean()),
-                                         tuple(sigma), q))
-    out.sort(key=lambda cand: cand.cost)
-    return out
+                R, t, res = kabsch(src, dst, weights, pads0[sel], normals, pad_scale)
+                fits.append((res + APPROACH_PENALTY, sigma, R, t, q_joints))
+        if K == 1:  # the rigid fit leaves the roll about the contact normal free
+            extra = []
+            for res, sigma, R, t, qj in fits:
+                p0 = R.T @ (contacts[0] - t)  # fingertip point in the root frame
+                for angle in np.linspace(0, 2 * np.pi, roll_angles, endpoint=False)[1:]:
+                    Rr = Rotation.from_rotvec(angle * normals[0]).as_matrix() @ R
+                    extra.append((res + 1e-6, sigma, Rr, contacts[0] - Rr @ p0, qj))
+            fits += extra
+    fits.sort(key=lambda f: f[0])
+    return [Candidate(res, tuple(sigma),
+                      robot.with_base_pose(qj, t, Rotation.from_matrix(R).as_quat()))
+            for res, sigma, R, t, qj in fits[:limit]]
 
 
 def _rotation_between(a: np.ndarray | None, b: np.ndarray) -> np.ndarray:

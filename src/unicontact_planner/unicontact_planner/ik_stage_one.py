@@ -5,8 +5,8 @@ Each iteration solves the bounded damped least-squares step
     s.t.   max(lower - q, -step) <= dq <= min(upper - q, step)
 with J [3K,nv] the translational Jacobians of the K fingertip contact points, e the
 (capped) position errors, and (J_o, e_o) the optional pad-orientation term that turns the
-contact point's outward link normal towards the object's inward normal (weight w decaying
-to 0, so the reach converges exactly). The object is ignored here.
+contact point's outward link normal towards the object's inward normal (weight w held for
+`orientation_iterations`, then decaying to 0, so the reach converges exactly). The object is ignored here.
 """
 
 from __future__ import annotations
@@ -65,6 +65,7 @@ def stage_one(robot, kin: PointKinematics, solver: BoxedLeastSquares, bounds: Ta
     stall = 0
     err = np.full(len(task.targets), np.inf)
     it = 0
+    aligned = weight == 0.0
     for it in range(1, iterations + 1):
         kin.update(q)
         e = contact_errors(kin, task)
@@ -74,15 +75,19 @@ def stage_one(robot, kin: PointKinematics, solver: BoxedLeastSquares, bounds: Ta
             best_q, best_err, stall = q.copy(), worst, 0
         else:
             stall += 1
-        if worst < config.stage_one_tolerance or stall >= 12:
+        if worst < config.stage_one_tolerance and (weight < 1e-5 or it > 1 and aligned):
+            break
+        if stall >= 12 and weight < 1e-5:
             break
         J = kin.jacobians(task.frame_ids, task.link_points).reshape(-1, kin.model.nv)
         rhs = _capped(e, config.max_reach_step).ravel()
         if weight > 1e-5:
             d, Jd = kin.direction_jacobians(task.frame_ids, task.link_normals)
+            aligned = bool(np.min(np.einsum("ij,ij->i", d, task.target_normals)) > 0.99)
             J = np.vstack([J, weight * Jd.reshape(-1, kin.model.nv)])
             rhs = np.concatenate([rhs, weight * (task.target_normals - d).ravel()])
-            weight *= config.orientation_decay
+            if it >= config.orientation_iterations or aligned:
+                weight *= config.orientation_decay
         lb, ub = bounds.box(q, respect_limits)
         dq = solver.solve(J, rhs, config.damping, lb, ub)
         q = robot.integrate(q, dq)
@@ -97,6 +102,29 @@ def stage_one(robot, kin: PointKinematics, solver: BoxedLeastSquares, bounds: Ta
     err = np.linalg.norm(contact_errors(kin, task), axis=1)
     return StageOneResult(q=best_q, reach_error=err, iterations=it,
                           reached=bool(err.max() < config.reach_tolerance))
+
+
+def realign_contact_points(kin: PointKinematics, task: ContactTask, q: np.ndarray,
+                           surfaces: list, min_gain: float = 0.05) -> ContactTask | None:
+    """Task with each contact point moved to the surface sample of its link whose outward
+    normal at q best matches the inward contact normal (the pad point that is tangent to
+    the object there); None when no point gains more than `min_gain` in cosine."""
+    kin.update(q)
+    rotations = kin.rotations(task.frame_ids)
+    points, normals = task.link_points.copy(), task.link_normals.copy()
+    changed = False
+    for i, surface in enumerate(surfaces):
+        world = surface.normals @ rotations[i].T          # [M,3]
+        score = world @ task.target_normals[i]
+        current = float((rotations[i] @ task.link_normals[i]) @ task.target_normals[i])
+        best = int(np.argmax(score))
+        if score[best] > current + min_gain:
+            points[i], normals[i] = surface.points[best], surface.normals[best]
+            changed = True
+    if not changed:
+        return None
+    return ContactTask(frame_ids=task.frame_ids, link_points=points, link_normals=normals,
+                       targets=task.targets, target_normals=task.target_normals)
 
 
 def blocked_by_limits(robot, kin: PointKinematics, solver: BoxedLeastSquares,

@@ -40,7 +40,8 @@ class SampleSet:
 class StageTwoResult:
     q: np.ndarray
     iterations: int
-    clear: bool                 # every counted sample outside by its clearance
+    clear: bool                 # every counted sample outside by its clearance, or at
+    #                             least no deeper than config.penetration_tolerance
     max_penetration: float      # max(0, max P) over counted samples [m]
     max_violation: float        # max(P + clearance) [m] (<= 0 when clear)
     reach_error: np.ndarray     # [K] [m]
@@ -101,6 +102,7 @@ def stage_two(robot, kin: PointKinematics, bounds: TangentBounds, field: Potenti
     nv = kin.model.nv
     violation = np.inf
     values = None
+    best, stall = np.inf, 0
     for it in range(config.stage_two_max_iterations + 1):
         kin.update(q)
         X = kin.positions(samples.frame_ids, samples.points)
@@ -109,8 +111,12 @@ def stage_two(robot, kin: PointKinematics, bounds: TangentBounds, field: Potenti
         violation = float(excess.max()) if len(excess) else -np.inf
         e_t = contact_errors(kin, task)
         drift = float(np.linalg.norm(e_t, axis=1).max())
+        if violation < best - 1e-5:
+            best, stall = violation, 0
+        else:
+            stall += 1
         if (violation <= 0.0 and drift < config.stage_one_tolerance) \
-                or it == config.stage_two_max_iterations:
+                or it == config.stage_two_max_iterations or stall > config.stage_two_patience:
             break
         active = np.flatnonzero(excess > -config.activation_band)
         J_t = kin.jacobians(task.frame_ids, task.link_points).reshape(-1, nv)
@@ -137,5 +143,6 @@ def stage_two(robot, kin: PointKinematics, bounds: TangentBounds, field: Potenti
     reach = np.linalg.norm(contact_errors(kin, task), axis=1)
     pen = max(0.0, float(values.potential.max())) if values is not None and len(
         values.potential) else 0.0
-    return StageTwoResult(q=q, iterations=it, clear=bool(violation <= 0.0), max_penetration=pen,
+    clear = violation <= 0.0 or pen <= config.penetration_tolerance
+    return StageTwoResult(q=q, iterations=it, clear=bool(clear), max_penetration=pen,
                           max_violation=violation, reach_error=reach)

@@ -99,6 +99,7 @@ class RegionSurfaces:
             raise InvalidInput("cloud normals must be non-zero", bad=int(np.sum(length < 1e-9)))
         self.normals = normals / length[:, None]
         self._regions: dict[int, tuple[cKDTree, np.ndarray]] = {}
+        self._shapes: dict[tuple, np.ndarray] = {}
 
     def _region(self, label: int) -> tuple[cKDTree, np.ndarray]:
         if label not in self._regions:
@@ -111,6 +112,26 @@ class RegionSurfaces:
         tree, members = self._region(label)
         return int(members[tree.query(query)[1]])
 
+    def shape_operator(self, label: int, index: int, frame: np.ndarray, k: int = 10) -> np.ndarray:
+        """S [2, 2] with dn ≈ [t1 t2] S δ near point `index`, fitted by least squares to
+        its k nearest region neighbours (symmetrised; zero where too few neighbours)."""
+        key = (int(index), tuple(np.round(frame[:, 0], 12)))
+        if key in self._shapes:
+            return self._shapes[key]
+        tree, members = self._region(label)
+        S = np.zeros((2, 2))
+        if members.size >= 4:
+            _, near = tree.query(self.points[index], k=min(k, members.size))
+            near = members[near]
+            T = frame[:, :2]
+            U = (self.points[near] - self.points[index]) @ T
+            D = (self.normals[near] - self.normals[index]) @ T
+            if np.linalg.matrix_rank(U, tol=1e-9) == 2:
+                St = np.linalg.lstsq(U, D, rcond=None)[0]
+                S = 0.5 * (St + St.T)
+        self._shapes[key] = S
+        return S
+
     def spacing(self, label: int, index: int) -> float:
         """Distance [m] from point `index` to its nearest other point of its region."""
         tree, members = self._region(label)
@@ -121,12 +142,16 @@ class RegionSurfaces:
 
 
 class _PositionStep:
-    """The eq. (3) QP for K contacts: x = [δf (3K, local) ; δp (2K, tangent) [m]]."""
+    """The eq. (3) QP for K contacts in x = [δf (3K, local) [N]; u (2K)], δp = s u [m].
+
+    Scaling the tangent steps by the trust radius keeps the QP well conditioned for any s
+    (its columns are s J, of the same order as G's) and makes the polygon constant.
+    """
 
     def __init__(self, solver: ContactForceSolver, config: RefineConfig) -> None:
         K = solver.K
         self.K = K
-        polygon, self.offset = inscribed_polygon_halfspaces(config.trust_sides)
+        polygon, offset = inscribed_polygon_halfspaces(config.trust_sides)
         m = polygon.shape[0]
         nc = solver.C.shape[0]
         self.C = np.zeros((nc + m * K, 5 * K))
@@ -135,26 +160,28 @@ class _PositionStep:
             self.C[nc + m * i:nc + m * (i + 1), 3 * K + 2 * i:3 * K + 2 * i + 2] = polygon
         self.cone_C, self.cone_l, self.cone_u = solver.C, solver.l, solver.u
         self.l = np.full(self.C.shape[0], -_INF)
-        self.u = np.empty(self.C.shape[0])
+        self.u = np.full(self.C.shape[0], offset)
         self.nc = nc
-        self.qp = _DenseQP(5 * K, 0, self.C.shape[0], config)
+        # A step model needs far less precision than the final forces.
+        self.qp = _DenseQP(5 * K, 0, self.C.shape[0], config, eps_abs=1e-7)
 
     def solve(self, G: np.ndarray, J: np.ndarray, f_local: np.ndarray, r0: np.ndarray,
               weights: np.ndarray, s: float) -> tuple[np.ndarray, float]:
         """Tangent steps δp [K, 2] [m] and the model's predicted decrease of ½||W r||²."""
-        M = weights[:, None] * np.concatenate(list(G) + list(J), axis=1)
+        M = weights[:, None] * np.concatenate(list(G) + [s * Jk for Jk in J], axis=1)
         rw = weights * r0
         H = M.T @ M
-        H[np.diag_indices_from(H)] += 1e-10 * np.max(np.diag(H)) + 1e-14
+        H[np.diag_indices_from(H)] += 1e-8 * np.max(np.diag(H)) + 1e-14
         cf = self.cone_C @ f_local.ravel()
         self.l[:self.nc] = self.cone_l - cf
         self.u[:self.nc] = self.cone_u - cf
-        self.u[self.nc:] = s * self.offset
-        x, ok = self.qp.solve(H, M.T @ rw, None, None, self.C, self.l, self.u)
-        if not ok or not np.all(np.isfinite(x)):
+        x, _ = self.qp.solve(H, M.T @ rw, None, None, self.C, self.l, self.u)
+        if not np.all(np.isfinite(x)):
             return np.zeros((self.K, 2)), 0.0
+        # Used even when proxsuite stops at max_iter: the decrease is evaluated exactly
+        # for the x it returns, and the step is only accepted after a true re-solve.
         predicted = 0.5 * (rw @ rw - np.sum((rw + M @ x) ** 2))
-        return x[3 * self.K:].reshape(self.K, 2), float(predicted)
+        return s * x[3 * self.K:].reshape(self.K, 2), float(predicted)
 
 
 def _validate(points, normals, labels, contact_indices, wrench, com) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -209,24 +236,33 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
         if stop:
             break
         iterations += 1
+        shapes = np.stack([surfaces.shape_operator(int(r), int(i), R) for r, i, R in zip(regions, idx, frames)])
         J = wrench_tangent_jacobian(surfaces.points[idx], surfaces.normals[idx], sol.forces_local,
-                                    com, frames=frames)
+                                    com, frames=frames, shape_operators=shapes)
         dp, predicted = stepper.solve(G, J, sol.forces_local, sol.wrench_achieved - w, weights, s)
         if predicted <= 1e-8 * 0.5 * sol.residual.weighted ** 2:
             stop = "infeasible"
             break
         moves = np.einsum("kij,kj->ki", frames[:, :, :2], dp)
-        candidate = _project(surfaces, regions, surfaces.points[idx] + moves)
-        if np.array_equal(candidate, idx):
-            candidate = _project(surfaces, regions, surfaces.points[idx] + _at_least_spacing(surfaces, regions, idx, moves))
-        trial = evaluate(candidate) if not np.array_equal(candidate, idx) else None
-        if trial is not None and trial[0].residual.weighted < sol.residual.weighted:
+        candidates = [_project(surfaces, regions, surfaces.points[idx] + moves)]
+        below_resolution = np.array_equal(candidates[0], idx)
+        if below_resolution:
+            candidates = _resolution_candidates(surfaces, regions, idx, moves)
+        accepted = None
+        for candidate in candidates:
+            trial = evaluate(candidate)
+            if trial[0].residual.weighted < sol.residual.weighted:
+                accepted = candidate, trial
+                break
+        if accepted is not None:
             used_full = np.max(np.linalg.norm(dp, axis=1)) >= 0.9 * s
-            idx, (sol, G, frames) = candidate, trial
+            idx, (sol, G, frames) = accepted
             if used_full:
                 s = min(2.0 * s, config.s_max)
+        elif below_resolution:
+            stop = "step_too_small"  # a smaller trust region cannot round any differently
         else:
-            s *= 0.5
+            s = 0.5 * min(s, float(np.max(np.linalg.norm(dp, axis=1))))
             if s < config.s_min:
                 stop = "step_too_small"
 
@@ -245,15 +281,27 @@ def _project(surfaces: RegionSurfaces, regions: np.ndarray, targets: np.ndarray)
     return np.array([surfaces.nearest(int(r), q) for r, q in zip(regions, targets)], dtype=np.int64)
 
 
-def _at_least_spacing(surfaces: RegionSurfaces, regions: np.ndarray, idx: np.ndarray,
-                      moves: np.ndarray) -> np.ndarray:
-    """Moves lengthened to at least one point spacing (only those that move at all)."""
+def _resolution_candidates(surfaces: RegionSurfaces, regions: np.ndarray, idx: np.ndarray,
+                           moves: np.ndarray) -> list[np.ndarray]:
+    """Contact sets for a step that rounds to no change: the moves lengthened to at least one
+    point spacing, all together, then one contact at a time (longest move first)."""
     out = moves.copy()
     for k, (r, i) in enumerate(zip(regions, idx)):
         length = np.linalg.norm(moves[k])
         if length > 1e-9:
             out[k] *= max(1.0, 1.01 * surfaces.spacing(int(r), int(i)) / length)
-    return out
+    here = surfaces.points[idx]
+    sets = [_project(surfaces, regions, here + out)]
+    for k in np.argsort(-np.linalg.norm(moves, axis=1)):
+        if np.linalg.norm(moves[k]) > 1e-9:
+            single = idx.copy()
+            single[k] = surfaces.nearest(int(regions[k]), here[k] + out[k])
+            sets.append(single)
+    unique: list[np.ndarray] = []
+    for c in sets:
+        if not np.array_equal(c, idx) and not any(np.array_equal(c, u) for u in unique):
+            unique.append(c)
+    return unique
 
 
 def residual_of(points: np.ndarray, forces: np.ndarray, wrench: np.ndarray, com: np.ndarray,

@@ -46,7 +46,7 @@ class RefineConfig:
     tolerance_mu_scale: float = 0.7
     tolerance_eta: float = 1.0
     qp_eps_abs: float = 1e-10
-    qp_max_iter: int = 1000
+    qp_max_iter: int = 200
 
     def __post_init__(self) -> None:
         checks = [

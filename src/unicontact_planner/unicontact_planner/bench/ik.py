@@ -19,20 +19,29 @@ DEFAULT_ROBOTS = ("allegro", "m_allegro", "panda_hand", "kinova_kg3")
 
 @dataclass(frozen=True)
 class SphereCase:
-    """A reachable contact set on a sphere (world frame) [m].
+    """A reachable contact set on an object made of K spheres (world frame) [m].
 
-    q_true: the configuration it was made from; frames: contact link per contact;
-    contacts/normals [K,3] (normals inward); centre [3], radius; points/normals_cloud
-    [N,3] the object cloud (inward normals)."""
+    Sphere i touches contact link i at its pad point, tangent there (its centre lies along
+    the pad's outward normal), so the contact normal is well defined and the pad faces the
+    object. q_true: the configuration the case was made from; frames: contact link per
+    contact; contacts/normals [K,3] (inward); centres [K,3], radii [K]; cloud_points /
+    cloud_normals [N,3]: the union's surface (points inside another sphere removed)."""
 
     q_true: Any
     frames: tuple
     contacts: Any
     normals: Any
-    centre: Any
-    radius: float
+    centres: Any
+    radii: Any
     cloud_points: Any
     cloud_normals: Any
+
+    def signed_distance(self, points):
+        """Analytic signed distance [L] of points [L,3] to the union (< 0 inside) [m]."""
+        import numpy as np
+
+        d = np.linalg.norm(points[:, None, :] - self.centres[None], axis=2) - self.radii
+        return d.min(axis=1)
 
 
 def fibonacci_sphere(num_points: int, centre, radius: float):
@@ -46,52 +55,66 @@ def fibonacci_sphere(num_points: int, centre, radius: float):
     return np.asarray(centre) + radius * out, -out
 
 
-def equidistant_centre(points, guess):
-    """Point nearest to `guess` that is equally far from all `points` [K,3]."""
+def grasp_like_configuration(robot, rng, spread=(0.2, 0.85)):
+    """Random joints drawn from the inner part of each finite range (base at identity)."""
     import numpy as np
 
-    if len(points) == 1:
-        return np.asarray(guess, dtype=float)
-    A = 2.0 * (points[1:] - points[0])
-    b = np.sum(points[1:] ** 2, axis=1) - np.sum(points[0] ** 2)
-    # least-norm correction of the guess onto {c : A c = b}
-    return guess + np.linalg.pinv(A) @ (b - A @ guess)
+    q = robot.random_configuration(rng)
+    finite = np.isfinite(robot.lower) & np.isfinite(robot.upper) & (robot.upper - robot.lower < 50)
+    if robot.floating_base:
+        finite[:7] = False
+    u = rng.uniform(*spread, size=len(q))
+    q[finite] = robot.lower[finite] + u[finite] * (robot.upper[finite] - robot.lower[finite])
+    return robot.clamp(q)
 
 
 def reachable_sphere_case(robot, num_contacts: int, rng, num_points: int = 2048,
                           clearance: float = 2e-3, exclusion_radius: float = 0.012,
-                          max_tries: int = 400) -> SphereCase:
-    """Random reachable contacts on a sphere the robot touches only with its pads."""
+                          radius_range=(0.012, 0.035), max_tries: int = 2000) -> SphereCase:
+    """Random reachable contacts on a sphere-union object touched only at the pads."""
     import numpy as np
+
+    from unicontact_planner.ik import default_collisions
 
     surfaces = robot.contact_surfaces
     samples = robot.link_samples
+    allowed = default_collisions(robot)
     for _ in range(max_tries):
-        q = robot.random_configuration(rng)
-        frames = tuple(rng.choice(robot.contact_frames, size=num_contacts, replace=False))
+        q = grasp_like_configuration(robot, rng)
+        frames = tuple(str(f) for f in rng.choice(robot.contact_frames, size=num_contacts,
+                                                  replace=False))
         fids = np.array([surfaces[f].frame_id for f in frames])
         local = np.array([surfaces[f].points[surfaces[f].tip_index] for f in frames])
         local_n = np.array([surfaces[f].normals[surfaces[f].tip_index] for f in frames])
         tips = robot.point_positions(q, fids, local)
         rot = np.stack([robot.frame_placement(q, int(f)).rotation for f in fids])
         pads = np.einsum("kij,kj->ki", rot, local_n)
-        radius0 = rng.uniform(0.02, 0.08)
-        centre = equidistant_centre(tips, np.mean(tips + radius0 * pads, axis=0))
-        radius = float(np.linalg.norm(tips[0] - centre))
-        if not 0.015 < radius < 0.15:
-            continue
-        inward = (centre - tips) / radius
-        if np.min(np.einsum("ij,ij->i", inward, pads)) < 0.3:
-            continue  # a pad would touch the sphere with its back
+        radii = rng.uniform(*radius_range, size=num_contacts)
+        centres = tips + radii[:, None] * pads
+        case = SphereCase(q, frames, tips, pads, centres, radii, None, None)
         keep = np.ones(len(samples.points), dtype=bool)
         for f, p in zip(fids, local):
             keep &= ~((samples.frame_ids == f)
                       & (np.linalg.norm(samples.points - p, axis=1) < exclusion_radius))
         X = robot.point_positions(q, samples.frame_ids[keep], samples.points[keep])
-        if np.min(np.linalg.norm(X - centre, axis=1)) - radius < clearance:
+        if np.min(case.signed_distance(X)) < clearance:
             continue
-        cloud, cloud_n = fibonacci_sphere(num_points, centre, radius)
-        return SphereCase(q, frames, tips, inward, centre, radius, cloud, cloud_n)
+        gaps = np.linalg.norm(tips[:, None] - centres[None], axis=2) - radii
+        np.fill_diagonal(gaps, np.inf)
+        if gaps.min() < clearance:
+            continue  # a contact would sit inside another sphere
+        if any(p not in allowed for p in robot.self_collisions(q)):
+            continue
+        counts = np.full(num_contacts, num_points // num_contacts)
+        counts[: num_points - counts.sum()] += 1
+        pts, nrm = [], []
+        for c, r, n in zip(centres, radii, counts):
+            p, nn = fibonacci_sphere(int(n), c, r)
+            pts.append(p)
+            nrm.append(nn)
+        pts, nrm = np.vstack(pts), np.vstack(nrm)
+        outside = case.signed_distance(pts) > -1e-9
+        return SphereCase(q, frames, tips, pads, centres, radii, pts[outside], nrm[outside])
     raise RuntimeError(f"no reachable sphere case for {robot.name} with K={num_contacts}")
 
 

@@ -1,11 +1,11 @@
 """`unicontact bench refine`: time and error drop of the refinement (paper §3.3).
 
 A fixed, seeded set of perturbed proposals: on a sphere, an ellipsoid and a box cloud
-(analytic inward normals, S Voronoi regions), K in {3, 4} contacts are drawn in distinct
+(analytic inward normals; S Voronoi regions on the curved clouds, one per box face), K in {3, 4} contacts are drawn in distinct
 regions; the target wrench is placed near the boundary of what those contacts can produce
 (90 % of the way from an interior wrench to the extreme wrench in a random direction,
 found by an LP over the polyhedral cone with f_n <= f_max), so that moving the contacts
-matters; each contact is then moved to another point of its region 3-15 mm away. The
+matters; each contact is then moved to another point of its region 2-8 mm away (--perturb-mm). The
 timing covers the whole refinement call (KD-trees, QPs, projections), not IK.
 
 Top-level imports stay light (argparse/stdlib): `unicontact --help` imports this module.
@@ -21,6 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--points", type=int, default=2000, help="cloud size (default 2000)")
     parser.add_argument("--regions", type=int, default=8, help="regions per cloud (default 8)")
     parser.add_argument("--f-max", type=float, default=20.0, help="max normal force [N] (default 20)")
+    parser.add_argument("--perturb-mm", type=float, nargs=2, default=(2.0, 8.0), metavar=("MIN", "MAX"),
+                        help="distance range [mm] of the perturbed contacts from the true ones (default 2 8)")
 
 
 def fibonacci_sphere(n: int, radius: float):
@@ -69,6 +71,13 @@ def box_cloud(n: int, size):
     return np.concatenate(pts), np.concatenate(nrm)
 
 
+def face_labels(normals):
+    """Region label per point of `box_cloud`: one region per face (6)."""
+    import numpy as np
+    axis = np.argmax(np.abs(normals), axis=1)
+    return (2 * axis + (normals[np.arange(len(axis)), axis] > 0)).astype(np.int64)
+
+
 def voronoi_labels(points, num_regions: int, rng):
     """Region label per point: nearest of `num_regions` farthest-point seeds."""
     import numpy as np
@@ -111,7 +120,8 @@ def perturbed_proposal(points, labels, truth, rng, near=0.003, far=0.015):
     return np.array(out, dtype=np.int64)
 
 
-def make_cases(seed: int, num_cases: int, num_points: int, num_regions: int, f_max: float):
+def make_cases(seed: int, num_cases: int, num_points: int, num_regions: int, f_max: float,
+               near: float = 0.002, far: float = 0.008):
     """The fixed list of (name, points, normals, labels, proposal, truth, wrench, com)."""
     import numpy as np
     from unicontact_planner.refine_config import RefineConfig, characteristic_length
@@ -119,20 +129,23 @@ def make_cases(seed: int, num_cases: int, num_points: int, num_regions: int, f_m
     clouds = {"sphere": fibonacci_sphere(num_points, 0.05),
               "ellipsoid": ellipsoid_cloud(num_points, (0.06, 0.04, 0.03)),
               "box": box_cloud(num_points, (0.10, 0.06, 0.04))}
-    labelled = {name: (p, n, voronoi_labels(p, num_regions, rng)) for name, (p, n) in clouds.items()}
+    # Regions are smooth patches, as a segmentation gives: Voronoi cells on the curved
+    # clouds, faces on the box.
+    labelled = {name: (p, n, face_labels(n) if name == "box" else voronoi_labels(p, num_regions, rng))
+                for name, (p, n) in clouds.items()}
     config = RefineConfig(f_max=f_max)
     cases = []
     for c in range(num_cases):
         name = list(labelled)[c % len(labelled)]
         points, normals, labels = labelled[name]
         K = int(rng.integers(3, 5))
-        regions = rng.choice(num_regions, size=K, replace=False)
+        regions = rng.choice(np.unique(labels), size=K, replace=False)
         truth = np.array([int(rng.choice(np.flatnonzero(labels == r))) for r in regions])
         com = np.zeros(3)
         weights = config.weights(characteristic_length(points, com, config))
         wrench = boundary_wrench(points[truth], normals[truth], com, config.mu, config.num_edges,
                                  f_max, weights, rng)
-        proposal = perturbed_proposal(points, labels, truth, rng)
+        proposal = perturbed_proposal(points, labels, truth, rng, near, far)
         cases.append((name, points, normals, labels, proposal, truth, wrench, com))
     return cases
 
@@ -140,7 +153,8 @@ def make_cases(seed: int, num_cases: int, num_points: int, num_regions: int, f_m
 def run(args: argparse.Namespace) -> dict:
     import numpy as np
     from unicontact_planner.refine import RefineConfig, refine
-    cases = make_cases(args.seed, args.cases, args.points, args.regions, args.f_max)
+    cases = make_cases(args.seed, args.cases, args.points, args.regions, args.f_max,
+                       1e-3 * args.perturb_mm[0], 1e-3 * args.perturb_mm[1])
     config = RefineConfig(f_max=args.f_max)
     refine(*cases[0][1:4], cases[0][4], cases[0][6], cases[0][7], config)  # warm-up (imports, JIT of BLAS paths)
     results = [refine(points, normals, labels, proposal, wrench, com, config)

@@ -14,6 +14,7 @@ import sys
 # Subcommand modules, in --help order (relative to this package).
 COMMANDS = [
     "robots_cmd",
+    "synthesize_cmd",
     "bench_cmd",
 ]
 

@@ -70,6 +70,8 @@ def _build_pinocchio(text: str, source: str, floating: bool):
 
 
 def _lock(model, gmodel, locked: dict[str, float], source: str):
+    """Freeze `locked` joints (buildReducedModel). Mimic followers of a locked joint are
+    locked with it; their value (scaling * leader + offset) is added to `locked`."""
     if not locked:
         return model, gmodel
     missing = [j for j in locked if not model.existJointName(j)]
@@ -77,12 +79,27 @@ def _lock(model, gmodel, locked: dict[str, float], source: str):
         raise RobotModelError(f"URDF {source}: joints to lock {missing} do not exist",
                               joints=missing)
     q_ref = pin.neutral(model)
-    ids = []
     for name, value in locked.items():
-        jid = model.getJointId(name)
-        q_ref[model.joints[jid].idx_q] = value
-        ids.append(jid)
-    return pin.buildReducedModel(model, gmodel, sorted(ids), q_ref)
+        joint = model.joints[model.getJointId(name)]
+        if joint.shortname() != "JointModelMimic":
+            q_ref[joint.idx_q] = value
+    leaders = {model.joints[model.getJointId(n)].idx_q: n for n in locked
+               if model.joints[model.getJointId(n)].shortname() != "JointModelMimic"}
+    for jid in range(1, model.njoints):
+        joint, name = model.joints[jid], model.names[jid]
+        if joint.shortname() == "JointModelMimic" and joint.idx_q in leaders:
+            mim = joint.extract()
+            value = mim.scaling * q_ref[joint.idx_q] + mim.offset
+            if name in locked and abs(locked[name] - value) > 1e-9:
+                raise RobotModelError(f"URDF {source}: locked mimic joint '{name}' = "
+                                      f"{locked[name]} disagrees with its leader "
+                                      f"'{leaders[joint.idx_q]}' (gives {value})", joint=name)
+            locked[name] = float(value)
+        elif joint.shortname() == "JointModelMimic" and name in locked:
+            raise RobotModelError(f"URDF {source}: mimic joint '{name}' can only be locked "
+                                  "with its leader", joint=name)
+    ids = sorted(model.getJointId(n) for n in locked)
+    return pin.buildReducedModel(model, gmodel, ids, q_ref)
 
 
 def _joint_infos(model: pin.Model, locked: dict[str, float]) -> list[JointInfo]:
@@ -163,7 +180,9 @@ def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
     if not isinstance(name_or_urdf, str) or not name_or_urdf.strip():
         raise UnknownRobot(f"robot must be a name, URDF path or URDF string, got "
                            f"{name_or_urdf!r}")
-    key = (name_or_urdf, tuple(contact_frames) if contact_frames is not None else None,
+    path = Path(name_or_urdf).expanduser() if len(name_or_urdf) < 4096 else None
+    stamp = path.stat().st_mtime_ns if path is not None and path.is_file() else None
+    key = (name_or_urdf, stamp, tuple(contact_frames) if contact_frames is not None else None,
            floating_base, tuple(sorted((locked_joints or {}).items())))
     with _LOCK:
         if key in _CACHE:
@@ -192,15 +211,18 @@ def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
                               "(no leaf link with collision geometry below a movable joint)")
 
     joints = _joint_infos(model, locked)
+    is_string = name_or_urdf.lstrip().startswith("<")
+    name = (root.get("name") or "robot_description") if is_string else spec.name
+    urdf_path = "" if is_string else str(spec.urdf)   # a robot_description has no file
     cfg = SamplingConfig()
-    probe = RobotModel(spec.name, str(spec.urdf), floating, model, gmodel, frames, {},
+    probe = RobotModel(name, urdf_path, floating, model, gmodel, frames, {},
                        LinkSamples(np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3)), [],
                                    np.zeros(0, bool)), joints, spec.description)
     surfaces = _contact_surfaces(model, gmodel, frames, cfg, probe.mid_configuration(),
                                  spec.pad_directions)
     samples = LinkSamples(*link_samples(model, gmodel,
                                         {s.frame_id for s in surfaces.values()}, cfg))
-    robot = RobotModel(spec.name, str(spec.urdf), floating, model, gmodel, frames, surfaces,
+    robot = RobotModel(name, urdf_path, floating, model, gmodel, frames, surfaces,
                        samples, joints, spec.description)
     with _LOCK:
         _CACHE[key] = robot

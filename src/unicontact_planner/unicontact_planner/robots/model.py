@@ -61,7 +61,11 @@ def _skew_batch(r: np.ndarray) -> np.ndarray:
 
 @dataclass(eq=False)
 class RobotModel:
-    """Immutable after construction (built by `load_robot`)."""
+    """Immutable after construction (built by `load_robot`, cached there).
+
+    `urdf_path` is "" for a robot loaded from a robot_description string. Methods share one
+    internal pinocchio Data: safe to call repeatedly, not from several threads at once.
+    """
 
     name: str
     urdf_path: str

@@ -78,7 +78,7 @@ def _sample_triangles(vertices: np.ndarray, tris: np.ndarray, n: int,
 
 def mesh_arrays(shape) -> tuple[np.ndarray, np.ndarray]:
     """(vertices [V,3], triangles [T,3] int) of a coal BVH mesh (already scaled)."""
-    verts = np.array([shape.vertices(i) for i in range(shape.num_vertices)], float)
+    verts = np.array(shape.vertices(), float).reshape(-1, 3)
     tris = np.array([[t[0], t[1], t[2]] for t in
                      (shape.tri_indices(i) for i in range(shape.num_tris))], int)
     return verts, tris

@@ -1,0 +1,234 @@
+"""Table-top object extraction from MOVO's head Kinect (paper §3.1 input; Open3D geometry).
+
+Pipeline (all in base_link after the first step):
+ 1. camera-frame cloud -> base_link with the head extrinsics (movo_facts.md §3.4 chain:
+    base_link .. linear_joint (torso) .. pan_joint .. tilt_joint .. kinect2 optical frames;
+    at torso = pan = tilt = 0 the RGB optical frame sits at (0.310, -0.095, 1.061) m looking
+    along +x), or an explicit 4x4 camera pose;
+ 2. drop non-finite points, crop to the workspace box;
+ 3. voxel downsample, statistical outlier removal;
+ 4. RANSAC support plane (must be near-horizontal), refit by least squares on its inliers;
+    keep the points more than plane_distance above it;
+ 5. DBSCAN clustering; pick the target cluster: by a mask / ROI over the organised cloud
+    (the cluster holding most masked points: an external segmenter drives it), else the
+    cluster whose centroid is closest to target_point, else the largest;
+ 6. normals estimated by Open3D and oriented inward = away from the camera (single view).
+The ObjectCloud's com is the centroid of the visible points (biased toward the camera for
+a single view; pass a better com downstream if known).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .cloud_io import cloud_frame_id, cloud_to_xyz
+from .errors import InvalidInput, ObjectNotFound, WrongFrame
+from .object_cloud import ObjectCloud, estimate_inward_normals
+
+BASE_FRAME = "base_link"
+RGB_FRAMES = ("kinect2_rgb_optical_frame", "movo_camera_color_optical_frame")
+IR_FRAMES = ("kinect2_ir_optical_frame", "movo_camera_ir_optical_frame")
+
+
+def _transform(xyz: Sequence[float], rpy: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """URDF origin: T = [Rz(yaw) Ry(pitch) Rx(roll) | xyz]."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
+    T[:3, 3] = xyz
+    return T
+
+
+def camera_pose_in_base(frame: str = RGB_FRAMES[0], torso: float = 0.0, pan: float = 0.0,
+                        tilt: float = 0.0) -> np.ndarray:
+    """4x4 pose of a Kinect optical frame in base_link (movo_facts.md §3.4 URDF chain).
+
+    torso [m] = linear_joint, pan / tilt [rad] (revolute about their joint z axes).
+    """
+    pi = np.pi
+    chain = [
+        _transform((0, 0, 0.0762)),  # base_link -> base_chassis_link (-> fixed link)
+        _transform((0.0771402, 0, 0.3938763 + torso)),  # linear_joint
+        _transform((0.19735, 0, 0.3449888)),  # pan_base_link
+        _transform((0, 0, 0.05525), (pi, 0, 0)) @ _transform((0, 0, 0), (0, 0, pan)),
+        _transform((0, 0.026, -0.09075), (-pi / 2, pi / 2, 0)) @ _transform((0, 0, 0), (0, 0, tilt)),
+        _transform((0.05825, -0.0105875, -0.026), (-pi / 2, 0, -pi / 2)),  # kinect2_link
+        _transform((0.0245, -0.03325, 0.04201)),  # kinect2_ir_link
+    ]
+    if frame in RGB_FRAMES:
+        chain.append(_transform((0, -0.06175, 0)))  # kinect2_rgb_link
+    elif frame not in IR_FRAMES:
+        raise WrongFrame(f"no extrinsics for frame '{frame}' (known: "
+                         f"{RGB_FRAMES + IR_FRAMES + (BASE_FRAME,)})", frame=frame)
+    chain.append(_transform((0, 0, 0), (-pi / 2, 0, -pi / 2)))  # optical frame
+    T = np.eye(4)
+    for step in chain:
+        T = T @ step
+    return T
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    camera_pose: tuple | None = None  # 4x4 camera-in-base_link override (nested tuples)
+    torso: float = 0.0  # [m] linear_joint, used when camera_pose is None
+    pan: float = 0.0  # [rad]
+    tilt: float = 0.0  # [rad]
+    workspace_min: tuple[float, float, float] = (0.2, -1.0, 0.2)  # [m] base_link
+    workspace_max: tuple[float, float, float] = (2.0, 1.0, 1.8)
+    voxel_size: float = 0.005  # [m]
+    outlier_neighbors: int = 20
+    outlier_std_ratio: float = 2.5
+    plane_distance: float = 0.008  # [m] RANSAC inlier threshold and height cut
+    plane_iterations: int = 300
+    max_plane_tilt: float = 0.35  # [rad] allowed angle between plane normal and +z
+    cluster_eps: float = 0.02  # [m] DBSCAN neighbourhood
+    cluster_min_points: int = 20
+    normal_knn: int = 20
+    seed: int = 0
+    object_frame: str = BASE_FRAME
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    """The extracted target: cloud (base_link, inward normals), the support plane
+    (a, b, c, d) [m] with a x + b y + c z + d = 0 in base_link, unit normal pointing up,
+    the number of clusters found and the camera position [3] m in base_link."""
+
+    cloud: ObjectCloud
+    plane: np.ndarray
+    num_clusters: int
+    camera_position: np.ndarray
+
+
+def _camera_transform(frame_id: str, config: SceneConfig) -> np.ndarray:
+    if frame_id == BASE_FRAME:
+        return np.eye(4)
+    if not frame_id:
+        raise WrongFrame("cloud has an empty frame_id", frame="")
+    if config.camera_pose is not None:
+        T = np.asarray(config.camera_pose, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise InvalidInput(f"camera_pose must be 4x4, got {T.shape}", shape=T.shape)
+        if frame_id not in RGB_FRAMES + IR_FRAMES:
+            raise WrongFrame(f"camera_pose given, but cloud frame '{frame_id}' is not a "
+                             "Kinect optical frame", frame=frame_id)
+        return T
+    return camera_pose_in_base(frame_id, config.torso, config.pan, config.tilt)
+
+
+def _roi_mask(roi: Sequence[int], shape: tuple[int, int]) -> np.ndarray:
+    u0, v0, u1, v1 = (int(v) for v in roi)
+    if not (0 <= u0 < u1 <= shape[1] and 0 <= v0 < v1 <= shape[0]):
+        raise InvalidInput(f"ROI {roi} outside the {shape[1]}x{shape[0]} image", roi=list(roi))
+    mask = np.zeros(shape, dtype=bool)
+    mask[v0:v1, u0:u1] = True
+    return mask
+
+
+def extract_object(cloud: Any, config: SceneConfig = SceneConfig(), *,
+                   frame_id: str | None = None, target_point: Sequence[float] | None = None,
+                   mask: np.ndarray | None = None, roi: Sequence[int] | None = None) -> SceneObject:
+    """Extract the target object from a camera cloud (module doc).
+
+    cloud: a PointCloud2-like message, or positions [H, W, 3] / [N, 3] m with frame_id
+    (default: the Kinect RGB optical frame). mask: bool [H, W] (organised) or [N];
+    roi: (u_min, v_min, u_max, v_max) pixels, end exclusive. target_point [3] m base_link.
+    Raises InvalidInput (empty / all-NaN / bad mask), WrongFrame, ObjectNotFound.
+    """
+    import open3d as o3d
+
+    if hasattr(cloud, "fields"):
+        xyz = cloud_to_xyz(cloud, organised=True)
+        frame = cloud_frame_id(cloud) if frame_id is None else frame_id
+    else:
+        xyz = np.asarray(cloud, dtype=np.float64)
+        frame = RGB_FRAMES[0] if frame_id is None else frame_id
+    if xyz.ndim < 2 or xyz.shape[-1] != 3:
+        raise InvalidInput(f"cloud must be [N, 3] or [H, W, 3], got {xyz.shape}", shape=xyz.shape)
+    if roi is not None:
+        if xyz.ndim != 3:
+            raise InvalidInput("an ROI needs an organised cloud")
+        roi_mask = _roi_mask(roi, xyz.shape[:2])
+        mask = roi_mask if mask is None else (np.asarray(mask, bool) & roi_mask)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != xyz.shape[:-1]:
+            raise InvalidInput(f"mask shape {mask.shape} != cloud shape {xyz.shape[:-1]}",
+                               mask=mask.shape, cloud=xyz.shape[:-1])
+        mask = mask.reshape(-1)
+    T = _camera_transform(frame, config)
+    pts = xyz.reshape(-1, 3)
+    if pts.shape[0] == 0:
+        raise InvalidInput("cloud has 0 points", n=0)
+    keep = np.all(np.isfinite(pts), axis=1)
+    if not np.any(keep):
+        raise InvalidInput(f"cloud has no finite points (all {pts.shape[0]} are NaN)",
+                           n=int(pts.shape[0]))
+    base = pts[keep] @ T[:3, :3].T + T[:3, 3]
+    flags = np.zeros(base.shape[0]) if mask is None else mask[keep].astype(float)
+    inside = np.all((base >= config.workspace_min) & (base <= config.workspace_max), axis=1)
+    if not np.any(inside):
+        raise ObjectNotFound("no points inside the workspace box", frame=frame)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(base[inside]))
+    # The mask rides along as a colour channel, so voxel averaging keeps it per voxel.
+    pcd.colors = o3d.utility.Vector3dVector(np.repeat(flags[inside, None], 3, axis=1))
+    pcd = pcd.voxel_down_sample(config.voxel_size)
+    pcd, _ = pcd.remove_statistical_outlier(config.outlier_neighbors, config.outlier_std_ratio)
+    plane = _support_plane(pcd, config)
+    p = np.asarray(pcd.points)
+    height = p @ plane[:3] + plane[3]
+    above = height > config.plane_distance
+    if not np.any(above):
+        raise ObjectNotFound("nothing above the support plane")
+    obj = pcd.select_by_index(np.flatnonzero(above))
+    labels = np.asarray(obj.cluster_dbscan(config.cluster_eps, config.cluster_min_points))
+    num_clusters = int(labels.max()) + 1 if labels.size else 0
+    if num_clusters == 0:
+        raise ObjectNotFound("no object cluster above the support plane",
+                             points_above=int(above.sum()))
+    op = np.asarray(obj.points)
+    if mask is not None:
+        masked = np.asarray(obj.colors)[:, 0] > 0.5
+        votes = np.bincount(labels[(labels >= 0) & masked], minlength=num_clusters)
+        if votes.max() == 0:
+            raise ObjectNotFound("no object cluster inside the mask / ROI",
+                                 clusters=num_clusters)
+        chosen = int(np.argmax(votes))
+    elif target_point is not None:
+        centroids = np.stack([op[labels == k].mean(axis=0) for k in range(num_clusters)])
+        chosen = int(np.argmin(np.linalg.norm(centroids - np.asarray(target_point, float),
+                                              axis=1)))
+    else:
+        chosen = int(np.argmax(np.bincount(labels[labels >= 0], minlength=num_clusters)))
+    points = op[labels == chosen]
+    if points.shape[0] < 3:
+        raise ObjectNotFound("the chosen cluster has fewer than 3 points", n=int(points.shape[0]))
+    camera = T[:3, 3].copy()
+    normals = estimate_inward_normals(points, viewpoint=camera, knn=config.normal_knn)
+    return SceneObject(cloud=ObjectCloud.create(points, normals, frame=config.object_frame),
+                       plane=plane, num_clusters=num_clusters, camera_position=camera)
+
+
+def _support_plane(pcd: Any, config: SceneConfig) -> np.ndarray:
+    """Near-horizontal RANSAC plane (Open3D), least-squares refit on its inliers, normal up."""
+    import open3d as o3d
+
+    p = np.asarray(pcd.points)
+    if p.shape[0] < 3:
+        raise ObjectNotFound("fewer than 3 points left for the support plane", n=p.shape[0])
+    o3d.utility.random.seed(config.seed)
+    model, inliers = pcd.segment_plane(config.plane_distance, 3, config.plane_iterations)
+    n = np.asarray(model[:3], dtype=np.float64)
+    if np.arccos(min(1.0, abs(n[2]) / np.linalg.norm(n))) > config.max_plane_tilt:
+        raise ObjectNotFound("the dominant plane is not a horizontal support",
+                             normal=(n / np.linalg.norm(n)).tolist())
+    q = p[np.asarray(inliers)]
+    centre = q.mean(axis=0)
+    normal = np.linalg.svd(q - centre, full_matrices=False)[2][-1]
+    normal = normal if normal[2] > 0 else -normal
+    return np.append(normal, -normal @ centre)

@@ -1,0 +1,276 @@
+"""The contact synthesis pipeline: one ROS-free object used by the CLI, benches and nodes.
+
+    synth = ContactSynthesizer("allegro", SynthesisConfig(num_contacts=3))
+    result = synth.synthesize(cloud, wrench)        # SynthesisResult; result.to_json()
+
+Stages (architecture.md): segmentation (§3.1) -> feasible region sets, best first ->
+initializer proposals (one point per region) -> refinement (§3.3, eqs. 2-3) -> two-stage
+IK (§3.4) -> accept, or take the next proposal / region set, within a time budget.
+Expected failures (infeasible wrench, no IK, time out) come back as a result with a
+status; only malformed input raises (InvalidInput and friends).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from unicontact_perception.errors import (InvalidInput, OptimizationFailed, UniContactError,
+                                          status_of)
+from unicontact_perception.object_cloud import ObjectCloud
+from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
+from unicontact_perception.segmentation import SegmentationConfig, segment
+
+from .ik import IKConfig, PotentialField, solve_contact_ik
+from .initializers import make_initializer
+from .refine import RefineConfig, RegionSurfaces, refine
+from .robots import RobotModel, load_robot
+
+STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
+# Which failure got furthest decides the status when nothing succeeds.
+_FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
+
+
+@dataclass(frozen=True)
+class SynthesisConfig:
+    """Pipeline settings; the stage configs below keep their own defaults when None."""
+
+    num_contacts: int = 3            # K
+    mu: float = 0.5                  # friction coefficient every returned force obeys
+    num_regions: int = 16            # S
+    init: str = "random"             # initializer name (initializers.py)
+    seed: int = 0
+    max_region_sets: int = 24        # feasible sets tried, best margin first
+    proposals_per_set: int = 3       # initializer proposals per region set
+    time_budget_s: float = 3.0       # refine + IK attempts stop after this [s]
+    max_points: int = 8192           # larger clouds are subsampled (seeded) to this many
+    reject_points: int = 5_000_000   # larger clouds are refused as bad input
+    segmentation: SegmentationConfig | None = None
+    region_sets: RegionSetConfig | None = None
+    refine: RefineConfig | None = None
+    ik: IKConfig | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.num_contacts, (int, np.integer)) or self.num_contacts < 1:
+            raise InvalidInput(f"number of contacts K must be an integer >= 1, got {self.num_contacts}")
+        if not (np.isfinite(self.mu) and self.mu > 0):
+            raise InvalidInput(f"friction coefficient mu must be > 0, got {self.mu}")
+        if not self.time_budget_s > 0:
+            raise InvalidInput("time_budget_s must be > 0")
+
+
+@dataclass(frozen=True)
+class ContactResult:
+    position: np.ndarray    # [3] m, object frame
+    normal: np.ndarray      # [3] inward unit
+    force: np.ndarray       # [3] N, applied by the robot
+    link: str
+    link_point: np.ndarray  # [3] m, in the link frame
+    region: int
+
+
+@dataclass(frozen=True)
+class SynthesisResult:
+    success: bool
+    status: str
+    message: str
+    robot: str
+    failed_stage: str = ""
+    base_position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    base_orientation_xyzw: np.ndarray = field(default_factory=lambda: np.array([0.0, 0, 0, 1]))
+    joint_positions: dict[str, float] = field(default_factory=dict)
+    contacts: tuple[ContactResult, ...] = ()
+    wrench_target: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    wrench_achieved: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    optimization_distance: float = 0.0   # OD [m]
+    timing_ms: dict[str, float] = field(default_factory=dict)
+    attempts: int = 0
+    mu: float = 0.5
+    com: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def wrench_error(self) -> tuple[float, float]:
+        diff = np.asarray(self.wrench_achieved) - np.asarray(self.wrench_target)
+        return float(np.linalg.norm(diff[:3])), float(np.linalg.norm(diff[3:]))
+
+    def to_json(self) -> dict:
+        """The result object of interfaces.md §2."""
+        force_err, torque_err = self.wrench_error
+        return {
+            "success": self.success,
+            "status": self.status,
+            "message": self.message,
+            "robot": self.robot,
+            "base_pose": {"position": [float(v) for v in self.base_position],
+                          "orientation_xyzw": [float(v) for v in self.base_orientation_xyzw]},
+            "joint_positions": {k: float(v) for k, v in self.joint_positions.items()},
+            "contacts": [{"position": c.position.tolist(), "normal": c.normal.tolist(),
+                          "force": c.force.tolist(), "link": c.link,
+                          "link_point": c.link_point.tolist(), "region": int(c.region)}
+                         for c in self.contacts],
+            "wrench_target": [float(v) for v in self.wrench_target],
+            "wrench_achieved": [float(v) for v in self.wrench_achieved],
+            "wrench_error": {"force": force_err, "torque": torque_err},
+            "optimization_distance": float(self.optimization_distance),
+            "timing_ms": {k: float(self.timing_ms.get(k, 0.0)) for k in (*STAGES, "total")},
+            "failed_stage": self.failed_stage,
+            "attempts": self.attempts,
+            "mu": self.mu,
+            "com": [float(v) for v in self.com],
+        }
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.ms = {name: 0.0 for name in STAGES}
+        self.start = time.perf_counter()
+
+    def add(self, stage: str, since: float) -> float:
+        now = time.perf_counter()
+        self.ms[stage] += (now - since) * 1e3
+        return now
+
+    def totals(self) -> dict[str, float]:
+        return {**self.ms, "total": (time.perf_counter() - self.start) * 1e3}
+
+
+class ContactSynthesizer:
+    """Configured once (robot model, stage configs), reused across calls; not thread-safe."""
+
+    def __init__(self, robot: str | RobotModel, config: SynthesisConfig = SynthesisConfig(),
+                 contact_frames: list[str] | None = None) -> None:
+        self.config = config
+        self.robot = robot if isinstance(robot, RobotModel) else load_robot(robot, contact_frames)
+        self._robot_label = robot if isinstance(robot, str) else self.robot.name
+
+    def _stage_configs(self, K: int, mu: float, seed: int):
+        c = self.config
+        seg = replace(c.segmentation or SegmentationConfig(), num_regions=c.num_regions, seed=seed)
+        sets = replace(c.region_sets or RegionSetConfig(), num_contacts=K, mu=mu, seed=seed)
+        ref = replace(c.refine or RefineConfig(), mu=mu)
+        return seg, sets, ref, c.ik or IKConfig()
+
+    def synthesize(self, cloud: ObjectCloud, wrench, num_contacts: int | None = None,
+                   seed: int | None = None, init: str | None = None, mu: float | None = None
+                   ) -> SynthesisResult:
+        """Contacts, forces and a robot configuration producing `wrench` [6] ([N; N m],
+        object frame, torque about cloud.com) on `cloud`. Raises InvalidInput on bad input."""
+        timer = _Timer()
+        K = self.config.num_contacts if num_contacts is None else int(num_contacts)
+        seed = self.config.seed if seed is None else int(seed)
+        mu = self.config.mu if mu is None else float(mu)
+        w = np.asarray(wrench, dtype=np.float64).reshape(-1)
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            raise InvalidInput(f"target wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()}")
+        if K < 1:
+            raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
+        cloud = self._bounded(cloud, seed)
+        initializer = make_initializer(init or self.config.init)
+        seg_cfg, set_cfg, ref_cfg, ik_cfg = self._stage_configs(K, mu, seed)
+        base = dict(robot=self._robot_label, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
+
+        t = time.perf_counter()
+        regions = segment(cloud, seg_cfg)
+        t = timer.add("segmentation", t)
+        decisions = decide_region_sets(cloud, regions, w, set_cfg, com=cloud.com)
+        feasible_sets = [s for s in decisions.top(self.config.max_region_sets) if s.feasible]
+        t = timer.add("region_sets", t)
+        if not feasible_sets:
+            return SynthesisResult(False, "INFEASIBLE_WRENCH",
+                                   f"no set of {K} contact regions can produce the wrench "
+                                   f"(S={regions.num_regions}, mu={mu})", failed_stage="region_sets",
+                                   timing_ms=timer.totals(), **base)
+
+        rng = np.random.default_rng(seed)
+        surfaces = RegionSurfaces(cloud.points, cloud.normals, regions.labels)
+        potential = PotentialField(cloud.points, cloud.normals)
+        furthest, message, attempts = "INFEASIBLE_WRENCH", "", 0
+        deadline = timer.start + self.config.time_budget_s
+        for region_set in feasible_sets:
+            t = time.perf_counter()
+            proposals = initializer.propose(cloud, regions, region_set.regions, w,
+                                            self.config.proposals_per_set, rng)
+            t = timer.add("initialization", t)
+            for proposal in proposals:
+                if time.perf_counter() > deadline:
+                    return self._failure("TIMED_OUT", f"time budget {self.config.time_budget_s} s "
+                                         f"spent; furthest failure: {furthest} {message}",
+                                         furthest, attempts, timer, base)
+                attempts += 1
+                t = time.perf_counter()
+                try:
+                    refined = refine(cloud.points, cloud.normals, regions.labels, proposal, w,
+                                     cloud.com, ref_cfg, surfaces=surfaces)
+                except OptimizationFailed as exc:  # a QP the solver could not finish
+                    timer.add("optimization", t)
+                    furthest, message = _further(furthest, message, exc.status, str(exc))
+                    continue
+                t = timer.add("optimization", t)
+                if not refined.success:
+                    furthest, message = _further(furthest, message, refined.status,
+                                                 f"refinement stopped: {refined.stop_reason}")
+                    continue
+                ik = solve_contact_ik(self.robot, refined.positions, refined.normals,
+                                      config=ik_cfg, rng=np.random.default_rng(seed + attempts),
+                                      field=potential)
+                t = timer.add("ik", t)
+                if not ik.success:
+                    furthest, message = _further(furthest, message, "NO_IK_SOLUTION",
+                                                 f"IK failed: {ik.failure_reason}: {ik.message}")
+                    continue
+                return self._success(refined, ik, regions.labels, attempts, timer, base)
+        return self._failure(furthest, message or "every proposal failed", furthest, attempts,
+                             timer, base)
+
+    def _bounded(self, cloud: ObjectCloud, seed: int) -> ObjectCloud:
+        """The cloud itself, or a seeded uniform subsample when it has more than max_points."""
+        n = cloud.num_points
+        if n > self.config.reject_points:
+            raise InvalidInput(f"object cloud has {n} points; more than {self.config.reject_points} "
+                               "is refused (downsample it first)", n=n)
+        if n <= self.config.max_points:
+            return cloud
+        keep = np.sort(np.random.default_rng(seed).choice(n, self.config.max_points, replace=False))
+        return ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
+                           frame=cloud.frame, com=cloud.com)
+
+    def _success(self, refined, ik, labels, attempts, timer, base) -> SynthesisResult:
+        contacts = tuple(
+            ContactResult(position=refined.positions[i], normal=refined.normals[i],
+                          force=refined.forces[i], link=ik.assignment[i],
+                          link_point=ik.link_points[i], region=int(labels[refined.contact_indices[i]]))
+            for i in range(len(refined.contact_indices)))
+        return SynthesisResult(
+            True, "SUCCESS", "", base_position=ik.base_position,
+            base_orientation_xyzw=ik.base_orientation_xyzw, joint_positions=dict(ik.joint_positions),
+            contacts=contacts, wrench_achieved=refined.wrench_achieved,
+            optimization_distance=refined.optimization_distance, timing_ms=timer.totals(),
+            attempts=attempts, **base)
+
+    @staticmethod
+    def _failure(status, message, furthest, attempts, timer, base) -> SynthesisResult:
+        stage = {"INFEASIBLE_WRENCH": "optimization", "OPTIMIZATION_FAILED": "optimization",
+                 "NO_IK_SOLUTION": "ik"}.get(furthest, "")
+        return SynthesisResult(False, status, message, failed_stage=stage, attempts=attempts,
+                               timing_ms=timer.totals(), **base)
+
+
+def _further(status: str, message: str, new_status: str, new_message: str) -> tuple[str, str]:
+    """Keep whichever failure got further down the pipeline."""
+    if _FAILURE_ORDER.index(new_status) >= _FAILURE_ORDER.index(status):
+        return new_status, new_message
+    return status, message
+
+
+def failure_result(exc: BaseException, robot: str, wrench=None) -> SynthesisResult:
+    """A result object for an exception (bad input, unknown robot) — for batch lines and nodes."""
+    w = np.zeros(6)
+    try:
+        w = np.asarray(wrench, dtype=float).reshape(6) if wrench is not None else w
+    except (ValueError, TypeError):
+        pass
+    message = str(exc) if isinstance(exc, UniContactError) else f"{type(exc).__name__}: {exc}"
+    return SynthesisResult(False, status_of(exc), message, robot=str(robot), wrench_target=w,
+                           failed_stage="input")
