@@ -41,7 +41,7 @@ def residual_qp(Gm: np.ndarray, wrench: np.ndarray, weights: np.ndarray, mu: flo
     normal = np.kron(np.eye(K), np.ones((1, k))) @ a
     objective = cp.Minimize(cp.sum_squares(np.diag(weights) @ (Gm @ E @ a - wrench)))
     problem = cp.Problem(objective, [normal >= eta, normal <= f_max])
-    problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-14, tol_gap_rel=1e-14, tol_feas=1e-13)
+    problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
     return float(np.sqrt(max(problem.value, 0.0))), E @ a.value
 
 
@@ -53,9 +53,13 @@ def min_force_qp(Gm: np.ndarray, wrench: np.ndarray, mu: float, k: int, eta: flo
     a = cp.Variable(K * k, nonneg=True)
     f = E @ a
     normal = np.kron(np.eye(K), np.ones((1, k))) @ a
+    # Equalities on the range of Gm only (K = 2 has rank 5; Clarabel dislikes
+    # dependent rows); the wrench must lie in that range, which the callers ensure.
+    U, sv, _ = np.linalg.svd(Gm, full_matrices=False)
+    Ur = U[:, sv > 1e-9 * sv[0]]
     problem = cp.Problem(cp.Minimize(cp.sum_squares(f)),
-                         [Gm @ f == wrench, normal >= eta, normal <= f_max])
-    problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-14, tol_gap_rel=1e-14, tol_feas=1e-13)
+                         [Ur.T @ Gm @ f == Ur.T @ wrench, normal >= eta, normal <= f_max])
+    problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
     return float(problem.value), E @ a.value
 
 

@@ -76,7 +76,7 @@ def test_listing_matches_interfaces_contract():
     by = {r["name"]: r for r in listing}
     assert by["movo_right"]["floating_base"] is False and by["allegro"]["floating_base"]
     assert {n: by[n]["dof"] for n in BUNDLED} == {
-        "allegro": 16, "m_allegro": 12, "panda_hand": 1, "kinova_kg3": 1, "movo_right": 8,
+        "allegro": 16, "m_allegro": 12, "panda_hand": 1, "kinova_kg3": 3, "movo_right": 8,
         "movo_left": 8, "movo": 16}
 
 
@@ -219,10 +219,14 @@ def test_mimic_joints_follow_leader_in_every_configuration(mimic_hand):
         assert np.allclose(rel.homogeneous, ref.homogeneous, atol=1e-12)
     with pytest.raises(Exception, match="mimic"):
         mimic_hand.configuration_from({"finger0_joint0": 0.2, "finger0_joint1": 1.0})
-    # panda / KG-3 mimics too
+    # The MOVO arm's KG-3 mimics finger1 (MOVO URDF); the stand-alone hand does not.
+    arm = load_robot("movo_right")
+    jp = arm.joint_positions(arm.random_configuration(rng))
+    assert (jp["right_gripper_finger2_joint"] == jp["right_gripper_finger3_joint"]
+            == jp["right_gripper_finger1_joint"])
     kg3 = load_robot("kinova_kg3")
     jp = kg3.joint_positions(kg3.random_configuration(rng))
-    assert jp["gripper_finger2_joint"] == jp["gripper_finger3_joint"] == jp["gripper_finger1_joint"]
+    assert len({jp[f"gripper_finger{n}_joint"] for n in (1, 2, 3)}) == 3
 
 
 def test_feature_configurations_are_the_2n_plus_1_of_the_paper():

@@ -8,8 +8,10 @@ k_f K variables, so the minimum-force problem is strictly convex and its solutio
 
 1. Residual QP, eq. (2): min ½ ||W (Σ G(p_i) f_i - w)||², W = diag(1,1,1,1/L,1/L,1/L).
 2. If the residual is within tolerance, the minimum-force QP (Boyd & Wegbreit 2007):
-   min ½ Σ ||f_i||² s.t. Σ G(p_i) f_i = w (exact equality, so the final residual is
-   at solver precision), same cone. Kept only if it solves and does not worsen the residual.
+   min ½ Σ ||f_i||² s.t. Σ G(p_i) f_i = w*, same cone, where w* is the wrench step 1
+   achieved (within tolerance of w, so the equalities are consistent; written in the
+   orthonormal range basis of W G, so they have full row rank even for K = 2).
+   Kept only if it solves and does not worsen the residual.
 3. Polish: each force is clipped into the circular cone of mu_opt and [eta, f_max], which
    moves it by solver precision only, so returned forces are inside the true cone exactly.
 
@@ -58,10 +60,15 @@ class ForceSolution:
 
 
 class _DenseQP:
-    """One proxsuite dense QP of fixed size: init once, then update + warm start."""
+    """One proxsuite dense QP of fixed size: init once, then update + warm start.
+
+    No Ruiz preconditioner: proxsuite tests eps_abs in the scaled problem, and with the
+    scaling the unscaled objective was off by up to 1e-6 (vs cvxpy); these QPs are small
+    and scaled by construction (forces [N], weighted torques [N], steps in units of s).
+    """
 
     def __init__(self, n: int, n_eq: int, n_in: int, config: RefineConfig,
-                 eps_abs: float | None = None, feasible_by_construction: bool = True) -> None:
+                 eps_abs: float | None = None) -> None:
         # PrimalDualLDLT: on these small, rank-deficient Hessians the automatic choice
         # (PrimalLDLT) sometimes needs thousands of inner iterations or misreports
         # infeasibility.
@@ -72,23 +79,27 @@ class _DenseQP:
         self.qp.settings.max_iter = config.qp_max_iter
         self.qp.settings.max_iter_in = 50
         self.qp.settings.verbose = False
-        if feasible_by_construction:
-            # proxsuite's infeasibility test misfires on rank-deficient Hessians even at
-            # primal/dual residuals of 1e-10; these problems always have a feasible point.
-            self.qp.settings.eps_primal_inf = 0.0
+        # proxsuite's infeasibility test misfires on rank-deficient Hessians even at
+        # primal/dual residuals of 1e-10; all our QPs have a feasible point by construction.
+        self.qp.settings.eps_primal_inf = 0.0
+        # Primal and dual residuals alone leave the objective off by up to 1e-6 on these
+        # rank-deficient Hessians; the duality gap bounds the suboptimality itself.
+        self.qp.settings.check_duality_gap = True
+        self.qp.settings.eps_duality_gap_abs = self.qp.settings.eps_abs
+        self.qp.settings.eps_duality_gap_rel = 0.0
         self.ready = False
         self.warm_failures = 0
 
     def solve(self, H, g, A=None, b=None, C=None, l=None, u=None) -> tuple[np.ndarray, bool]:
         if self.ready:
             self.qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            self.qp.update(H, g, A, b, C, l, u, update_preconditioner=True)
+            self.qp.update(H, g, A, b, C, l, u, update_preconditioner=False)
             self.qp.solve()
             if self.qp.results.info.status in _SOLVED:
                 return np.array(self.qp.results.x), True
             self.warm_failures += 1  # proxsuite's infeasibility test can misfire from a warm start
         self.qp.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
-        self.qp.init(H, g, A, b, C, l, u)
+        self.qp.init(H, g, A, b, C, l, u, compute_preconditioner=False)
         self.ready = True
         self.qp.solve()
         return np.array(self.qp.results.x), self.qp.results.info.status in _SOLVED
@@ -187,11 +198,12 @@ class ContactForceSolver:
             rank = int(np.sum(sv > 1e-9 * sv[0]))
             qp = self._min_force_qps.get(rank)
             if qp is None:
-                qp = self._min_force_qps[rank] = _DenseQP(3 * self.K, rank, self.C.shape[0], cfg,
-                                                          feasible_by_construction=False)
+                qp = self._min_force_qps[rank] = _DenseQP(3 * self.K, rank, self.C.shape[0], cfg)
             Ur = U[:, :rank]
+            # Target the wrench the residual QP achieved (within tolerance of w): the
+            # equalities are then consistent by construction.
             f_min, ok = qp.solve(self._eye, np.zeros(3 * self.K), Ur.T @ WG,
-                                 Ur.T @ (weights * wrench), self.C, self.l, self.u)
+                                 Ur.T @ (WG @ f_local.ravel()), self.C, self.l, self.u)
             if ok and np.all(np.isfinite(f_min)):
                 f_min_local = polish_forces(f_min.reshape(self.K, 3), cfg)
                 res_min = residual_norms(Gm @ f_min_local.ravel(), wrench, weights)

@@ -32,7 +32,8 @@ from unicontact_perception.errors import InvalidInput, NoIKSolution
 
 from .ik_config import IKConfig
 from .ik_kinematics import BoxedLeastSquares, PointKinematics, tangent_bounds
-from .ik_seeds import Candidate, fixed_candidates, floating_candidates, named_poses
+from .ik_seeds import (Candidate, fixed_candidates, floating_candidates,
+                       hungarian_assignment, named_poses)
 from .ik_stage_one import (ContactTask, StageOneResult, blocked_by_limits,
                            realign_contact_points, stage_one)
 from .ik_stage_two import counted_samples, stage_two
@@ -137,7 +138,8 @@ def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed
             joint_seeds.insert(0, robot.clamp(np.asarray(seed_q, dtype=float)))
         cands = floating_candidates(robot, kin, joint_seeds, tip_frames, tip_points,
                                     tip_normals, contacts, normals, field.points.mean(axis=0),
-                                    max_perm, config.roll_angles, config.max_attempts)
+                                    max_perm, config.roll_angles,
+                                    config.max_attempts if fixed_assignment is None else 10**6)
     else:
         seeds = [robot.clamp(np.asarray(seed_q, dtype=float))] if seed_q is not None else []
         seeds += named_poses(robot) + [robot.mid_configuration()]
@@ -148,7 +150,6 @@ def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed
         # the given state as it is (warm start of a refinement loop), best assignment there
         kin.update(np.asarray(seed_q, dtype=float))
         tips = kin.positions(tip_frames, tip_points)
-        from .ik_seeds import hungarian_assignment
         sigma = hungarian_assignment(np.linalg.norm(contacts[:, None] - tips[None], axis=2))
         cands.insert(0, Candidate(-1.0, sigma, np.asarray(seed_q, dtype=float).copy()))
     if fixed_assignment is not None:

@@ -28,14 +28,14 @@ class IKConfig:
     realign_rounds: int = 2                # contact point re-chosen on the link surface
     # --- stage two: null-space potential-field descent
     clearance: float = 1e-3                # stage two aims at P <= -clearance [m] ...
-    penetration_tolerance: float = 0.0     # ... and succeeds when every P <= this [m]
+    penetration_tolerance: float = 5e-4    # ... and succeeds when every P <= this [m]
     contact_link_clearance: float = 0.0    # for the other samples of assigned contact links
     contact_exclusion_radius: float = 0.012  # samples of a contact link this close to its
     # contact point (in the link frame) touch the object by design and are not counted [m]
     activation_band: float = 2e-3          # samples with P > -(clearance + band) are active
     overshoot: float = 5e-4                # Gauss-Newton aims at P = -(clearance + overshoot)
     stage_two_max_iterations: int = 60
-    stage_two_patience: int = 6            # stop after this many steps without progress
+    stage_two_backtracks: int = 4          # step halvings before stage two gives up
     stage_two_step: str = "gauss_newton"   # "gauss_newton" | "gradient" (paper's plain step)
     gradient_rate: float = 1.0             # "gradient": fraction of the linear estimate
     null_space_rcond: float = 1e-6         # pinv cut-off of the fingertip Jacobian

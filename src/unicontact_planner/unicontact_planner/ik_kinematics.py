@@ -121,9 +121,13 @@ class PointKinematics:
         self._have_jac = np.zeros(model.nframes, dtype=bool)
         self.pinocchio_passes = 0
 
-    def update(self, q: np.ndarray) -> None:
-        pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
+    def update(self, q: np.ndarray, jacobians: bool = True) -> None:
+        """Kinematics at q; jacobians=False only places the frames (no Jacobians then)."""
+        if jacobians:
+            pin.computeJointJacobians(self.model, self.data, q)
+            pin.updateFramePlacements(self.model, self.data)
+        else:
+            pin.framesForwardKinematics(self.model, self.data, q)
         self._have_pose[:] = False
         self._have_jac[:] = False
         self.pinocchio_passes += 1

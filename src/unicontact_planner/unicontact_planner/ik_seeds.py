@@ -4,11 +4,13 @@ A candidate is (assignment, seed configuration). The assignment maps contact i t
 robot's contact frames (injective). Few assignments (K! C(F,K) <= max_permutations) are all
 enumerated; many are reduced to the Hungarian optimum of a distance-after-seed cost.
 
-Floating hands: the palm is placed outside the object, behind the contacts along the approach
-direction u (the mean inward normal when it is well defined, else the direction to the object
-centroid / the normal of the contacts' plane), and rotated by a weighted Kabsch fit that maps
-the seed's fingertip points onto the contacts and the palm origin onto c - h u (c: contact
-centroid, h: palm-to-fingertip distance), so the fingers point along u.
+Floating hands: first the rigid (weighted Kabsch) fit of the seed's fingertip points and pad
+normals onto the contacts and their inward normals, one per assignment; then, as fallbacks,
+palm poses facing the contacts: the palm outside the object, behind the contacts along the
+approach direction u (the mean inward normal when it is well defined, else the direction to
+the object centroid / the normal of the contacts' plane), the fingers pointing along u (the
+fit maps the palm origin onto c - h u; c: contact centroid, h: palm-to-fingertip distance);
+for K = 1 rolls about the contact normal.
 Fixed-base arms: the given state, the named poses of movo_facts.md §1.6 (homed, tuck, stow),
 the mid configuration and a few random ones.
 Candidates are ordered by the Kabsch misfit (+ a pad-orientation term), best first.
@@ -184,20 +186,6 @@ def floating_candidates(robot, kin: PointKinematics, joint_seeds: list[np.ndarra
     return [Candidate(res, tuple(sigma),
                       robot.with_base_pose(qj, t, Rotation.from_matrix(R).as_quat()))
             for res, sigma, R, t, qj in fits[:limit]]
-
-
-def _rotation_between(a: np.ndarray | None, b: np.ndarray) -> np.ndarray:
-    """Smallest rotation taking unit a onto unit b (identity if a is undefined)."""
-    if a is None:
-        return np.eye(3)
-    axis = np.cross(a, b)
-    s, cth = float(np.linalg.norm(axis)), float(a @ b)
-    if s < 1e-9:
-        if cth > 0:
-            return np.eye(3)
-        perp = _unit(np.cross(a, [1.0, 0, 0])) if abs(a[0]) < 0.9 else _unit(np.cross(a, [0, 1.0, 0]))
-        return Rotation.from_rotvec(np.pi * perp).as_matrix()
-    return Rotation.from_rotvec(axis / s * math.atan2(s, cth)).as_matrix()
 
 
 def named_poses(robot) -> list[np.ndarray]:

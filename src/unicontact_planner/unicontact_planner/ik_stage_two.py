@@ -8,10 +8,11 @@ correction J_t^+ e_t of any fingertip drift e_t:
     gradient (paper):  dq = J_t^+ e_t - alpha N grad L_p,   grad L_p = sum_l J_l^T n_l
     gauss_newton:      dq = J_t^+ e_t + N z,  z = argmin ||A N z + r||^2 + mu ||z||^2
 with A rows n_l^T J_l and r_l = P(l) + clearance + overshoot (the linearised potential of
-every active sample brought to -clearance). Joints that would leave their limits are frozen
-(their columns removed) and the step recomputed. Stops when every counted sample has
+every active sample brought to -clearance). A joint that would leave its limits is set onto
+the limit and the others re-solved with its motion moved to the right-hand sides. Stops when every counted sample has
 P <= -clearance (contact-link samples: <= -contact_link_clearance) and the fingertips are
-within the reach tolerance.
+within the reach tolerance. Each step is backtracked (halved) until the merit
+sum max(0, P + clearance)^2 + ||e_t||^2 decreases; no decrease ends the stage.
 """
 
 from __future__ import annotations
@@ -94,29 +95,31 @@ def _null_space_step(J_t: np.ndarray, e_t: np.ndarray, A: np.ndarray, r: np.ndar
     return correction + N @ z
 
 
+def _merit(kin: PointKinematics, field: PotentialField, task: ContactTask,
+           samples: SampleSet, q: np.ndarray, jacobians: bool):
+    """(merit, field values, excess, fingertip errors) at q; merit = sum max(0, excess)^2
+    + ||e_t||^2 [m^2] (the truncated squared potential plus the fingertip lock)."""
+    kin.update(q, jacobians=jacobians)
+    values = field.evaluate(kin.positions(samples.frame_ids, samples.points))
+    excess = values.potential + samples.clearance
+    e_t = contact_errors(kin, task)
+    merit = float(np.sum(np.maximum(excess, 0.0) ** 2) + np.sum(e_t ** 2))
+    return merit, values, excess, e_t
+
+
 def stage_two(robot, kin: PointKinematics, bounds: TangentBounds, field: PotentialField,
               task: ContactTask, samples: SampleSet, q0: np.ndarray,
               config: IKConfig) -> StageTwoResult:
-    """Run stage two from the stage-one configuration q0."""
+    """Run stage two from the stage-one configuration q0 (backtracking on the merit)."""
     q = q0.copy()
     nv = kin.model.nv
-    violation = np.inf
-    values = None
-    best, stall = np.inf, 0
-    for it in range(config.stage_two_max_iterations + 1):
-        kin.update(q)
-        X = kin.positions(samples.frame_ids, samples.points)
-        values = field.evaluate(X)
-        excess = values.potential + samples.clearance
+    merit, values, excess, e_t = _merit(kin, field, task, samples, q, True)
+    it = 0
+    for it in range(1, config.stage_two_max_iterations + 1):
         violation = float(excess.max()) if len(excess) else -np.inf
-        e_t = contact_errors(kin, task)
         drift = float(np.linalg.norm(e_t, axis=1).max())
-        if violation < best - 1e-5:
-            best, stall = violation, 0
-        else:
-            stall += 1
-        if (violation <= 0.0 and drift < config.stage_one_tolerance) \
-                or it == config.stage_two_max_iterations or stall > config.stage_two_patience:
+        if violation <= 0.0 and drift < config.stage_one_tolerance:
+            it -= 1
             break
         active = np.flatnonzero(excess > -config.activation_band)
         J_t = kin.jacobians(task.frame_ids, task.link_points).reshape(-1, nv)
@@ -127,22 +130,39 @@ def stage_two(robot, kin: PointKinematics, bounds: TangentBounds, field: Potenti
         else:
             A, r = np.zeros((0, nv)), np.zeros(0)
         lb, ub = bounds.box(q, with_step=False)
+        # saturation in the null space: a joint that would cross its limit is set onto
+        # the limit, its motion moved to the right-hand sides, the rest solved again
         free = np.ones(nv, dtype=bool)
+        fixed = np.zeros(nv)
         dq = np.zeros(nv)
-        for _ in range(3):
-            dq = np.zeros(nv)
-            dq[free] = _null_space_step(J_t[:, free], e_t.ravel(), A[:, free], r, config)
-            frozen = _freeze_limited(dq, lb, ub)
-            if not frozen.any():
+        for _ in range(4):
+            dq = fixed.copy()
+            dq[free] += _null_space_step(J_t[:, free], e_t.ravel() - J_t @ fixed,
+                                         A[:, free], r + A @ fixed, config)
+            over = _freeze_limited(dq, lb, ub) & free
+            if not over.any():
                 break
-            free &= ~frozen
+            fixed[over] = np.clip(dq[over], lb[over], ub[over])
+            free &= ~over
         # uniform scaling keeps the direction (and J_t dq = e_t up to the scale)
         scale = min(1.0, float(np.min(bounds.step / np.maximum(np.abs(dq), 1e-12))))
-        q = robot.clamp(robot.integrate(q, np.clip(scale * dq, lb, ub)))
+        step = np.clip(scale * dq, lb, ub)
+        accepted = False
+        for _ in range(config.stage_two_backtracks + 1):
+            q_try = robot.clamp(robot.integrate(q, step))
+            trial = _merit(kin, field, task, samples, q_try, False)
+            if trial[0] < merit:
+                q, accepted = q_try, True
+                merit, values, excess, e_t = trial
+                break
+            step = 0.5 * step
+        if not accepted:
+            break
+        kin.update(q)  # Jacobians for the next step
     kin.update(q)
     reach = np.linalg.norm(contact_errors(kin, task), axis=1)
-    pen = max(0.0, float(values.potential.max())) if values is not None and len(
-        values.potential) else 0.0
+    violation = float(excess.max()) if len(excess) else -np.inf
+    pen = max(0.0, float(values.potential.max())) if len(values.potential) else 0.0
     clear = violation <= 0.0 or pen <= config.penetration_tolerance
     return StageTwoResult(q=q, iterations=it, clear=bool(clear), max_penetration=pen,
                           max_violation=violation, reach_error=reach)

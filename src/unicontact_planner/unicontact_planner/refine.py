@@ -10,17 +10,21 @@ Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i)
 2. Position-force step, eq. (3): the QP in (δf_i ∈ R³, δp_i ∈ R²)
        min ½ ||W (r0 + Σ G_i δf_i + J_i δp_i)||²,  r0 = Σ G_i f*_i - w,
        f*_i + δf_i in the cone, eta <= normal force <= f_max, P δp_i <= s cos(π/m),
-   with J_i = d(G_i f*_i)/dδp_i (`wrench_tangent_jacobian`, frame held) and P the
-   inscribed m-gon of the disk ||δp_i|| <= s. If it predicts no decrease (relative
-   < 1e-8), the contacts are a first-order stationary point of r with r above tolerance:
-   stop "infeasible" (no tangent move and no force change reduces the error).
+   with J_i = d(G_i f*_i)/dδp_i (`wrench_tangent_jacobian`), the frame turning with the
+   normal by the shape operator fitted to the region's neighbours (on curved clouds a
+   1 mm move turns a 20 N force by as much as it changes its moment; the paper's frame-held
+   ∇G ignores this), and P the inscribed m-gon of the disk ||δp_i|| <= s. If it predicts
+   no decrease (relative < STATIONARY), the contacts are a first-order stationary point
+   of r with r above tolerance: stop "infeasible" (no tangent move, no force change helps).
 3. Move p_i by δp_i in its tangent plane and project back onto the cloud: nearest point
    of the same region (one cKDTree per region) and its normal. If no contact changed
-   point, the step is below the cloud's resolution: retry once with every moving
-   contact pushed at least one point spacing along its step direction.
+   point, the step is below the cloud's resolution: try the moves lengthened to one point
+   spacing, all together and then one contact at a time; if none helps, stop with
+   "step_too_small" (a smaller trust region cannot round differently).
 4. Re-solve eq. (2) at the projected contacts; accept only if r decreased. On
    acceptance s doubles (to s_max) when the step used the full trust region; on
-   rejection s halves; s < s_min stops with "step_too_small".
+   rejection s = ½ min(s, longest step); s < s_min stops with "step_too_small".
+5. At convergence the forces are those of the minimum-force problem (force_qp).
 """
 
 from __future__ import annotations
@@ -36,13 +40,16 @@ from unicontact_perception.wrench import (inscribed_polygon_halfspaces, tangent_
                                           wrench_basis, wrench_tangent_jacobian)
 
 from .force_qp import (_INF, ContactForceSolver, ForceSolution, WrenchResidual, _DenseQP,
-                       residual_norms, solve_contact_forces)
+                       solve_contact_forces)
 from .refine_config import RefineConfig, characteristic_length
 
 __all__ = ["RefineConfig", "RefineResult", "RegionSurfaces", "WrenchResidual", "ForceSolution",
            "refine", "solve_contact_forces"]
 
 STOP_REASONS = ("converged", "infeasible", "max_iterations", "step_too_small")
+# A model decrease below this fraction of ½||W r||² is within the step QP's precision
+# (eps_abs 1e-7): the contacts are then a first-order stationary point.
+STATIONARY = 1e-6
 
 
 @dataclass(frozen=True)
@@ -240,7 +247,7 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
         J = wrench_tangent_jacobian(surfaces.points[idx], surfaces.normals[idx], sol.forces_local,
                                     com, frames=frames, shape_operators=shapes)
         dp, predicted = stepper.solve(G, J, sol.forces_local, sol.wrench_achieved - w, weights, s)
-        if predicted <= 1e-8 * 0.5 * sol.residual.weighted ** 2:
+        if predicted <= STATIONARY * 0.5 * sol.residual.weighted ** 2:
             stop = "infeasible"
             break
         moves = np.einsum("kij,kj->ki", frames[:, :, :2], dp)
@@ -302,12 +309,3 @@ def _resolution_candidates(surfaces: RegionSurfaces, regions: np.ndarray, idx: n
         if not np.array_equal(c, idx) and not any(np.array_equal(c, u) for u in unique):
             unique.append(c)
     return unique
-
-
-def residual_of(points: np.ndarray, forces: np.ndarray, wrench: np.ndarray, com: np.ndarray,
-                config: RefineConfig | None = None) -> WrenchResidual:
-    """Residual of world-frame forces [K, 3] at points [K, 3] against `wrench` about com."""
-    from unicontact_perception.wrench import net_wrench
-    config = config or RefineConfig()
-    weights = config.weights(characteristic_length(points, np.asarray(com, dtype=np.float64), config))
-    return residual_norms(net_wrench(points, forces, com), np.asarray(wrench, dtype=np.float64), weights)

@@ -14,7 +14,7 @@ import argparse
 from dataclasses import dataclass
 from typing import Any
 
-DEFAULT_ROBOTS = ("allegro", "m_allegro", "panda_hand", "kinova_kg3")
+DEFAULT_ROBOTS = ("allegro", "m_allegro", "panda_hand", "kinova_kg3", "movo_right")
 
 
 @dataclass(frozen=True)

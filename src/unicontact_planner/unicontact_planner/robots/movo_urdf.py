@@ -99,8 +99,13 @@ def _joint(name, kind, parent, child, xyz, rpy, limits=None, axis="0 0 1", mimic
     return out + "</joint>"
 
 
-def kg3_parts(prefix: str, parent: str | None) -> list[str]:
-    """KG-3 links/joints. `parent`: link the gripper base mounts on (None = it is the root)."""
+def kg3_parts(prefix: str, parent: str | None, independent_fingers: bool = False) -> list[str]:
+    """KG-3 links/joints. `parent`: link the gripper base mounts on (None = it is the root).
+
+    `independent_fingers`: each finger its own joint, as the hardware actuates them (one
+    motor per finger; the driver reports all three on their own, movo_facts §2.2). The
+    MOVO URDF couples finger2/3 to finger1 by mimic; the stand-alone hand model does not,
+    so contact synthesis can close each finger onto its own contact."""
     base = f"{prefix}gripper_base_link"
     u = KG3_TIP_OFFSET / np.linalg.norm(KG3_TIP_OFFSET)
     r = KG3_FINGER_RADIUS
@@ -116,7 +121,7 @@ def kg3_parts(prefix: str, parent: str | None) -> list[str]:
         parts.append(_link(knuckle, _cylinder(0.2 * KG3_TIP_OFFSET, KG3_TIP_OFFSET, r)))
         parts.append(_joint(f"{prefix}gripper_finger{n}_joint", "revolute", base, knuckle,
                             xyz, rpy, (0.0, FINGER_LIMIT, 1.0, 3.0),
-                            mimic=None if n == 1 else lead))
+                            mimic=None if n == 1 or independent_fingers else lead))
         tip_end = (KG3_DISTAL_LENGTH - r) * u
         parts.append(_link(tip, _cylinder([0, 0, 0], tip_end, r), _sphere(tip_end, r)))
         parts.append(_joint(f"{prefix}gripper_finger{n}_finger_tip_joint", "fixed", knuckle,
@@ -180,7 +185,8 @@ _NOTE = """
   {name}: written for UniContact from the published kinematic parameters restated in
   shared/specs/movo_facts.md (Kinova kinova-movo URDF/xacro, commit 9f515fa):
   arm joint origins/axes/limits/velocity limits §2.1 + §3.1 (xacro pi = 3.14159265),
-  KG-3 finger joints §2.2 + §3.3 (finger2/3 mimic finger1; finger tips fixed),
+  KG-3 finger joints §2.2 + §3.3 (finger tips fixed; on the arms finger2/3 mimic finger1 as
+  in the MOVO URDF, the stand-alone kinova_kg3 moves each finger on its own like the hardware),
   mounting §3.4 (pi = 3.14159), torso/head §2.3.
   Approximations (ours, not from Kinova): all collision geometry (cylinders, spheres, boxes
   sized to the real links), no inertias/visuals, KG-3 distal phalanx length
@@ -200,7 +206,7 @@ def _document(name: str, parts: list[str]) -> str:
 
 
 def kg3_urdf() -> str:
-    return _document("kinova_kg3", kg3_parts("", None))
+    return _document("kinova_kg3", kg3_parts("", None, independent_fingers=True))
 
 
 def movo_urdf(sides: tuple[str, ...]) -> str:

@@ -20,9 +20,9 @@ from .surfaces import (distal_surface, farthest_point_indices, inside_shape, sam
 class SamplingConfig:
     """Densities of the surface models."""
 
-    link_density: float = 1.0 / 1.5e-4   # link samples per m^2 of collision surface
+    link_density: float = 1.0 / 4e-5     # link samples per m^2 of collision surface (~6 mm apart)
     min_per_body: int = 20
-    max_per_body: int = 60
+    max_per_body: int = 160
     contact_candidates: int = 2000       # raw samples per contact link before thinning
     contact_points: int = 64             # kept fingertip candidates per contact link
     distal_fraction: float = 0.5         # fingertip = distal half of the link surface

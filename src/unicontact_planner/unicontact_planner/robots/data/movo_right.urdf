@@ -4,7 +4,8 @@
   movo_right: written for UniContact from the published kinematic parameters restated in
   shared/specs/movo_facts.md (Kinova kinova-movo URDF/xacro, commit 9f515fa):
   arm joint origins/axes/limits/velocity limits §2.1 + §3.1 (xacro pi = 3.14159265),
-  KG-3 finger joints §2.2 + §3.3 (finger2/3 mimic finger1; finger tips fixed),
+  KG-3 finger joints §2.2 + §3.3 (finger tips fixed; on the arms finger2/3 mimic finger1 as
+  in the MOVO URDF, the stand-alone kinova_kg3 moves each finger on its own like the hardware),
   mounting §3.4 (pi = 3.14159), torso/head §2.3.
   Approximations (ours, not from Kinova): all collision geometry (cylinders, spheres, boxes
   sized to the real links), no inertias/visuals, KG-3 distal phalanx length

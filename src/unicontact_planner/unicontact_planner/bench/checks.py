@@ -1,0 +1,304 @@
+"""An independent checker of synthesis results (interfaces.md §2 result JSON).
+
+Shares no code with the pipeline: it reads joint limits and mimic relations from the URDF
+XML itself, builds its own pinocchio model (without mimic support: every joint, mimic
+ones too, is set from the reported joint_positions, and the mimic relation is checked),
+sums the wrench itself, tests the circular friction cone itself, and measures penetration
+of the robot's collision geometry (its own deterministic surface samples, ~1.5 mm apart)
+against the TRUE object shape: a signed distance function supplied by the caller
+(negative inside), not the point cloud.
+
+Checks (a successful result must pass all): wrench error <= 0.01 N and 5e-4 N m; every
+force in the cone of coefficient mu about its reported normal; reported normals point into
+the true solid; contacts within 2 mm of the true surface; each link_point within 2 mm of
+its link's collision surface and, placed by forward kinematics of base_pose +
+joint_positions, within 2 mm of its contact; joints inside their URDF limits, mimic
+joints consistent; no collision geometry deeper than 2 mm inside the object.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+FORCE_TOL = 0.01        # [N]
+TORQUE_TOL = 5e-4       # [N m]
+REACH_TOL = 2e-3        # [m] fingertip point to contact
+LINK_SURFACE_TOL = 2e-3  # [m] link_point to its link's collision surface
+PENETRATION_TOL = 2e-3  # [m]
+SURFACE_TOL = 2e-3      # [m] contact to the true surface
+LIMIT_TOL = 1e-6        # [rad] or [m]
+MIMIC_TOL = 1e-4        # [rad] or [m]
+SAMPLE_SPACING = 1.5e-3  # [m] collision-surface sample spacing
+
+SignedDistance = Callable[[np.ndarray], np.ndarray]
+CHECK_NAMES = ("wrench", "cone", "normal", "surface", "limits", "mimic", "link_point", "reach",
+               "penetration", "structure")
+
+
+@dataclass
+class CheckReport:
+    """failures: one line per failed check, each starting with its CHECK_NAMES tag."""
+
+    failures: list[str] = field(default_factory=list)
+    figures: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+    @property
+    def failed_checks(self) -> list[str]:
+        return sorted({f.split(":", 1)[0] for f in self.failures})
+
+    def fail(self, check: str, message: str) -> None:
+        self.failures.append(f"{check}: {message}")
+
+
+@dataclass(frozen=True)
+class UrdfJoints:
+    limits: dict[str, tuple[float, float]]          # revolute / prismatic position limits
+    mimic: dict[str, tuple[str, float, float]]      # follower: (leader, multiplier, offset)
+
+
+def read_urdf_joints(urdf_path: str) -> UrdfJoints:
+    """Limits of every revolute / prismatic joint and every mimic relation, from the XML."""
+    limits, mimic = {}, {}
+    for joint in ET.parse(urdf_path).getroot().iter("joint"):
+        name = joint.get("name")
+        if joint.get("type") in ("revolute", "prismatic"):
+            lim = joint.find("limit")
+            lim = {} if lim is None else lim.attrib
+            limits[name] = (float(lim.get("lower", 0)), float(lim.get("upper", 0)))
+        m = joint.find("mimic")
+        if m is not None and joint.get("type") != "fixed":
+            mimic[name] = (m.get("joint"), float(m.get("multiplier", 1)), float(m.get("offset", 0)))
+    return UrdfJoints(limits, mimic)
+
+
+def urdf_joint_limits(urdf_path: str) -> dict[str, tuple[float, float]]:
+    return read_urdf_joints(urdf_path).limits
+
+
+def package_dirs(urdf_path: str) -> list[str]:
+    """Where `package://` meshes may live: the URDF's parents, ROS paths, cmeel's share."""
+    dirs = [str(p) for p in list(Path(urdf_path).resolve().parents)[:5]]
+    dirs += [p for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+    for var in ("AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH"):
+        dirs += [str(Path(p) / "share") for p in os.environ.get(var, "").split(os.pathsep) if p]
+    dirs += [str(Path(p) / "cmeel.prefix" / "share") for p in sys.path
+             if (Path(p) / "cmeel.prefix" / "share").is_dir()]
+    return dirs
+
+
+def _fibonacci(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    phi = np.pi * (1 + 5 ** 0.5) * i
+    r = np.sqrt(1 - z ** 2)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def _grid(lo: float, hi: float, spacing: float) -> np.ndarray:
+    return np.linspace(lo, hi, max(2, int(np.ceil((hi - lo) / spacing)) + 1))
+
+
+def sample_geometry(geometry, spacing: float = SAMPLE_SPACING) -> np.ndarray:
+    """Deterministic surface samples [n,3] of a coal shape in its own frame, ~`spacing` apart."""
+    kind = type(geometry).__name__
+    if kind == "Sphere":
+        r = geometry.radius
+        return r * _fibonacci(max(50, int(4 * np.pi * r ** 2 / spacing ** 2)))
+    if kind == "Box":
+        h = np.asarray(geometry.halfSide, float)
+        faces = []
+        for axis in range(3):
+            u, v = [a for a in range(3) if a != axis]
+            gu, gv = np.meshgrid(_grid(-h[u], h[u], spacing), _grid(-h[v], h[v], spacing))
+            for sign in (-1.0, 1.0):
+                f = np.zeros((gu.size, 3))
+                f[:, u], f[:, v], f[:, axis] = gu.ravel(), gv.ravel(), sign * h[axis]
+                faces.append(f)
+        return np.concatenate(faces)
+    if kind in ("Cylinder", "Capsule"):
+        r, hl = geometry.radius, geometry.halfLength
+        theta = np.linspace(0, 2 * np.pi, max(12, int(2 * np.pi * r / spacing)), endpoint=False)
+        z = _grid(-hl, hl, spacing)
+        tt, zz = np.meshgrid(theta, z)
+        parts = [np.stack([r * np.cos(tt.ravel()), r * np.sin(tt.ravel()), zz.ravel()], axis=1)]
+        if kind == "Cylinder":
+            for zc in (-hl, hl):
+                for rad in _grid(0, r, spacing)[:-1]:
+                    k = max(1, int(2 * np.pi * rad / spacing))
+                    a = np.linspace(0, 2 * np.pi, k, endpoint=False)
+                    parts.append(np.stack([rad * np.cos(a), rad * np.sin(a), np.full(k, zc)], 1))
+        else:
+            d = _fibonacci(max(50, int(4 * np.pi * r ** 2 / spacing ** 2)))
+            parts.append(r * d + np.where(d[:, 2:3] >= 0, [0, 0, hl], [0, 0, -hl]))
+        return np.concatenate(parts)
+    if hasattr(geometry, "vertices"):  # a mesh (BVHModel) or convex: vertices + triangle fill
+        verts = np.asarray(geometry.vertices(), float)
+        tris = [geometry.tri_indices(i) for i in range(geometry.num_tris)] if hasattr(
+            geometry, "tri_indices") else []
+        pts = [verts]
+        if tris:
+            idx = np.array([[t[0], t[1], t[2]] for t in tris], dtype=int)
+            a, b, c = verts[idx[:, 0]], verts[idx[:, 1]], verts[idx[:, 2]]
+            area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+            count = np.minimum(200, np.ceil(area / spacing ** 2)).astype(int)
+            rng = np.random.default_rng(0)
+            rep = np.repeat(np.arange(len(idx)), count)
+            u, v = rng.uniform(size=len(rep)), rng.uniform(size=len(rep))
+            flip = u + v > 1
+            u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
+            pts.append(a[rep] + u[:, None] * (b - a)[rep] + v[:, None] * (c - a)[rep])
+        return np.concatenate(pts)
+    raise TypeError(f"checker cannot sample collision shape {kind}")
+
+
+class _RobotGeometry:
+    """The checker's own model of one URDF: pinocchio model + collision samples per object."""
+
+    _cache: dict[tuple[str, bool], "_RobotGeometry"] = {}
+
+    def __init__(self, urdf_path: str, floating_base: bool) -> None:
+        import pinocchio as pin
+
+        root = pin.JointModelFreeFlyer() if floating_base else None
+        self.model = (pin.buildModelFromUrdf(urdf_path, root) if root
+                      else pin.buildModelFromUrdf(urdf_path))
+        with warnings.catch_warnings():  # pinocchio warns about package_dirs by keyword
+            warnings.simplefilter("ignore")
+            self.geom = pin.buildGeomFromUrdf(self.model, urdf_path, pin.COLLISION,
+                                              package_dirs(urdf_path))
+        self.samples = [sample_geometry(g.geometry) for g in self.geom.geometryObjects]
+        self.joints = read_urdf_joints(urdf_path)
+
+    @classmethod
+    def get(cls, urdf_path: str, floating_base: bool) -> "_RobotGeometry":
+        key = (str(Path(urdf_path).resolve()), bool(floating_base))
+        if key not in cls._cache:
+            cls._cache[key] = cls(*key)
+        return cls._cache[key]
+
+
+def check_result(result: dict, urdf_path: str, floating_base: bool, signed_distance: SignedDistance,
+                 mu: float = 0.5, com=(0.0, 0.0, 0.0), seed: int = 0,
+                 num_contacts: int | None = None) -> CheckReport:
+    """Every physical check of interfaces.md §2 on one result claimed successful.
+    `seed` is accepted for compatibility (the samples are deterministic)."""
+    import pinocchio as pin
+
+    report = CheckReport()
+    com = np.asarray(com, dtype=float)
+    contacts = result.get("contacts") or []
+    if not contacts or (num_contacts is not None and len(contacts) != num_contacts):
+        report.fail("structure", f"{len(contacts)} contacts, expected {num_contacts or '>= 1'}")
+        return report
+    positions = np.array([c["position"] for c in contacts], dtype=float)
+    normals = np.array([c["normal"] for c in contacts], dtype=float)
+    forces = np.array([c["force"] for c in contacts], dtype=float)
+
+    # Wrench: own sum of [f; (p - com) x f].
+    achieved = np.concatenate([forces.sum(0), np.cross(positions - com, forces).sum(0)])
+    target = np.asarray(result["wrench_target"], dtype=float)
+    force_err = float(np.linalg.norm(achieved[:3] - target[:3]))
+    torque_err = float(np.linalg.norm(achieved[3:] - target[3:]))
+    report.figures.update(force_error=force_err, torque_error=torque_err)
+    if force_err > FORCE_TOL or torque_err > TORQUE_TOL:
+        report.fail("wrench", f"error {force_err:.2e} N / {torque_err:.2e} N m")
+
+    # Forces in the circular cone about the reported normal; that normal points into the
+    # true solid (the SDF decreases along it); contacts on the true surface.
+    unit_n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    fn = np.einsum("ij,ij->i", forces, unit_n)
+    ft = np.linalg.norm(forces - fn[:, None] * unit_n, axis=1)
+    if np.any(fn < -1e-9) or np.any(ft > mu * fn + 1e-6):
+        report.fail("cone", f"force outside the friction cone: fn={fn}, ft={ft}")
+    h = 1e-4
+    grad = np.stack([signed_distance(positions + h * e) - signed_distance(positions - h * e)
+                     for e in np.eye(3)], axis=1)
+    inward = np.einsum("ij,ij->i", -grad, unit_n) / np.maximum(np.linalg.norm(grad, axis=1), 1e-12)
+    report.figures["normal_cos_min"] = float(inward.min())
+    if np.any(inward < 0.0):
+        report.fail("normal", f"reported normal points out of the object (cos {inward.min():.2f})")
+    surface = np.abs(signed_distance(positions))
+    report.figures["surface_distance_max"] = float(surface.max())
+    if surface.max() > SURFACE_TOL:
+        report.fail("surface", f"contact {surface.max() * 1e3:.2f} mm off the true surface")
+
+    # Joints inside the URDF limits; mimic followers consistent with their leaders.
+    robot = _RobotGeometry.get(urdf_path, floating_base)
+    joints = result["joint_positions"]
+    for name, (lo, hi) in robot.joints.limits.items():
+        if name not in joints:
+            report.fail("limits", f"joint {name} missing from joint_positions")
+        elif not lo - LIMIT_TOL <= joints[name] <= hi + LIMIT_TOL:
+            report.fail("limits", f"joint {name}={joints[name]:.4f} outside [{lo}, {hi}]")
+    for name, (leader, mult, off) in robot.joints.mimic.items():
+        if name in joints and leader in joints and abs(
+                joints[name] - (mult * joints[leader] + off)) > MIMIC_TOL:
+            report.fail("mimic", f"joint {name}={joints[name]:.4f} != {mult} * {leader} + {off}")
+
+    # Own forward kinematics: every joint set explicitly from the result.
+    model, geom = robot.model, robot.geom
+    data, gdata = model.createData(), pin.GeometryData(geom)
+    q = pin.neutral(model)
+    for jid in range(1, model.njoints):
+        jname = model.names[jid]
+        idx, nq = model.joints[jid].idx_q, model.joints[jid].nq
+        if jname in joints and nq == 1:
+            q[idx] = joints[jname]
+        elif jname in joints and nq == 2:  # continuous joint: cos, sin
+            q[idx:idx + 2] = np.cos(joints[jname]), np.sin(joints[jname])
+    pose = result["base_pose"]
+    quat = np.asarray(pose["orientation_xyzw"], dtype=float)
+    if abs(np.linalg.norm(quat) - 1.0) > 1e-3:
+        report.fail("structure", f"base orientation quaternion has norm {np.linalg.norm(quat):.4f}")
+    base = pin.XYZQUATToSE3(np.concatenate([pose["position"], quat / np.linalg.norm(quat)]))
+    if floating_base:
+        q[:7] = pin.SE3ToXYZQUAT(base)
+    pin.forwardKinematics(model, data, q)
+    pin.updateFramePlacements(model, data)
+    pin.updateGeometryPlacements(model, data, geom, gdata)
+    offset = pin.SE3.Identity() if floating_base else base  # fixed base: its root at base_pose
+    world_samples = []
+    for local, placement in zip(robot.samples, gdata.oMg):
+        M = offset * placement
+        world_samples.append(local @ M.rotation.T + M.translation)
+
+    reach, on_link = [], []
+    for contact, position in zip(contacts, positions):
+        if not model.existFrame(contact["link"]):
+            report.fail("structure", f"link {contact['link']} not in the URDF")
+            continue
+        frame = model.getFrameId(contact["link"])
+        world = offset.act(data.oMf[frame].act(np.asarray(contact["link_point"], dtype=float)))
+        reach.append(float(np.linalg.norm(world - position)))
+        own = [w for w, g in zip(world_samples, geom.geometryObjects) if g.parentFrame == frame]
+        on_link.append(min((float(np.linalg.norm(w - world, axis=1).min()) for w in own),
+                           default=np.inf))
+    report.figures["reach_error_max"] = max(reach, default=float("nan"))
+    report.figures["link_point_surface_max"] = max(on_link, default=float("nan"))
+    if reach and max(reach) > REACH_TOL:
+        report.fail("reach", f"fingertip point {max(reach) * 1e3:.2f} mm from its contact")
+    if on_link and max(on_link) > LINK_SURFACE_TOL:
+        report.fail("link_point", f"link_point {max(on_link) * 1e3:.2f} mm from its link's "
+                                  "collision surface")
+
+    # Penetration of every collision body into the true object.
+    depth = [float(-signed_distance(w).min()) if len(w) else -np.inf for w in world_samples]
+    worst = int(np.argmax(depth)) if depth else -1
+    deepest = depth[worst] if depth else 0.0
+    report.figures["penetration_max"] = max(deepest, 0.0)
+    if deepest > PENETRATION_TOL:
+        report.fail("penetration", f"robot geometry {geom.geometryObjects[worst].name} "
+                                   f"{deepest * 1e3:.2f} mm inside the object")
+    return report

@@ -1,0 +1,206 @@
+"""PointCloud2 <-> numpy (no ROS), ObjectCloud, normals and file readers."""
+
+from __future__ import annotations
+
+import array
+import struct
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from helpers.clouds import box_cloud, cylinder_cloud, sphere_cloud, superquadric_cloud
+from unicontact_perception.cloud_io import (FLOAT32, FLOAT64, UINT8, UINT32, CloudMessage,
+                                            PointField, build_cloud, cloud_frame_id,
+                                            cloud_to_xyz, read_fields, xyz_to_cloud)
+from unicontact_perception.errors import InvalidInput
+from unicontact_perception.object_cloud import (ObjectCloud, estimate_inward_normals,
+                                                finite_points, load_object_cloud)
+
+
+def organised_xyz(h=4, w=5, seed=0) -> np.ndarray:
+    xyz = np.random.default_rng(seed).normal(size=(h, w, 3)).astype(np.float32)
+    xyz[0, 1] = np.nan
+    xyz[2, :, :] = np.nan  # a whole row without returns
+    xyz[3, 4, 2] = np.nan
+    return xyz
+
+
+def assert_same(a, b):
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+    np.testing.assert_array_equal(np.nan_to_num(a), np.nan_to_num(b))
+
+
+@pytest.mark.parametrize("big", [False, True])
+def test_organised_round_trip_with_nans_padding_order_endianness(big):
+    xyz = organised_xyz()
+    rgb = np.arange(20, dtype=np.uint32).reshape(4, 5) * 1000
+    arrays = {"rgb": rgb, "z": xyz[..., 2], "x": xyz[..., 0], "y": xyz[..., 1]}
+    msg = build_cloud(arrays, frame_id="cam", is_bigendian=big, point_step=32,
+                      offsets={"rgb": 20, "z": 8, "x": 0, "y": 4}, row_padding=7)
+    assert (msg.height, msg.width, msg.point_step, msg.row_step) == (4, 5, 32, 5 * 32 + 7)
+    assert [f.name for f in msg.fields] == ["rgb", "z", "x", "y"] and not msg.is_dense
+    assert_same(cloud_to_xyz(msg), xyz.astype(np.float64))
+    fields = read_fields(msg)
+    np.testing.assert_array_equal(fields["rgb"], rgb)
+    assert fields["x"].dtype.isnative and fields["x"].shape == (4, 5)
+    flat = cloud_to_xyz(msg, remove_nans=True)
+    keep = np.all(np.isfinite(xyz.reshape(-1, 3)), axis=1)
+    np.testing.assert_array_equal(flat, xyz.reshape(-1, 3)[keep])
+    assert cloud_frame_id(msg) == "cam"
+
+
+def test_decodes_hand_packed_big_endian_message_like_sensor_msgs():
+    """Bytes packed with struct (independent of build_cloud), fields as duck-typed objects,
+    header.frame_id, data as array('B'), float64 z and a 3-count uint8 field, 24-byte step."""
+    pts = [(1.5, -2.0, 3.25, (1, 2, 3)), (np.nan, 0.5, -1.0, (4, 5, 6))]
+    data = b"".join(struct.pack(">f", x) + struct.pack(">f", y) + bytes(c) + b"\0" * 5
+                    + struct.pack(">d", z) for x, y, z, c in pts)
+    fields = [SimpleNamespace(name="y", offset=4, datatype=FLOAT32, count=1),
+              SimpleNamespace(name="x", offset=0, datatype=FLOAT32, count=1),
+              SimpleNamespace(name="z", offset=16, datatype=FLOAT64, count=1),
+              SimpleNamespace(name="label", offset=8, datatype=UINT8, count=3)]
+    msg = SimpleNamespace(header=SimpleNamespace(frame_id="kinect2_rgb_optical_frame"),
+                          height=1, width=2, fields=fields, is_bigendian=True, point_step=24,
+                          row_step=48, data=array.array("B", data), is_dense=False)
+    xyz = cloud_to_xyz(msg, organised=False)
+    assert_same(xyz, np.array([[1.5, -2.0, 3.25], [np.nan, 0.5, -1.0]]))
+    np.testing.assert_array_equal(read_fields(msg, ["label"])["label"][0], [[1, 2, 3], [4, 5, 6]])
+    assert cloud_frame_id(msg) == "kinect2_rgb_optical_frame"
+
+
+def test_unorganised_round_trip_and_xyz_helper():
+    pts = np.random.default_rng(1).normal(size=(50, 3))
+    msg = xyz_to_cloud(pts, frame_id="base_link")
+    assert (msg.height, msg.width, msg.point_step) == (1, 50, 12) and msg.is_dense
+    np.testing.assert_allclose(cloud_to_xyz(msg, organised=False), pts.astype(np.float32))
+    organised = xyz_to_cloud(organised_xyz())
+    assert (organised.height, organised.width) == (4, 5)
+
+
+def test_cloud_message_validation_errors():
+    good = xyz_to_cloud(organised_xyz())
+    def variant(**kw):
+        d = dict(good.__dict__)
+        d.update(kw)
+        return CloudMessage(**d)
+    with pytest.raises(InvalidInput, match="bytes"):
+        cloud_to_xyz(variant(data=good.data[:-1]))
+    with pytest.raises(InvalidInput, match="row_step"):
+        cloud_to_xyz(variant(row_step=good.row_step // 2))
+    with pytest.raises(InvalidInput, match="point_step"):
+        cloud_to_xyz(variant(fields=(PointField("x", 10, FLOAT32),) + good.fields[1:]))
+    with pytest.raises(InvalidInput, match="datatype"):
+        cloud_to_xyz(variant(fields=(PointField("x", 0, 9),) + good.fields[1:]))
+    with pytest.raises(InvalidInput, match="lacks"):
+        cloud_to_xyz(variant(fields=good.fields[:2]))
+    with pytest.raises(InvalidInput, match="duplicate"):
+        cloud_to_xyz(variant(fields=good.fields + (PointField("x", 0, FLOAT32),)))
+    with pytest.raises(InvalidInput, match="height"):
+        cloud_to_xyz(SimpleNamespace(height=None, width=1, fields=[], point_step=0,
+                                     row_step=0, is_bigendian=False, data=b""))
+    with pytest.raises(InvalidInput, match="point_step"):
+        build_cloud({"x": np.zeros(3, np.float32), "y": np.zeros(3, np.float32)}, point_step=6)
+    with pytest.raises(InvalidInput, match="shape"):
+        build_cloud({"x": np.zeros(3, np.float32), "y": np.zeros(4, np.float32)})
+    assert read_fields(build_cloud({"x": np.zeros(0, np.float32)}))["x"].shape == (1, 0)
+    assert UINT32 == 6  # sensor_msgs/PointField constants
+
+
+@pytest.mark.parametrize("factory, kwargs", [
+    (sphere_cloud, {"radius": 0.07}), (box_cloud, {"size": (0.2, 0.1, 0.05)}),
+    (cylinder_cloud, {"radius": 0.03, "height": 0.1}),
+    (superquadric_cloud, {"axes": (0.05, 0.04, 0.06), "eps1": 0.6, "eps2": 0.8})])
+def test_shape_factories_have_exact_inward_normals(factory, kwargs):
+    p, n = factory(400, center=(0.1, 0.2, -0.1), rng=5, **kwargs)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-12)
+    q = p - np.array([0.1, 0.2, -0.1])
+    assert np.all(np.einsum("ij,ij->i", n, -q) > 0)  # convex shapes: inward = toward centre
+    if factory is superquadric_cloud:  # on the surface, normal ∥ -grad F (finite differences)
+        a, e1, e2 = np.array(kwargs["axes"]), kwargs["eps1"], kwargs["eps2"]
+        def F(x):
+            x = np.abs(x / a)
+            return (x[:, 0] ** (2 / e2) + x[:, 1] ** (2 / e2)) ** (e2 / e1) + x[:, 2] ** (2 / e1)
+        away = np.all(np.abs(q) > 1e-3, axis=1)  # the implicit gradient is singular on the axes
+        np.testing.assert_allclose(F(q[away]), 1.0, atol=1e-9)
+        h = 1e-7
+        grad = np.stack([(F(q[away] + h * e) - F(q[away] - h * e)) / (2 * h) for e in np.eye(3)], 1)
+        grad /= np.linalg.norm(grad, axis=1, keepdims=True)
+        np.testing.assert_allclose(n[away], -grad, atol=1e-4)
+
+
+def test_object_cloud_validation_and_immutability():
+    p, n = sphere_cloud(20, rng=0)
+    cloud = ObjectCloud.create(p, 3.0 * n, frame="object")
+    np.testing.assert_allclose(cloud.normals, n)
+    np.testing.assert_allclose(cloud.com, p.mean(axis=0))
+    with pytest.raises(ValueError):
+        cloud.points[0, 0] = 1.0
+    bad = n.copy()
+    bad[3] = 0.0
+    with pytest.raises(InvalidInput, match="zero"):
+        ObjectCloud.create(p, bad)
+    with pytest.raises(InvalidInput, match="unit"):
+        ObjectCloud(points=p, normals=2 * n, frame="o", com=np.zeros(3))
+    with pytest.raises(InvalidInput, match="N>=1"):
+        ObjectCloud.create(np.zeros((0, 3)), np.zeros((0, 3)))
+    with pytest.raises(InvalidInput, match="0 points"):
+        finite_points(np.zeros((0, 3)))
+    with pytest.raises(InvalidInput, match="no finite"):
+        finite_points(np.full((4, 4, 3), np.nan))
+
+
+def test_estimated_normals_centroid_and_viewpoint_rules():
+    p, n_true = sphere_cloud(800, radius=0.05, rng=1)
+    n = estimate_inward_normals(p)  # complete cloud: toward the centroid
+    assert np.mean(np.einsum("ij,ij->i", n, n_true) > 0.95) > 0.98
+    # Partial view of a box top seen from above: inward = away from the camera = -z.
+    q, _ = box_cloud(3000, size=(0.2, 0.2, 0.1), rng=2)
+    top = q[np.isclose(q[:, 2], 0.05)]
+    n_top = estimate_inward_normals(top, viewpoint=np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(n_top, np.tile([0.0, 0.0, -1.0], (len(top), 1)), atol=1e-6)
+    c, n_c = cylinder_cloud(1500, rng=3)  # consistent propagation, then a global sign
+    n_cons = estimate_inward_normals(c, orientation="consistent")
+    assert np.mean(np.einsum("ij,ij->i", n_cons, n_c) > 0) > 0.97  # signs (rims blur)
+    with pytest.raises(InvalidInput, match="viewpoint"):
+        estimate_inward_normals(p, orientation="viewpoint")
+
+
+def test_file_readers(tmp_path):
+    import open3d as o3d
+
+    p, n = sphere_cloud(300, radius=0.05, rng=4)
+    np.save(tmp_path / "obj6.npy", np.hstack([p, n]))
+    cloud = load_object_cloud(tmp_path / "obj6.npy", com=np.zeros(3))
+    np.testing.assert_allclose(cloud.normals, n)
+    np.save(tmp_path / "obj3.npy", p)
+    est = load_object_cloud(tmp_path / "obj3.npy")
+    assert np.mean(np.einsum("ij,ij->i", est.normals, n) > 0.95) > 0.98
+    for suffix in (".ply", ".pcd"):  # files with outward normals (mesh convention)
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
+        pcd.normals = o3d.utility.Vector3dVector(-n)
+        o3d.io.write_point_cloud(str(tmp_path / f"obj{suffix}"), pcd)
+        loaded = load_object_cloud(tmp_path / f"obj{suffix}")
+        np.testing.assert_allclose(loaded.points, p, atol=1e-6)
+        np.testing.assert_allclose(loaded.normals, n, atol=1e-6)
+        trusted = load_object_cloud(tmp_path / f"obj{suffix}", normals="inward")
+        np.testing.assert_allclose(trusted.normals, -n, atol=1e-6)
+    zero = np.hstack([p, n])
+    zero[5, 3:] = 0.0
+    np.save(tmp_path / "zero.npy", zero)
+    with pytest.raises(InvalidInput, match="zero"):
+        load_object_cloud(tmp_path / "zero.npy")
+    np.save(tmp_path / "empty.npy", np.zeros((0, 6)))
+    with pytest.raises(InvalidInput, match="0 points"):
+        load_object_cloud(tmp_path / "empty.npy")
+    np.save(tmp_path / "nan.npy", np.full((10, 3), np.nan))
+    with pytest.raises(InvalidInput, match="no finite"):
+        load_object_cloud(tmp_path / "nan.npy")
+    np.save(tmp_path / "bad.npy", np.zeros((10, 4)))
+    with pytest.raises(InvalidInput, match="expected"):
+        load_object_cloud(tmp_path / "bad.npy")
+    (tmp_path / "x.xyz").write_text("0 0 0\n")
+    with pytest.raises(InvalidInput, match="unsupported"):
+        load_object_cloud(tmp_path / "x.xyz")
+    with pytest.raises(InvalidInput, match="not found"):
+        load_object_cloud(tmp_path / "missing.npy")

@@ -1,0 +1,91 @@
+"""`unicontact synthesize` single and batch modes (interfaces.md §2), checked independently."""
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from helpers.physical_checks import check_result
+
+RESULT_KEYS = {"success", "status", "message", "robot", "base_pose", "joint_positions", "contacts",
+               "wrench_target", "wrench_achieved", "wrench_error", "optimization_distance", "timing_ms"}
+CONTACT_KEYS = {"position", "normal", "force", "link", "link_point", "region"}
+TIMING_KEYS = {"segmentation", "region_sets", "initialization", "optimization", "ik", "total"}
+RADIUS = 0.04
+
+
+def _unicontact(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["unicontact", *args], capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def sphere_npy(tmp_path_factory) -> Path:
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(2048, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    path = tmp_path_factory.mktemp("clouds") / "sphere.npy"
+    np.save(path, np.hstack([RADIUS * d, -d]))
+    return path
+
+
+def _sphere_sdf(points: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(points, axis=1) - RADIUS
+
+
+def test_single_task_result_is_complete_and_physically_valid(sphere_npy, tmp_path):
+    out = tmp_path / "result.json"
+    done = _unicontact("synthesize", "--cloud", str(sphere_npy), "--task", "lift", "--mass", "0.2",
+                       "--robot", "allegro", "--contacts", "3", "--seed", "0", "--json", str(out))
+    assert done.returncode == 0, done.stderr + done.stdout
+    result = json.loads(out.read_text())
+    assert RESULT_KEYS <= result.keys() and result["success"] and result["status"] == "SUCCESS"
+    assert len(result["contacts"]) == 3 and all(CONTACT_KEYS <= c.keys() for c in result["contacts"])
+    assert TIMING_KEYS <= result["timing_ms"].keys()
+    np.testing.assert_allclose(result["wrench_target"], [0, 0, 0.2 * 9.80665, 0, 0, 0])
+    from unicontact_planner.robots import load_robot
+    robot = load_robot("allegro")
+    assert set(robot.joint_names) <= result["joint_positions"].keys()
+    report = check_result(result, robot.urdf_path, True, _sphere_sdf, mu=0.5)
+    assert report.ok, report.failures
+
+
+def test_bad_input_exits_non_zero_with_a_message(sphere_npy, tmp_path):
+    nan_cloud = tmp_path / "nan.npy"
+    np.save(nan_cloud, np.full((100, 6), np.nan))
+    cases = [
+        ("--cloud", str(tmp_path / "missing.npy"), "--wrench", "0", "0", "1", "0", "0", "0",
+         "--robot", "allegro", "--contacts", "3"),
+        ("--cloud", str(nan_cloud), "--wrench", "0", "0", "1", "0", "0", "0", "--robot", "allegro",
+         "--contacts", "3"),
+        ("--cloud", str(sphere_npy), "--wrench", "0", "0", "1", "0", "0", "0", "--robot", "no_such_hand",
+         "--contacts", "3"),
+        ("--cloud", str(sphere_npy), "--wrench", "0", "0", "nan", "0", "0", "0", "--robot", "allegro",
+         "--contacts", "3"),
+        ("--cloud", str(sphere_npy), "--wrench", "0", "0", "1", "0", "0", "0", "--robot", "allegro",
+         "--contacts", "0"),
+    ]
+    for args in cases:
+        done = _unicontact("synthesize", *args)
+        assert done.returncode == 2, (args, done.stdout, done.stderr)
+        assert done.stderr.startswith("error [") and len(done.stderr) > 20
+
+
+def test_batch_runs_every_line_and_bad_tasks_become_failures(sphere_npy, tmp_path):
+    tasks = [
+        {"id": "good", "cloud": str(sphere_npy), "wrench": [0, 0, 1.0, 0, 0, 0], "robot": "allegro",
+         "contacts": 3, "seed": 1, "extra_key": "ignored"},
+        {"id": "unknown-robot", "cloud": str(sphere_npy), "wrench": [0, 0, 1, 0, 0, 0],
+         "robot": "no_such_hand", "contacts": 3},
+        {"id": "no-wrench", "cloud": str(sphere_npy), "robot": "allegro", "contacts": 3},
+    ]
+    tasks_path, out = tmp_path / "tasks.jsonl", tmp_path / "results.jsonl"
+    tasks_path.write_text("\n".join(json.dumps(t) for t in tasks) + "\nnot json\n")
+    done = _unicontact("synthesize", "--batch", str(tasks_path), "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    results = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r["id"] for r in results] == ["good", "unknown-robot", "no-wrench", 4]
+    assert results[0]["success"] and RESULT_KEYS <= results[0].keys()
+    assert [r["status"] for r in results[1:]] == ["UNKNOWN_ROBOT", "INVALID_INPUT", "INVALID_INPUT"]
+    assert all(not r["success"] and r["message"] for r in results[1:])

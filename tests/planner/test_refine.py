@@ -1,0 +1,298 @@
+"""Refinement (paper §3.3): force QP vs cvxpy, position-force steps, infeasibility, margins."""
+
+import argparse
+
+import numpy as np
+import pytest
+
+from helpers.clouds import box_cloud, sphere_cloud
+from helpers import reference_solvers as ref
+from unicontact_perception.errors import InvalidInput
+from unicontact_perception.wrench import (cone_violation, friction_cone_edges, net_wrench,
+                                          tangent_basis)
+from unicontact_planner.bench import refine as bench
+from unicontact_planner.refine import (RefineConfig, RegionSurfaces, refine,
+                                       solve_contact_forces)
+from unicontact_planner.refine_config import characteristic_length
+
+BOX = (0.10, 0.06, 0.04)
+
+
+def face_labels(normals):
+    axis = np.argmax(np.abs(normals), axis=1)
+    return 2 * axis + (normals[np.arange(len(axis)), axis] > 0)
+
+
+def octant_labels(points):
+    return (4 * (points[:, 0] > 0) + 2 * (points[:, 1] > 0) + (points[:, 2] > 0)).astype(np.int64)
+
+
+def labelled_cloud(kind, n=1500, seed=0):
+    if kind == "sphere":
+        p, nrm = sphere_cloud(n, 0.05, rng=seed)
+        return p, nrm, octant_labels(p)
+    p, nrm = box_cloud(n, BOX, rng=seed)
+    return p, nrm, face_labels(nrm).astype(np.int64)
+
+
+def feasible_instance(rng, kind, K, config):
+    """Contacts in K distinct regions and a wrench their in-cone forces produce."""
+    p, n, labels = labelled_cloud(kind, seed=int(rng.integers(1000)))
+    regions = rng.choice(np.unique(labels), size=K, replace=False)
+    idx = np.array([rng.choice(np.flatnonzero(labels == r)) for r in regions])
+    coeffs = rng.uniform(0.0, 1.0, (K, config.num_edges))
+    f_local = coeffs @ friction_cone_edges(config.mu, config.num_edges)
+    f_local *= np.maximum(1.0, (config.eta + 0.1) / f_local[:, 2])[:, None]
+    world = np.einsum("kij,kj->ki", tangent_basis(n[idx]), f_local)
+    return p, n, labels, idx, net_wrench(p[idx], world, np.zeros(3))
+
+
+def assert_valid_forces(result_forces, normals, config):
+    fn = np.einsum("ij,ij->i", result_forces, normals)
+    assert np.max(cone_violation(result_forces, normals, config.mu)) <= 1e-12
+    assert np.all(fn >= config.eta_opt - 1e-12) and np.all(fn <= config.f_max + 1e-12)
+
+
+def within_tolerance(res):
+    return res.force < 1e-4 and res.torque < 1e-5
+
+
+# --- fixed contacts: eq. (2) and the minimum-force problem against cvxpy -------------
+
+def test_force_qp_agrees_with_cvxpy_on_100_random_cases():
+    rng = np.random.default_rng(10)
+    worst_residual = worst_force = 0.0
+    for case in range(100):
+        K = int(rng.integers(2, 5))
+        config = RefineConfig(eta=[0.0, 0.5][case % 2], f_max=10.0, mu=rng.uniform(0.2, 0.8))
+        n = rng.normal(size=(K, 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        p = -0.05 * n + rng.normal(scale=0.005, size=(K, 3))
+        com = rng.normal(scale=0.01, size=3)
+        if case % 3 == 0:
+            w = np.concatenate([rng.normal(scale=5, size=3), rng.normal(scale=0.2, size=3)])
+        else:
+            f_local = rng.uniform(0, 1, (K, 8)) @ friction_cone_edges(config.mu, 8)
+            f_local[:, :] *= np.maximum(1.0, 0.6 / f_local[:, 2])[:, None]
+            w = net_wrench(p, np.einsum("kij,kj->ki", tangent_basis(n), f_local), com)
+        ours = solve_contact_forces(p, n, w, com, config)
+        Gm = ref.grasp_matrix(p, tangent_basis(n), com)
+        weights = config.weights(characteristic_length(p, com, config))
+        value, _ = ref.residual_qp(Gm, w, weights, config.mu, 8, config.eta, config.f_max)
+        worst_residual = max(worst_residual, abs(ours.residual.weighted - value))
+        assert_valid_forces(ours.forces, n, config)
+        if case % 3 != 0:
+            assert ours.feasible and ours.minimal and within_tolerance(ours.residual)
+            f_value, f_ref = ref.min_force_qp(Gm, w, config.mu, 8, config.eta, config.f_max)
+            worst_force = max(worst_force, np.max(np.abs(ours.forces_local.ravel() - f_ref)))
+            assert np.sum(ours.forces_local ** 2) == pytest.approx(f_value, abs=1e-6)
+        else:  # a random wrench: usually out of reach, and then reported so
+            assert ours.feasible == (value < 1e-5)
+            infeasible_seen = locals().get("infeasible_seen", 0) + (value > 1e-3)
+    assert infeasible_seen >= 10
+    assert worst_residual <= 1e-6
+    assert worst_force <= 1e-6
+
+
+def test_polyhedral_residual_is_bounded_below_by_the_circular_cone_socp():
+    rng = np.random.default_rng(11)
+    config = RefineConfig(f_max=10.0)
+    gaps = 0
+    for _ in range(15):
+        n = rng.normal(size=(3, 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        p, com = -0.05 * n, np.zeros(3)
+        w = np.concatenate([rng.normal(scale=5, size=3), rng.normal(scale=0.2, size=3)])
+        ours = solve_contact_forces(p, n, w, com, config)
+        weights = config.weights(characteristic_length(p, com, config))
+        socp = ref.circular_cone_residual(ref.grasp_matrix(p, tangent_basis(n), com), w, weights,
+                                          config.mu, config.eta, config.f_max)
+        inner = ref.circular_cone_residual(ref.grasp_matrix(p, tangent_basis(n), com), w, weights,
+                                           config.mu * np.cos(np.pi / 8), config.eta, config.f_max)
+        # true cone ⊇ polyhedral cone ⊇ the circular cone of its inner radius
+        assert socp - 1e-7 <= ours.residual.weighted <= inner + 1e-7
+        gaps += inner > socp + 1e-4
+    assert gaps >= 5  # the sandwich is not trivial
+
+
+# --- refinement on clouds ---------------------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["sphere", "box"])
+def test_feasible_instances_converge_inside_the_true_cone(kind):
+    rng = np.random.default_rng(12)
+    config = RefineConfig(eta=0.2, f_max=20.0)
+    for _ in range(15):
+        p, n, labels, idx, w = feasible_instance(rng, kind, int(rng.integers(2, 5)), config)
+        r = refine(p, n, labels, idx, w, np.zeros(3), config)
+        assert r.success and r.stop_reason == "converged" and r.status == "SUCCESS"
+        assert within_tolerance(r.residual_after)
+        assert_valid_forces(r.forces, r.normals, config)
+        np.testing.assert_array_equal(r.positions, p[r.contact_indices])
+        np.testing.assert_array_equal(labels[r.contact_indices], labels[idx])
+        np.testing.assert_allclose(r.forces, np.einsum("kij,kj->ki", tangent_basis(r.normals),
+                                                       r.forces_local), atol=1e-12)
+        achieved = net_wrench(r.positions, r.forces, np.zeros(3))
+        np.testing.assert_allclose(achieved, r.wrench_achieved, atol=1e-12)
+        assert np.linalg.norm(achieved[:3] - w[:3]) == pytest.approx(r.residual_after.force, abs=1e-12)
+
+
+def test_position_step_recovers_a_perturbed_box_pinch():
+    # w = 0 with a squeeze (eta): the line between the two contacts must lie in both cones,
+    # |offset| <= 0.1 m * mu. Start 30 mm offset (tilt 0.3 > mu = 0.2): forces alone fail.
+    p, n = box_cloud(3000, BOX, rng=3)
+    labels = face_labels(n)
+    plus = np.flatnonzero(labels == 1)   # +x face, inward normal -x
+    minus = np.flatnonzero(labels == 0)
+    a = plus[np.argmin(np.linalg.norm(p[plus] - [0.05, 0.02, 0.0], axis=1))]
+    b = minus[np.argmin(np.linalg.norm(p[minus] - [-0.05, -0.01, 0.0], axis=1))]
+    config = RefineConfig(mu=0.2, eta=1.0, f_max=20.0)
+    r = refine(p, n, labels, np.array([a, b]), np.zeros(6), np.zeros(3), config)
+    assert r.residual_before.weighted > 0.05
+    assert r.success and within_tolerance(r.residual_after), r
+    offset = np.linalg.norm((r.positions[0] - r.positions[1])[1:])
+    assert offset <= 0.1 * 0.2 + 1e-9
+    assert r.optimization_distance > 0.002
+    assert np.array_equal(labels[r.contact_indices], [1, 0])
+    assert_valid_forces(r.forces, r.normals, config)
+
+
+def test_position_step_recovers_perturbed_optima_on_curved_and_flat_clouds():
+    cases = bench.make_cases(seed=3, num_cases=45, num_points=2000, num_regions=8, f_max=20.0)
+    config = RefineConfig(f_max=20.0)
+    needed = recovered = 0
+    for _, p, n, labels, proposal, truth, w, com in cases:
+        # the true contacts produce w exactly, the proposal not
+        assert within_tolerance(solve_contact_forces(p[truth], n[truth], w, com, config).residual)
+        r = refine(p, n, labels, proposal, w, com, config)
+        assert_valid_forces(r.forces, r.normals, config)
+        assert r.residual_after.weighted <= r.residual_before.weighted
+        if not within_tolerance(r.residual_before):
+            needed += 1
+            recovered += r.success
+            assert r.success == within_tolerance(r.residual_after)
+    assert needed >= 20
+    assert recovered >= 0.85 * needed
+
+
+def test_infeasible_instances_are_reported_infeasible():
+    p, n = box_cloud(1500, BOX, rng=4)
+    top = np.flatnonzero(face_labels(n) == 4)  # z = +0.02, inward normal -z
+    assert np.allclose(n[top], [0, 0, -1])
+    labels = np.full(len(p), 9)  # the top face split in two regions
+    labels[top] = np.where(p[top, 0] > 0, 1, 2)
+    idx = np.array([top[np.argmax(p[top, 0])], top[np.argmin(p[top, 0])]])
+    pull_up = np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0])  # the robot can only push down there
+    config = RefineConfig(f_max=20.0)
+    r = refine(p, n, labels, idx, pull_up, np.zeros(3), config)
+    assert not r.success and r.stop_reason == "infeasible" and r.status == "INFEASIBLE_WRENCH"
+    assert r.residual_after.force == pytest.approx(5.0, abs=1e-6)
+    assert_valid_forces(r.forces, r.normals, config)
+    # a wrench beyond f_max can never be reached: never "solved" with out-of-cone forces
+    rng = np.random.default_rng(13)
+    for _ in range(6):
+        q, m, lab, idx, w = feasible_instance(rng, "sphere", 3, config)
+        r = refine(q, m, lab, idx, 50.0 * w / np.linalg.norm(w[:3]) * 20, np.zeros(3), config)
+        assert not r.success and r.stop_reason != "converged" and r.status != "SUCCESS"
+        assert_valid_forces(r.forces, r.normals, config)
+
+
+# --- error tolerance: margins and force closure ----------------------------------------
+
+def _box_contacts(p, labels, targets):
+    out = []
+    for label, t in targets:
+        members = np.flatnonzero(labels == label)
+        out.append(members[np.argmin(np.linalg.norm(p[members] - t, axis=1))])
+    return np.array(out)
+
+
+def test_error_tolerance_mode_certifies_force_closure_for_zero_wrench():
+    p, n = box_cloud(3000, BOX, rng=5)
+    labels = face_labels(n)
+    idx = _box_contacts(p, labels, [(1, [0.05, 0.015, 0.01]), (1, [0.05, -0.015, -0.01]),
+                                    (0, [-0.05, 0.012, -0.01]), (0, [-0.05, -0.012, 0.01])])
+    labels = labels.copy()
+    labels[idx] = [11, 12, 13, 14]  # one region each (single points: the contacts stay put)
+    config = RefineConfig(error_tolerance=True, tolerance_mu_scale=0.7, tolerance_eta=1.0)
+    r = refine(p, n, labels, idx, np.zeros(6), np.zeros(3), config)
+    assert r.success and within_tolerance(r.residual_after)
+    fn = np.einsum("ij,ij->i", r.forces, r.normals)
+    ft = np.linalg.norm(r.forces - fn[:, None] * r.normals, axis=1)
+    assert np.all(fn >= 1.0 - 1e-9) and np.all(ft <= 0.35 * fn + 1e-9)
+    assert r.wrench_margin > 0.0
+    Gm = ref.grasp_matrix(r.positions, tangent_basis(r.normals), np.zeros(3))
+    weights = config.weights(characteristic_length(p, np.zeros(3), config))
+    rng = np.random.default_rng(14)
+    for d in rng.normal(size=(25, 6)):
+        small = 0.999 * r.wrench_margin * d / np.linalg.norm(weights * d)
+        assert ref.achievable_lp(Gm, r.wrench_achieved + small, config.mu, config.num_edges)
+        assert ref.achievable_lp(Gm, 100.0 * d, config.mu, config.num_edges)  # any wrench
+
+
+def test_margin_is_zero_without_force_closure_and_the_lp_agrees():
+    # two antipodal contacts on a sphere cannot resist torque about the line through them
+    p = np.array([[0.0, 0.0, 0.05], [0.0, 0.0, -0.05]])
+    n = -p / 0.05
+    config = RefineConfig(error_tolerance=True)
+    sol = solve_contact_forces(p, n, np.zeros(6), np.zeros(3), config)
+    assert sol.feasible and sol.wrench_margin == 0.0
+    Gm = ref.grasp_matrix(p, tangent_basis(n), np.zeros(3))
+    assert not ref.achievable_lp(Gm, np.array([0, 0, 0, 0, 0, 0.01]), config.mu, 8)
+    assert ref.achievable_lp(Gm, np.array([0, 0, 0, 0.001, 0, 0]), config.mu, 8)
+
+
+def test_margin_certifies_a_ball_around_a_nonzero_target():
+    rng = np.random.default_rng(15)
+    config = RefineConfig(error_tolerance=True, f_max=50.0)
+    p, n, labels, idx, w = feasible_instance(rng, "sphere", 4, RefineConfig(mu=0.3, eta=1.2))
+    sol = solve_contact_forces(p[idx], n[idx], w, np.zeros(3), config)
+    assert sol.feasible and sol.wrench_margin > 0.0
+    Gm = ref.grasp_matrix(p[idx], tangent_basis(n[idx]), np.zeros(3))
+    weights = config.weights(characteristic_length(p[idx], np.zeros(3), config))
+    for d in rng.normal(size=(20, 6)):
+        delta = 0.999 * sol.wrench_margin * d / np.linalg.norm(weights * d)
+        assert ref.achievable_lp(Gm, w + delta, config.mu, 8)
+
+
+# --- pieces and contracts -----------------------------------------------------------
+
+def test_shape_operator_of_a_sphere_is_minus_identity_over_radius():
+    p, n = sphere_cloud(3000, 0.05, rng=6)
+    surfaces = RegionSurfaces(p, n, octant_labels(p))
+    for i in [0, 100, 2000]:
+        R = tangent_basis(n[i:i + 1])[0]
+        S = surfaces.shape_operator(int(octant_labels(p)[i]), i, R)
+        np.testing.assert_allclose(S, -np.eye(2) / 0.05, atol=2.0)  # 20 1/m, 10 %
+
+
+def test_bad_inputs_raise_invalid_input():
+    p, n, labels = labelled_cloud("box", n=300)
+    w, c = np.zeros(6), np.zeros(3)
+    with pytest.raises(InvalidInput, match="out of range"):
+        refine(p, n, labels, np.array([0, 300]), w, c)
+    with pytest.raises(InvalidInput, match="non-empty"):
+        refine(p, n, labels, np.array([], dtype=int), w, c)
+    with pytest.raises(InvalidInput, match="wrench"):
+        refine(p, n, labels, np.array([0, 1]), np.zeros(5), c)
+    with pytest.raises(InvalidInput, match="one normal and one label"):
+        refine(p, n, labels[:-1], np.array([0, 1]), w, c)
+    bad = p.copy()
+    bad[3, 0] = np.nan
+    with pytest.raises(InvalidInput, match="finite"):
+        refine(bad, n, labels, np.array([0, 1]), w, c)
+    with pytest.raises(InvalidInput, match="f_max"):
+        RefineConfig(eta=5.0, f_max=1.0)
+    with pytest.raises(InvalidInput, match="s_min"):
+        RefineConfig(s0=1e-5)
+    with pytest.raises(InvalidInput, match="mu"):
+        RefineConfig(mu=-1.0)
+
+
+def test_bench_module_reports_the_contract_figures():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--seed", type=int, default=0)
+    bench.add_arguments(parser)
+    figures = bench.run(parser.parse_args(["--cases", "6", "--points", "800"]))
+    assert {"p50_ms", "p95_ms", "lines", "iterations_p50", "success_rate"} <= set(figures)
+    assert 0 < figures["p50_ms"] <= figures["p95_ms"] and figures["n"] == 6
+    assert figures["force_error_after_mean"] <= figures["force_error_before_mean"]
