@@ -37,7 +37,7 @@ def _sphere_sdf(points: np.ndarray) -> np.ndarray:
 def test_single_task_result_is_complete_and_physically_valid(sphere_npy, tmp_path):
     out = tmp_path / "result.json"
     done = _unicontact("synthesize", "--cloud", str(sphere_npy), "--task", "lift", "--mass", "0.2",
-                       "--robot", "allegro", "--contacts", "3", "--seed", "0", "--json", str(out))
+                       "--robot", "kinova_kg3", "--contacts", "3", "--seed", "0", "--json", str(out))
     assert done.returncode == 0, done.stderr + done.stdout
     result = json.loads(out.read_text())
     assert RESULT_KEYS <= result.keys() and result["success"] and result["status"] == "SUCCESS"
@@ -45,7 +45,7 @@ def test_single_task_result_is_complete_and_physically_valid(sphere_npy, tmp_pat
     assert TIMING_KEYS <= result["timing_ms"].keys()
     np.testing.assert_allclose(result["wrench_target"], [0, 0, 0.2 * 9.80665, 0, 0, 0])
     from unicontact_planner.robots import load_robot
-    robot = load_robot("allegro")
+    robot = load_robot("kinova_kg3")
     assert set(robot.joint_names) <= result["joint_positions"].keys()
     report = check_result(result, robot.urdf_path, True, _sphere_sdf, mu=0.5)
     assert report.ok, report.failures
@@ -74,8 +74,8 @@ def test_bad_input_exits_non_zero_with_a_message(sphere_npy, tmp_path):
 
 def test_batch_runs_every_line_and_bad_tasks_become_failures(sphere_npy, tmp_path):
     tasks = [
-        {"id": "good", "cloud": str(sphere_npy), "wrench": [0, 0, 1.0, 0, 0, 0], "robot": "allegro",
-         "contacts": 3, "seed": 1, "extra_key": "ignored"},
+        {"id": "good", "cloud": str(sphere_npy), "wrench": [0, 0, 1.0, 0, 0, 0], "robot": "kinova_kg3",
+         "contacts": 3, "seed": 0, "extra_key": "ignored"},
         {"id": "unknown-robot", "cloud": str(sphere_npy), "wrench": [0, 0, 1, 0, 0, 0],
          "robot": "no_such_hand", "contacts": 3},
         {"id": "no-wrench", "cloud": str(sphere_npy), "robot": "allegro", "contacts": 3},

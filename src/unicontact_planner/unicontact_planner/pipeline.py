@@ -33,6 +33,11 @@ STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
 _FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
 
 
+# A result must pass the physical checks of interfaces.md §2, which count the fingertip's
+# own geometry: only the immediate neighbourhood of each contact point is excused.
+PIPELINE_IK = IKConfig(contact_exclusion_radius=0.003)
+
+
 @dataclass(frozen=True)
 class SynthesisConfig:
     """Pipeline settings; the stage configs below keep their own defaults when None."""
@@ -150,7 +155,7 @@ class ContactSynthesizer:
         seg = replace(c.segmentation or SegmentationConfig(), num_regions=c.num_regions, seed=seed)
         sets = replace(c.region_sets or RegionSetConfig(), num_contacts=K, mu=mu, seed=seed)
         ref = replace(c.refine or RefineConfig(), mu=mu)
-        return seg, sets, ref, c.ik or IKConfig()
+        return seg, sets, ref, c.ik or PIPELINE_IK
 
     def synthesize(self, cloud: ObjectCloud, wrench, num_contacts: int | None = None,
                    seed: int | None = None, init: str | None = None, mu: float | None = None

@@ -5,7 +5,7 @@ bounding-box edge 6-14 cm in the shape's own frame, and at least one edge <= 7.5
 the smallest hand, the Panda gripper with its 8 cm stroke, can span the object):
     sphere, box, cylinder     exact signed distances
     superquadric              eps1, eps2 in [0.4, 1.3] (boxy to pinched)
-    convex                    convex hull of 12-30 random points (scipy ConvexHull)
+    convex                    convex hull of 12-30 random points on an ellipsoid (scipy)
     union                     a non-convex union of 2-3 overlapping primitives (SDF = min)
 Centre of mass = the volume centroid of a uniform solid: exact for the symmetric shapes
 and the hull (tetrahedra), Monte-Carlo (200k points, fixed seed; ~0.1 mm) for unions.
@@ -213,7 +213,9 @@ def make_object(kind: str, seed: int, name: str | None = None) -> BenchObject:
     elif kind == "superquadric":
         local = Superquadric(0.5 * dims, rng.uniform(0.4, 1.3), rng.uniform(0.4, 1.3))
     elif kind == "convex":
+        # Vertices on a random ellipsoid (blunter edges than Gaussian interior points).
         pts = rng.normal(size=(int(rng.integers(12, 31)), 3))
+        pts /= np.linalg.norm(pts, axis=1, keepdims=True)
         pts = (pts - pts.min(0)) / np.ptp(pts, axis=0) * dims   # exact extents = dims
         local = ConvexHull(pts)
         com = local.volume_centroid()
