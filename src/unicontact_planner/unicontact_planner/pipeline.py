@@ -26,12 +26,18 @@ from unicontact_perception.segmentation import SegmentationConfig, segment
 from .ik import IKConfig, PotentialField, solve_contact_ik
 from .initializers import make_initializer
 from .refine import RefineConfig, RegionSurfaces, refine
-from .robots import RobotModel, load_robot
+from .robots import LinkSamples, RobotModel, load_robot
+from .robots.samples import SamplingConfig, link_samples
 
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
 # Which failure got furthest decides the status when nothing succeeds.
 _FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
 
+
+# Acceptance: the IK's own samples are ~6 mm apart (fast); before a result is returned the
+# whole robot surface, sampled ~1.5 mm apart, must be outside the cloud by this much [m].
+VERIFY_SAMPLING = SamplingConfig(link_density=1.0 / 2.5e-6, min_per_body=60, max_per_body=3000)
+VERIFY_PENETRATION = 1.0e-3
 
 # A result must pass the physical checks of interfaces.md §2, which count the fingertip's
 # own geometry: only the immediate neighbourhood of each contact point is excused.
@@ -149,6 +155,15 @@ class ContactSynthesizer:
         self.config = config
         self.robot = robot if isinstance(robot, RobotModel) else load_robot(robot, contact_frames)
         self._robot_label = robot if isinstance(robot, str) else self.robot.name
+        contact_ids = {surface.frame_id for surface in self.robot.contact_surfaces.values()}
+        self._verify_samples = LinkSamples(*link_samples(
+            self.robot.model, self.robot.collision_model, contact_ids, VERIFY_SAMPLING))
+
+    def _penetration(self, q: np.ndarray, potential: PotentialField) -> float:
+        """Deepest point of the densely sampled robot surface inside the cloud [m]."""
+        samples = self._verify_samples
+        world = self.robot.point_positions(q, samples.frame_ids, samples.points)
+        return potential.penetration(world)
 
     def _stage_configs(self, K: int, mu: float, seed: int):
         c = self.config
@@ -224,6 +239,12 @@ class ContactSynthesizer:
                 if not ik.success:
                     furthest, message = _further(furthest, message, "NO_IK_SOLUTION",
                                                  f"IK failed: {ik.failure_reason}: {ik.message}")
+                    continue
+                depth = self._penetration(ik.q, potential)
+                t = timer.add("ik", t)
+                if depth > VERIFY_PENETRATION:
+                    furthest, message = _further(furthest, message, "NO_IK_SOLUTION",
+                                                 f"robot {depth * 1e3:.1f} mm inside the object")
                     continue
                 return self._success(refined, ik, regions.labels, attempts, timer, base)
         return self._failure(furthest, message or "every proposal failed", furthest, attempts,

@@ -10,10 +10,11 @@ against the TRUE object shape: a signed distance function supplied by the caller
 
 Checks (a successful result must pass all): wrench error <= 0.01 N and 5e-4 N m; every
 force in the cone of coefficient mu about its reported normal; reported normals point into
-the true solid; contacts within 2 mm of the true surface; each link_point within 2 mm of
-its link's collision surface and, placed by forward kinematics of base_pose +
-joint_positions, within 2 mm of its contact; joints inside their URDF limits, mimic
-joints consistent; no collision geometry deeper than 2 mm inside the object.
+the true solid (1 mm along one is deeper than 1 mm against it); contacts within 2 mm of
+the true surface; each link_point within 2 mm of its link's collision surface and, placed
+by forward kinematics of base_pose + joint_positions, within 2 mm of its contact; joints
+inside their URDF limits, mimic joints consistent; no collision geometry deeper than 2 mm
+inside the object.
 """
 
 from __future__ import annotations
@@ -216,19 +217,21 @@ def check_result(result: dict, urdf_path: str, floating_base: bool, signed_dista
         report.fail("wrench", f"error {force_err:.2e} N / {torque_err:.2e} N m")
 
     # Forces in the circular cone about the reported normal; that normal points into the
-    # true solid (the SDF decreases along it); contacts on the true surface.
+    # true solid; contacts on the true surface.
     unit_n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
     fn = np.einsum("ij,ij->i", forces, unit_n)
     ft = np.linalg.norm(forces - fn[:, None] * unit_n, axis=1)
     if np.any(fn < -1e-9) or np.any(ft > mu * fn + 1e-6):
         report.fail("cone", f"force outside the friction cone: fn={fn}, ft={ft}")
-    h = 1e-4
-    grad = np.stack([signed_distance(positions + h * e) - signed_distance(positions - h * e)
-                     for e in np.eye(3)], axis=1)
-    inward = np.einsum("ij,ij->i", -grad, unit_n) / np.maximum(np.linalg.norm(grad, axis=1), 1e-12)
-    report.figures["normal_cos_min"] = float(inward.min())
-    if np.any(inward < 0.0):
-        report.fail("normal", f"reported normal points out of the object (cos {inward.min():.2f})")
+    # Inward test by finite steps (robust at edges and creases, where the gradient is
+    # not defined): 1 mm along the normal must be deeper than 1 mm against it.
+    step = 1e-3
+    ahead = signed_distance(positions + step * unit_n)
+    behind = signed_distance(positions - step * unit_n)
+    report.figures["normal_depth_gain_min"] = float(((behind - ahead) / (2 * step)).min())
+    if np.any(ahead >= behind):
+        report.fail("normal", "reported normal does not point into the object "
+                              f"(depth gain {((behind - ahead) / (2 * step)).min():.2f})")
     surface = np.abs(signed_distance(positions))
     report.figures["surface_distance_max"] = float(surface.max())
     if surface.max() > SURFACE_TOL:

@@ -253,6 +253,41 @@ def task_wrench(task_name: str, rng: np.random.Generator) -> np.ndarray:
     raise InvalidInput(f"unknown bench task '{task_name}' (use {TASK_NAMES})", task=task_name)
 
 
+def conic_hull_feasible(points: np.ndarray, normals: np.ndarray, wrench: np.ndarray,
+                        mu: float, com=(0.0, 0.0, 0.0), edges: int = 8,
+                        max_points: int = 400) -> bool:
+    """Can nonnegative friction-cone forces at (a subset of) the points sum to `wrench`?
+    A necessary condition for any K-contact solution (LP over polyhedral cone edges)."""
+    from scipy.optimize import linprog
+
+    idx = np.random.default_rng(0).permutation(len(points))[:max_points]
+    p, n = points[idx] - np.asarray(com, float), normals[idx]
+    t1 = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(n, t1)
+    cols = []
+    for a in np.linspace(0, 2 * np.pi, edges, endpoint=False):
+        f = n + mu * (np.cos(a) * t1 + np.sin(a) * t2)
+        cols.append(np.hstack([f, np.cross(p, f)]))
+    A = np.vstack(cols).T
+    res = linprog(np.ones(A.shape[1]), A_eq=A, b_eq=np.asarray(wrench, float), bounds=(0, None),
+                  method="highs")
+    return res.status == 0
+
+
+def viewable_partial_cloud(obj: BenchObject, wrench: np.ndarray, n: int, seed: int,
+                           mu: float = 0.4, max_views: int = 12) -> ObjectCloud:
+    """A partial cloud whose visible surface, with its estimated normals, could produce the
+    wrench at friction `mu` (below the bench's 0.5, a margin): views are drawn until the
+    conic-hull test passes (a single view cannot lift or twist every object: contacts
+    would be needed on the hidden side); after max_views, the last view."""
+    for k in range(max_views):
+        cloud = obj.partial_cloud(n, seed=seed + 7919 * k)
+        if conic_hull_feasible(cloud.points, cloud.normals, wrench, mu):
+            break
+    return cloud
+
+
 @dataclass(frozen=True)
 class BenchTask:
     """One bench task; unpacks as (object, cloud, wrench, task_name)."""
@@ -271,7 +306,8 @@ class BenchTask:
 def bench_tasks(num_objects: int, seed: int = 0, partial_fraction: float = 0.25,
                 num_points: int = 2048) -> list[BenchTask]:
     """One task per object: wrench task TASK_NAMES[(i + i // 6) % 4] (so every kind meets
-    every task), a partial cloud for round(partial_fraction * num_objects) of them."""
+    every task), a partial cloud (viewable_partial_cloud: a view from which the wrench is
+    plausible) for round(partial_fraction * num_objects) of them."""
     if not 0.0 <= partial_fraction <= 1.0:
         raise InvalidInput(f"partial_fraction must be in [0, 1], got {partial_fraction}")
     objects = make_objects(num_objects, seed)
@@ -283,7 +319,7 @@ def bench_tasks(num_objects: int, seed: int = 0, partial_fraction: float = 0.25,
         rng = np.random.default_rng([task_seed, 1])
         name = TASK_NAMES[(i + i // len(KINDS)) % len(TASK_NAMES)]
         wrench = task_wrench(name, rng)
-        cloud = (obj.partial_cloud(num_points, seed=task_seed) if i in partial
+        cloud = (viewable_partial_cloud(obj, wrench, num_points, task_seed) if i in partial
                  else obj.uniform_cloud(num_points, seed=task_seed))
         out.append(BenchTask(obj, cloud, wrench, name, i in partial, task_seed))
     return out
