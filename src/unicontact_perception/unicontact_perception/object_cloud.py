@@ -95,8 +95,9 @@ class ObjectCloud:
         return float(np.max(np.linalg.norm(self.points - self.com, axis=1)))
 
 
-def finite_points(points: np.ndarray) -> np.ndarray:
-    """[N, 3] float64 finite rows of an [N, 3] / [H, W, 3] array; typed errors if none."""
+def finite_rows(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All rows [N, 3] float64 of an [N, 3] / [H, W, 3] array and the mask [N] of the finite
+    ones; typed errors if there are none."""
     p = np.asarray(points, dtype=np.float64)
     if p.ndim < 2 or p.shape[-1] != 3:
         raise InvalidInput(f"points must be [..., 3], got {p.shape}", shape=p.shape)
@@ -107,6 +108,12 @@ def finite_points(points: np.ndarray) -> np.ndarray:
     if not np.any(keep):
         raise InvalidInput(f"cloud has no finite points (all {p.shape[0]} are NaN/inf)",
                            n=int(p.shape[0]))
+    return p, keep
+
+
+def finite_points(points: np.ndarray) -> np.ndarray:
+    """[N, 3] float64 finite rows of an [N, 3] / [H, W, 3] array; typed errors if none."""
+    p, keep = finite_rows(points)
     return p[keep]
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from .cloud_io import cloud_frame_id, cloud_to_xyz
 from .errors import InvalidInput, ObjectNotFound, WrongFrame
-from .object_cloud import ObjectCloud, estimate_inward_normals
+from .object_cloud import ObjectCloud, estimate_inward_normals, finite_rows
 
 BASE_FRAME = "base_link"
 RGB_FRAMES = ("kinect2_rgb_optical_frame", "movo_camera_color_optical_frame")
@@ -162,13 +162,7 @@ def extract_object(cloud: Any, config: SceneConfig = SceneConfig(), *,
                                mask=mask.shape, cloud=xyz.shape[:-1])
         mask = mask.reshape(-1)
     T = _camera_transform(frame, config)
-    pts = xyz.reshape(-1, 3)
-    if pts.shape[0] == 0:
-        raise InvalidInput("cloud has 0 points", n=0)
-    keep = np.all(np.isfinite(pts), axis=1)
-    if not np.any(keep):
-        raise InvalidInput(f"cloud has no finite points (all {pts.shape[0]} are NaN)",
-                           n=int(pts.shape[0]))
+    pts, keep = finite_rows(xyz)
     base = pts[keep] @ T[:3, :3].T + T[:3, 3]
     flags = np.zeros(base.shape[0]) if mask is None else mask[keep].astype(float)
     inside = np.all((base >= config.workspace_min) & (base <= config.workspace_max), axis=1)
