@@ -40,9 +40,10 @@ from scipy.spatial.transform import Rotation
 
 from unicontact_perception.errors import InvalidInput
 from unicontact_perception.object_cloud import ObjectCloud, estimate_inward_normals
+from unicontact_perception.shapes import Box, Cylinder, Sphere, Superquadric
 
 from .. import tasks
-from .objects_shapes import Box, ConvexHull, Cylinder, Placed, Sphere, Superquadric, Union
+from .objects_shapes import ConvexHull, Placed, Union
 
 KINDS = ("sphere", "box", "cylinder", "superquadric", "convex", "union")
 TASK_NAMES = ("lift", "push", "twist", "combined")
