@@ -1,7 +1,9 @@
 """`unicontact` command line: one module per subcommand, each with `register(subparsers)`.
 
 A subcommand module defines `register(subparsers) -> None`, which adds its parser and
-sets `func=handler` (handler(args) -> int exit status). Add new modules to COMMANDS.
+sets `func=handler` (handler(args) -> int exit status). Add new modules to COMMANDS:
+a bare name is a module of this package; a dotted name is imported as written (commands
+that live with the launch code in unicontact_bringup: replay, demo).
 Imports of heavy libraries happen inside handlers so `unicontact --help` stays fast.
 """
 
@@ -26,7 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "(object cloud + target wrench + URDF -> contacts, forces, joints).")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        importlib.import_module(f"{__name__}.{name}").register(subparsers)
+        module = name if "." in name else f"{__name__}.{name}"
+        importlib.import_module(module).register(subparsers)
     return parser
 
 
