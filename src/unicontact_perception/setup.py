@@ -18,6 +18,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "segmentation_node = unicontact_perception.nodes.segmentation_node:main",
         ],
     },
 )
