@@ -39,7 +39,7 @@ from .ik_stage_one import (ContactTask, StageOneResult, blocked_by_limits,
 from .ik_stage_two import counted_samples, stage_two
 from .potential_field import PotentialField
 
-__all__ = ["IKConfig", "IKResult", "solve_contact_ik", "solve_contact_ik_or_raise",
+__all__ = ["IKConfig", "IKResult", "solve_contact_ik", "solve_contact_ik_or_raise", "push_out",
            "PotentialField", "FAILURE_REASONS"]
 
 FAILURE_REASONS = ("unreachable", "joint_limits", "collision", "self_collision")
@@ -125,7 +125,8 @@ def _validate(robot, contact_points, contact_normals, assignment):
     return p, n / norms[:, None], assignment
 
 
-def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed_assignment):
+def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed_assignment,
+                joint_seeds=()):
     frames = list(robot.contact_frames)
     surfaces = [robot.contact_surfaces[f] for f in frames]
     tip_frames = np.array([s.frame_id for s in surfaces])
@@ -133,15 +134,17 @@ def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed
     tip_normals = np.array([s.normals[s.tip_index] for s in surfaces])
     max_perm = config.max_permutations
     if robot.floating_base:
-        joint_seeds = [robot.mid_configuration()]
+        seeds = [robot.clamp(np.asarray(q, dtype=float)) for q in joint_seeds]
+        seeds.append(robot.mid_configuration())
         if seed_q is not None:
-            joint_seeds.insert(0, robot.clamp(np.asarray(seed_q, dtype=float)))
-        cands = floating_candidates(robot, kin, joint_seeds, tip_frames, tip_points,
+            seeds.insert(0, robot.clamp(np.asarray(seed_q, dtype=float)))
+        cands = floating_candidates(robot, kin, seeds, tip_frames, tip_points,
                                     tip_normals, contacts, normals, field.points.mean(axis=0),
                                     max_perm, config.roll_angles,
                                     config.max_attempts if fixed_assignment is None else 10**6)
     else:
         seeds = [robot.clamp(np.asarray(seed_q, dtype=float))] if seed_q is not None else []
+        seeds += [robot.clamp(np.asarray(q, dtype=float)) for q in joint_seeds]
         seeds += named_poses(robot) + [robot.mid_configuration()]
         seeds += [robot.random_configuration(rng) for _ in range(config.random_seeds)]
         cands = fixed_candidates(robot, kin, seeds, tip_frames, tip_points, tip_normals,
@@ -170,14 +173,17 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
                      object_normals=None, config: IKConfig | None = None, seed_q=None,
                      rng: np.random.Generator | None = None, *,
                      field: PotentialField | None = None,
-                     assignment: Sequence[str] | None = None) -> IKResult:
+                     assignment: Sequence[str] | None = None,
+                     joint_seeds: Sequence[np.ndarray] = ()) -> IKResult:
     """Two-stage collision-free IK; returns an IKResult (success or a named failure).
 
     contact_points [K,3] / contact_normals [K,3] (inward): targets in the world frame [m];
     object_points [N,3] / object_normals [N,3] (inward): the object cloud, or pass a
     prebuilt `field` (PotentialField) to reuse its KD-tree; seed_q [nq]: current state;
     rng: random fixed-base seeds (default: seeded 0, deterministic); assignment: force the
-    link of each contact. Raises InvalidInput on malformed input.
+    link of each contact; joint_seeds: further configurations [nq] whose joint values seed
+    the search (e.g. hand_templates.best_templates; a floating base's pose in them is
+    replaced by the rigid fit onto the contacts). Raises InvalidInput on malformed input.
     """
     start = time.perf_counter()
     config = config or IKConfig()
@@ -196,7 +202,8 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
     bounds = tangent_bounds(robot.model, robot.lower, robot.upper, config.joint_step,
                             config.base_translation_step, config.base_rotation_step)
     cands, tip_frames, tip_points, tip_normals = _candidates(
-        robot, kin, contacts, normals, field, config, seed_q, rng, fixed_assignment)
+        robot, kin, contacts, normals, field, config, seed_q, rng, fixed_assignment,
+        joint_seeds)
     ignored = default_collisions(robot) if config.check_self_collision else frozenset()
 
     frames = list(robot.contact_frames)
@@ -274,6 +281,45 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
         time_ms=(time.perf_counter() - start) * 1e3, failure_reason=reason,
         attempts=attempts, self_collisions=tuple(pairs), stage_one_q=q_one,
         message=messages[reason])
+
+
+def push_out(robot, result: IKResult, contact_points, contact_normals, field: PotentialField,
+             link_samples, config: IKConfig | None = None) -> IKResult | None:
+    """Stage two again from a solved result, over another (denser) set of link samples
+    (robots.LinkSamples), the contacts held. The result with the new configuration when it
+    keeps every contact within reach and passes the self-collision check, else None."""
+    config = config or IKConfig()
+    frames = list(robot.contact_frames)
+    surfaces = [robot.contact_surfaces[name] for name in result.assignment]
+    frame_ids = np.array([s.frame_id for s in surfaces])
+    link_normals = []
+    for s, point in zip(surfaces, result.link_points):
+        link_normals.append(s.normals[int(np.argmin(np.linalg.norm(s.points - point, axis=1)))])
+    task = ContactTask(frame_ids=frame_ids, link_points=np.asarray(result.link_points),
+                       link_normals=np.array(link_normals),
+                       targets=np.asarray(contact_points, float),
+                       target_normals=np.asarray(contact_normals, float))
+    kin = PointKinematics(robot.model)
+    bounds = tangent_bounds(robot.model, robot.lower, robot.upper, config.joint_step,
+                            config.base_translation_step, config.base_rotation_step)
+    two = stage_two(robot, kin, bounds, field, task, counted_samples(link_samples, task, config),
+                    result.q, config)
+    if not two.clear or two.reach_error.max() >= config.reach_tolerance:
+        return None
+    if config.check_self_collision:
+        ignored = default_collisions(robot)
+        if any(p not in ignored for p in robot.self_collisions(two.q)):
+            return None
+    position, orientation = robot.base_pose(two.q)
+    return IKResult(
+        success=True, q=two.q, base_position=np.asarray(position, dtype=float),
+        base_orientation_xyzw=np.asarray(orientation, dtype=float),
+        joint_positions=robot.joint_positions(two.q), assignment=result.assignment,
+        link_points=result.link_points, reach_error=two.reach_error,
+        max_penetration=two.max_penetration,
+        iterations=(result.iterations[0], result.iterations[1] + two.iterations),
+        time_ms=result.time_ms, failure_reason=None, attempts=result.attempts,
+        self_collisions=(), stage_one_q=result.stage_one_q, message="ok")
 
 
 def solve_contact_ik_or_raise(*args, **kwargs) -> IKResult:

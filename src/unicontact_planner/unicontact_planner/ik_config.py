@@ -25,7 +25,7 @@ class IKConfig:
     orientation_weight: float = 0.03
     orientation_iterations: int = 15
     orientation_decay: float = 0.5
-    realign_rounds: int = 2                # contact point re-chosen on the link surface
+    realign_rounds: int = 3                # contact point re-chosen on the link surface
     # --- stage two: null-space potential-field descent
     clearance: float = 1e-3                # stage two aims at P <= -clearance [m] ...
     penetration_tolerance: float = 5e-4    # ... and succeeds when every P <= this [m]

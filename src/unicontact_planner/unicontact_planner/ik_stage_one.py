@@ -105,7 +105,7 @@ def stage_one(robot, kin: PointKinematics, solver: BoxedLeastSquares, bounds: Ta
 
 
 def realign_contact_points(kin: PointKinematics, task: ContactTask, q: np.ndarray,
-                           surfaces: list, min_gain: float = 0.05) -> ContactTask | None:
+                           surfaces: list, min_gain: float = 0.003) -> ContactTask | None:
     """Task with each contact point moved to the surface sample of its link whose outward
     normal at q best matches the inward contact normal (the pad point that is tangent to
     the object there); None when no point gains more than `min_gain` in cosine."""

@@ -2,9 +2,11 @@
 
 An initializer maps (cloud, regions, region set, wrench) to proposals: arrays [K] of cloud
 point indices, the i-th inside the i-th region of the set. They are chosen by name:
-    "random"    uniform within each region (non-learned baseline, seeded)
-    "heuristic" the point of each region whose friction-cone wrenches best align with the
-                target wrench, then random ones
+    "random"    uniform within each region (the paper's non-learned baseline, seeded)
+    "heuristic" robot-aware, non-learned (the default): many uniform tuples, ranked by how
+                well one of the hand's shape templates matches them (hand_templates.py)
+                and by the wrench residual of the best forces at them (force_qp); region
+                sets no template can match give no proposals
     "network"   UniContactNet (unicontact_planner.learning), when trained weights exist
 """
 
@@ -18,6 +20,14 @@ from unicontact_perception.errors import InvalidInput
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.segmentation import Regions
 
+from .force_qp import solve_contact_forces
+from .hand_templates import hand_templates, matcher, place, placed_penetration
+from .potential_field import PotentialField
+from .refine import RegionSurfaces
+from .refine_config import RefineConfig
+
+INITIALIZERS = ("heuristic", "random", "network")
+
 
 class Initializer(Protocol):
     def propose(self, cloud: ObjectCloud, regions: Regions, region_set: tuple[int, ...],
@@ -26,34 +36,114 @@ class Initializer(Protocol):
         """Up to `num_proposals` arrays [K] of cloud indices, best first."""
 
 
+def uniform_tuples(regions: Regions, region_set: tuple[int, ...], count: int,
+                   rng: np.random.Generator) -> np.ndarray:
+    """[count, K] cloud indices, contact i uniform in region region_set[i]; a region used
+    twice gives distinct points when it has enough of them."""
+    picks = np.empty((count, len(region_set)), dtype=np.int64)
+    for i, r in enumerate(region_set):
+        members = regions.members(r)
+        picks[:, i] = members[rng.integers(len(members), size=count)]
+        for j in range(i):  # redraw collisions with an earlier contact of the same region
+            if region_set[j] == r and len(members) > 1:
+                clash = picks[:, i] == picks[:, j]
+                while clash.any():
+                    picks[clash, i] = members[rng.integers(len(members), size=int(clash.sum()))]
+                    clash = picks[:, i] == picks[:, j]
+    return picks
+
+
 class RandomInitializer:
     """Each contact drawn uniformly from its region; a repeated region gives distinct points."""
 
     name = "random"
 
     def propose(self, cloud, regions, region_set, wrench, num_proposals, rng):
-        members = {r: regions.members(r) for r in set(region_set)}
-        proposals = []
-        for _ in range(num_proposals):
-            picks, used = [], set()
-            for r in region_set:
-                candidates = [i for i in members[r] if i not in used] or list(members[r])
-                choice = int(candidates[rng.integers(len(candidates))])
-                used.add(choice)
-                picks.append(choice)
-            proposals.append(np.asarray(picks, dtype=np.int64))
-        return proposals
+        return list(uniform_tuples(regions, tuple(region_set), num_proposals, rng))
 
 
-def make_initializer(name: str) -> Initializer:
-    """The initializer called `name` (InvalidInput for an unknown or unavailable one)."""
+class HeuristicInitializer:
+    """Robot-aware proposals without learning (module docstring, "heuristic").
+
+    `candidates` uniform tuples are scored by the template misfit (hand_templates: about 1
+    per cm of pair-distance error). Each of the `shortlist` best is snapped: its matched
+    template is rigidly fitted onto it and every contact moves to the point of its region
+    nearest to the placed pad, then re-matched. Score = misfit + weighted wrench residual
+    of the force QP / `residual_scale` [N] + depth of the placed hand inside the object /
+    `penetration_scale` [m]. Tuples still above `max_misfit` are never proposed.
+    """
+
+    name = "heuristic"
+
+    def __init__(self, robot, candidates: int = 192, shortlist: int = 12,
+                 residual_scale: float = 0.5, penetration_scale: float = 0.004,
+                 max_misfit: float = 2.0, refine: RefineConfig | None = None) -> None:
+        self.robot = robot
+        self.templates = hand_templates(robot)
+        self.candidates, self.shortlist = candidates, shortlist
+        self.residual_scale, self.penetration_scale = residual_scale, penetration_scale
+        self.max_misfit = max_misfit
+        self.refine = refine or RefineConfig()
+        self._cached: tuple | None = None
+
+    def _geometry(self, cloud: ObjectCloud, regions: Regions):
+        """Potential field and per-region KD-trees of this cloud (built once per cloud)."""
+        if self._cached is None or self._cached[0] is not cloud or self._cached[1] is not regions:
+            self._cached = (cloud, regions, PotentialField(cloud.points, cloud.normals),
+                            RegionSurfaces(cloud.points, cloud.normals, regions.labels))
+        return self._cached[2], self._cached[3]
+
+    def _snap(self, cloud, surfaces, region_set, idx, template, amap) -> np.ndarray:
+        """The tuple moved onto the placed template's pads (nearest points, same regions)."""
+        R, t = place(self.templates, template, amap, cloud.points[idx], cloud.normals[idx])
+        pads = self.templates.pads[template, amap] @ R.T + t
+        snapped = np.array([surfaces.nearest(int(r), p) for r, p in zip(region_set, pads)])
+        return snapped if len(set(snapped.tolist())) == len(snapped) else idx
+
+    def propose(self, cloud, regions, region_set, wrench, num_proposals, rng):
+        K = len(region_set)
+        if K > len(self.templates.frames):
+            return []
+        match = matcher(self.templates, K)
+        tuples = uniform_tuples(regions, tuple(region_set), self.candidates, rng)
+        cost, template, amap = match.match(cloud.points[tuples], cloud.normals[tuples])
+        order = np.argsort(cost, kind="stable")[:self.shortlist]
+        field, surfaces = self._geometry(cloud, regions)
+        scored, seen = [], set()
+        for b in order:
+            idx = self._snap(cloud, surfaces, region_set, tuples[b], template[b], amap[b])
+            if tuple(idx.tolist()) in seen:
+                continue
+            seen.add(tuple(idx.tolist()))
+            pts, nrm = cloud.points[idx], cloud.normals[idx]
+            c, m, a = (x[0] for x in match.match(pts[None], nrm[None]))
+            if c > self.max_misfit:
+                continue
+            score = c
+            if self.robot.floating_base:
+                R, t = place(self.templates, m, a, pts, nrm)
+                score += placed_penetration(self.templates, m, R, t, field) / self.penetration_scale
+            sol = solve_contact_forces(pts, nrm, wrench, cloud.com, self.refine)
+            scored.append((score + sol.residual.weighted / self.residual_scale, idx))
+        scored.sort(key=lambda item: item[0])
+        return [idx for _, idx in scored[:num_proposals]]
+
+
+def make_initializer(name: str, robot=None) -> Initializer:
+    """The initializer called `name` (INITIALIZERS) for `robot` (a RobotModel; the
+    robot-aware ones need it). InvalidInput for an unknown or unavailable one."""
     if name == "random":
         return RandomInitializer()
+    if name == "heuristic":
+        if robot is None:
+            raise InvalidInput("the heuristic initializer needs the robot model", init=name)
+        return HeuristicInitializer(robot)
     if name == "network":
         try:
             from .learning.initializer import NetworkInitializer
         except ImportError as exc:
             raise InvalidInput("the network initializer is not available in this build "
-                               f"({exc}); use --init random", init=name) from exc
-        return NetworkInitializer()
-    raise InvalidInput(f"unknown initializer {name!r}; choose 'random' or 'network'", init=name)
+                               f"({exc}); use --init heuristic", init=name) from exc
+        return NetworkInitializer(robot=robot)
+    raise InvalidInput(f"unknown initializer {name!r}; choose one of {', '.join(INITIALIZERS)}",
+                       init=name)

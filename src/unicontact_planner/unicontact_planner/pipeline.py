@@ -23,12 +23,14 @@ from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
 from unicontact_perception.segmentation import SegmentationConfig, segment
 
-from .ik import IKConfig, PotentialField, solve_contact_ik
+from .ik import IKConfig, PotentialField, push_out, solve_contact_ik
+from .hand_templates import best_templates, hand_templates
 from .initializers import make_initializer
 from .refine import RefineConfig, RegionSurfaces, refine
 from .robots import LinkSamples, RobotModel, load_robot
 from .robots.samples import SamplingConfig, link_samples
 
+MIN_REGIONS = 4    # coarsest segmentation tried when no region set is feasible
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
 # Which failure got furthest decides the status when nothing succeeds.
 _FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
@@ -37,11 +39,14 @@ _FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
 # Acceptance: the IK's own samples are ~6 mm apart (fast); before a result is returned the
 # whole robot surface, sampled ~1.5 mm apart, must be outside the cloud by this much [m].
 VERIFY_SAMPLING = SamplingConfig(link_density=1.0 / 2.5e-6, min_per_body=60, max_per_body=3000)
-VERIFY_PENETRATION = 1.0e-3
+VERIFY_PENETRATION = 1.2e-3
 
-# A result must pass the physical checks of interfaces.md §2, which count the fingertip's
-# own geometry: only the immediate neighbourhood of each contact point is excused.
-PIPELINE_IK = IKConfig(contact_exclusion_radius=0.003)
+# A result must pass the physical checks of interfaces.md §2 (penetration <= 2 mm), which
+# count the fingertip's own geometry: only the immediate neighbourhood of each contact
+# point is excused. A proposal whose IK fails is not worth many restarts: the next
+# proposal is usually cheaper than the 5th-best seed of this one.
+PIPELINE_IK = IKConfig(contact_exclusion_radius=0.003, penetration_tolerance=1.0e-3,
+                       max_attempts=4)
 
 
 @dataclass(frozen=True)
@@ -51,7 +56,7 @@ class SynthesisConfig:
     num_contacts: int = 3            # K
     mu: float = 0.5                  # friction coefficient every returned force obeys
     num_regions: int = 16            # S
-    init: str = "random"             # initializer name (initializers.py)
+    init: str = "heuristic"          # initializer name (initializers.py)
     seed: int = 0
     max_region_sets: int = 24        # feasible sets tried, best margin first
     proposals_per_set: int = 3       # initializer proposals per region set
@@ -158,6 +163,14 @@ class ContactSynthesizer:
         contact_ids = {surface.frame_id for surface in self.robot.contact_surfaces.values()}
         self._verify_samples = LinkSamples(*link_samples(
             self.robot.model, self.robot.collision_model, contact_ids, VERIFY_SAMPLING))
+        self._templates = hand_templates(self.robot) if self.robot.floating_base else None
+        self._initializers: dict[str, object] = {}
+
+    def initializer(self, name: str):
+        """The initializer called `name`, built once per synthesizer (a network loads once)."""
+        if name not in self._initializers:
+            self._initializers[name] = make_initializer(name, self.robot)
+        return self._initializers[name]
 
     def _penetration(self, q: np.ndarray, potential: PotentialField) -> float:
         """Deepest point of the densely sampled robot surface inside the cloud [m]."""
@@ -187,16 +200,23 @@ class ContactSynthesizer:
         if K < 1:
             raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
         cloud = self._bounded(cloud, seed)
-        initializer = make_initializer(init or self.config.init)
+        initializer = self.initializer(init or self.config.init)
         seg_cfg, set_cfg, ref_cfg, ik_cfg = self._stage_configs(K, mu, seed)
         base = dict(robot=self._robot_label, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
 
-        t = time.perf_counter()
-        regions = segment(cloud, seg_cfg)
-        t = timer.add("segmentation", t)
-        decisions = decide_region_sets(cloud, regions, w, set_cfg, com=cloud.com)
-        feasible_sets = [s for s in decisions.top(self.config.max_region_sets) if s.feasible]
-        t = timer.add("region_sets", t)
+        # Fewer, larger regions when no set of K of them can produce the wrench (a wrench
+        # may need contacts spread over more regions than K at this resolution).
+        num_regions = seg_cfg.num_regions
+        while True:
+            t = time.perf_counter()
+            regions = segment(cloud, replace(seg_cfg, num_regions=num_regions))
+            t = timer.add("segmentation", t)
+            decisions = decide_region_sets(cloud, regions, w, set_cfg, com=cloud.com)
+            feasible_sets = [s for s in decisions.top(self.config.max_region_sets) if s.feasible]
+            t = timer.add("region_sets", t)
+            if feasible_sets or num_regions <= max(K, MIN_REGIONS):
+                break
+            num_regions = max(num_regions // 2, K, MIN_REGIONS)
         if not feasible_sets:
             return SynthesisResult(False, "INFEASIBLE_WRENCH",
                                    f"no set of {K} contact regions can produce the wrench "
@@ -232,15 +252,22 @@ class ContactSynthesizer:
                     furthest, message = _further(furthest, message, refined.status,
                                                  f"refinement stopped: {refined.stop_reason}")
                     continue
+                seeds = (best_templates(self._templates, refined.positions, refined.normals)
+                         if self._templates is not None else [])
                 ik = solve_contact_ik(self.robot, refined.positions, refined.normals,
                                       config=ik_cfg, rng=np.random.default_rng(seed + attempts),
-                                      field=potential)
+                                      field=potential, joint_seeds=seeds)
                 t = timer.add("ik", t)
                 if not ik.success:
                     furthest, message = _further(furthest, message, "NO_IK_SOLUTION",
                                                  f"IK failed: {ik.failure_reason}: {ik.message}")
                     continue
                 depth = self._penetration(ik.q, potential)
+                if depth > VERIFY_PENETRATION:  # clear the dense surface, contacts held
+                    pushed = push_out(self.robot, ik, refined.positions, refined.normals,
+                                      potential, self._verify_samples, ik_cfg)
+                    if pushed is not None:
+                        ik, depth = pushed, self._penetration(pushed.q, potential)
                 t = timer.add("ik", t)
                 if depth > VERIFY_PENETRATION:
                     furthest, message = _further(furthest, message, "NO_IK_SOLUTION",

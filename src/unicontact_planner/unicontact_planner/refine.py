@@ -25,6 +25,11 @@ Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i)
    acceptance s doubles (to s_max) when the step used the full trust region; on
    rejection s = ½ min(s, longest step); s < s_min stops with "step_too_small".
 5. At convergence the forces are those of the minimum-force problem (force_qp).
+6. Polish (config.polish_radius > 0) when 3-4 stop with "step_too_small" or
+   "max_iterations": the same step QP with continuous tangent moves (normal and frame
+   held), each contact at most polish_radius from its cloud point; accept on decrease. The
+   returned positions are then off the sampled points by less than that (contact_indices
+   stay the points they slide from).
 """
 
 from __future__ import annotations
@@ -273,15 +278,52 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
             if s < config.s_min:
                 stop = "step_too_small"
 
+    positions = surfaces.points[idx].copy()
+    if stop in ("step_too_small", "max_iterations") and config.polish_radius > 0:
+        positions, sol, polished = _polish(positions, surfaces.normals[idx], frames, sol, w,
+                                           com, weights, solver, stepper, config)
+        iterations += polished
+        if sol.feasible:
+            stop = "converged"
     start_points = surfaces.points[np.asarray(contact_indices, dtype=np.int64)]
-    od = float(np.mean(np.linalg.norm(surfaces.points[idx] - start_points, axis=1)))
+    od = float(np.mean(np.linalg.norm(positions - start_points, axis=1)))
     return RefineResult(
-        contact_indices=idx.copy(), positions=surfaces.points[idx].copy(),
+        contact_indices=idx.copy(), positions=positions,
         normals=surfaces.normals[idx].copy(), forces=sol.forces, forces_local=sol.forces_local,
         wrench_achieved=sol.wrench_achieved, residual_before=residual_before,
         residual_after=sol.residual, optimization_distance=od, iterations=iterations,
         time_ms=1e3 * (time.perf_counter() - start), stop_reason=stop,
         success=stop == "converged", wrench_margin=sol.wrench_margin)
+
+
+def _polish(base: np.ndarray, normals: np.ndarray, frames: np.ndarray, sol: ForceSolution,
+            w: np.ndarray, com: np.ndarray, weights: np.ndarray, solver: ContactForceSolver,
+            stepper: _PositionStep, config: RefineConfig):
+    """Continuous tangent-plane moves of at most polish_radius from `base` [K, 3] [m]
+    (module docstring, step 6). Returns positions, their force solution, steps taken."""
+    radius = config.polish_radius
+    offset = np.zeros((len(base), 2))
+    positions, s, steps = base, radius, 0
+    for _ in range(config.polish_iterations):
+        if sol.feasible or s < 1e-3 * radius:
+            break
+        steps += 1
+        G = wrench_basis(positions, normals, com, frames=frames)
+        J = wrench_tangent_jacobian(positions, normals, sol.forces_local, com, frames=frames)
+        dp, predicted = stepper.solve(G, J, sol.forces_local, sol.wrench_achieved - w, weights, s)
+        if predicted <= STATIONARY * 0.5 * sol.residual.weighted ** 2:
+            break
+        trial_offset = offset + dp
+        norms = np.linalg.norm(trial_offset, axis=1, keepdims=True)
+        trial_offset *= np.minimum(1.0, radius / np.maximum(norms, 1e-15))
+        trial_positions = base + np.einsum("kij,kj->ki", frames[:, :, :2], trial_offset)
+        trial = solver.solve(wrench_basis(trial_positions, normals, com, frames=frames),
+                             frames, w, weights)
+        if trial.residual.weighted < sol.residual.weighted:
+            offset, positions, sol = trial_offset, trial_positions, trial
+        else:
+            s *= 0.5
+    return positions, sol, steps
 
 
 def _project(surfaces: RegionSurfaces, regions: np.ndarray, targets: np.ndarray) -> np.ndarray:

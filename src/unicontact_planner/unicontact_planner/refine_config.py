@@ -47,6 +47,12 @@ class RefineConfig:
     tolerance_eta: float = 1.0
     qp_eps_abs: float = 1e-10
     qp_max_iter: int = 200
+    # Sub-resolution polish: when the discrete loop stops above tolerance (the wrench needs
+    # a contact between two cloud points: two contacts, for one, have no force null space),
+    # contacts may slide continuously in the tangent plane of their point, by at most this
+    # far from it [m] (0 disables). Off the cloud by ~ r^2 / (2 radius of curvature).
+    polish_radius: float = 1.5e-3
+    polish_iterations: int = 25
 
     def __post_init__(self) -> None:
         checks = [
@@ -63,6 +69,8 @@ class RefineConfig:
             (0.0 < self.tolerance_mu_scale <= 1.0, "tolerance_mu_scale must be in (0, 1]"),
             (np.isfinite(self.tolerance_eta) and self.tolerance_eta >= 0.0, "tolerance_eta must be >= 0 [N]"),
             (self.qp_eps_abs > 0.0 and self.qp_max_iter > 0, "QP settings must be > 0"),
+            (np.isfinite(self.polish_radius) and self.polish_radius >= 0.0
+             and self.polish_iterations >= 0, "polish_radius [m] and polish_iterations must be >= 0"),
         ]
         for ok, message in checks:
             if not ok:

@@ -38,8 +38,10 @@ PAPER = {"panda_hand": {"ours": (0.87, 0.034, 0.046), "unigrasp": (0.87, 0.089, 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--init", choices=("network", "random"), default="random",
-                        help="contact initializer (default random: the non-learned one)")
+    parser.add_argument("--init", choices=("heuristic", "random", "network"),
+                        default="heuristic",
+                        help="contact initializer (default heuristic: the robot-aware "
+                             "non-learned one; random: uniform in the regions)")
     parser.add_argument("--hands", default=",".join(DEFAULT_HANDS),
                         help="comma-separated robots (default %(default)s)")
     parser.add_argument("--num-tasks", type=int, default=40,

@@ -33,7 +33,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--com", nargs=3, type=float, metavar=("X", "Y", "Z"),
                    help="centre of mass [m] (default: the frame origin)")
-    p.add_argument("--init", choices=("network", "random"), default="random")
+    p.add_argument("--init", choices=("heuristic", "random", "network"), default="heuristic",
+                   help="contact initializer: heuristic (robot-aware, default), random "
+                        "(uniform in the regions), network (UniContactNet)")
     p.add_argument("--json", metavar="OUT", help="write the result JSON to OUT")
     p.add_argument("--batch", metavar="TASKS.jsonl", help="run every task line of a JSONL file")
     p.add_argument("--out", metavar="RESULTS.jsonl", help="batch results (one line per task)")

@@ -24,7 +24,7 @@ class SamplingConfig:
     min_per_body: int = 20
     max_per_body: int = 160
     contact_candidates: int = 2000       # raw samples per contact link before thinning
-    contact_points: int = 64             # kept fingertip candidates per contact link
+    contact_points: int = 256            # kept fingertip candidates per contact link (~2 mm apart)
     distal_fraction: float = 0.5         # fingertip = distal half of the link surface
     cloud_points: int = 4096             # dense whole-robot pool for robot_cloud
     cloud_fps: int = 1024                # pool prefix put in farthest-point order

@@ -1,0 +1,196 @@
+"""Hand shape templates: which contact configurations a hand can make at all.
+
+A template is one joint configuration of the hand (floating base at identity) with, for
+every contact frame, the pad centre (ContactSurface.tip_index) and its outward pad normal
+in the root frame. Sampled once per robot (seeded, self-collision free) and cached.
+
+Two users:
+  - HeuristicInitializer (initializers.py) scores candidate contact tuples by how well some
+    template matches them, so proposals are ones the hand can reach (a random tuple on a
+    6 cm box is often wider than the hand or needs fingertips facing away from each other);
+  - the pipeline hands the best-matching templates' joint values to the IK as seeds.
+
+The match uses features that a rigid motion does not change, so no pose search is needed:
+for contacts p_i with inward normals n_i (pads face the object, so a pad's outward normal
+should equal the contact's inward normal), per pair i<j
+    d_ij = |p_j - p_i| [m],   c_ij = n_i . n_j,
+and per ordered pair a_ij = n_i . (p_j - p_i) / d_ij (the pad at i faces towards j).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from .ik_kinematics import PointKinematics
+
+DISTANCE_SCALE = 0.01   # [m] of pair-distance mismatch that costs 1
+DOT_SCALE = 0.35        # normal-normal and normal-chord cosine mismatch that costs 1
+MAX_TEMPLATES = 256
+BODY_EXCLUSION = 0.015  # [m]
+BODY_SAMPLES = 600      # link samples kept per template for the collision score
+
+
+@dataclass(frozen=True)
+class HandTemplates:
+    configs: np.ndarray       # [M, nq] joint configurations, base at identity when floating
+    pads: np.ndarray          # [M, F, 3] pad centres in the root frame [m]
+    pad_normals: np.ndarray   # [M, F, 3] outward unit pad normals, root frame
+    frames: tuple[str, ...]   # F contact frame names, the robot's contact_frames order
+    body: np.ndarray          # [M, S, 3] link surface samples in the root frame [m], minus
+                              # those within BODY_EXCLUSION of a pad (they touch by design)
+
+    @property
+    def count(self) -> int:
+        return len(self.configs)
+
+
+def pair_features(points: np.ndarray, normals: np.ndarray):
+    """Rigid-motion invariant features of K points [..., K, 3] with unit normals.
+
+    Returns d [..., P], c [..., P] over the P = K(K-1)/2 pairs i<j (itertools order) and
+    a [..., 2P] over ordered pairs (i, j) then (j, i)."""
+    K = points.shape[-2]
+    pairs = list(itertools.combinations(range(K), 2))
+    if not pairs:
+        shape = points.shape[:-2]
+        return np.zeros(shape + (0,)), np.zeros(shape + (0,)), np.zeros(shape + (0,))
+    i, j = np.array(pairs).T
+    chord = points[..., j, :] - points[..., i, :]
+    d = np.linalg.norm(chord, axis=-1)
+    u = chord / np.maximum(d, 1e-9)[..., None]
+    c = np.einsum("...k,...k->...", normals[..., i, :], normals[..., j, :])
+    a = np.concatenate([np.einsum("...k,...k->...", normals[..., i, :], u),
+                        -np.einsum("...k,...k->...", normals[..., j, :], u)], axis=-1)
+    return d, c, a
+
+
+def assignments(num_contacts: int, num_frames: int) -> np.ndarray:
+    """[A, K] every injective map contact -> contact frame."""
+    return np.array(list(itertools.permutations(range(num_frames), num_contacts)), dtype=int)
+
+
+def _feature_vectors(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """[..., D] the pair features, each divided by its scale (so squared distance = cost)."""
+    d, c, a = pair_features(points, normals)
+    return np.concatenate([d / DISTANCE_SCALE, c / DOT_SCALE, a / DOT_SCALE], axis=-1)
+
+
+class TemplateMatcher:
+    """Nearest (template, assignment) for K-contact tuples, by one matrix product.
+
+    cost(b, m, a) = |x_b - y_ma|^2 / P with x, y the scaled pair features; about 1 per cm
+    of pair-distance error (or 0.35 of cosine error) per pair."""
+
+    def __init__(self, templates: HandTemplates, num_contacts: int) -> None:
+        self.templates = templates
+        self.maps = assignments(num_contacts, len(templates.frames))        # [A, K]
+        self.num_pairs = num_contacts * (num_contacts - 1) // 2
+        y = _feature_vectors(templates.pads[:, self.maps], templates.pad_normals[:, self.maps])
+        self._y = y.reshape(-1, y.shape[-1])                                # [M*A, D]
+        self._y2 = np.einsum("ij,ij->i", self._y, self._y)
+
+    def match(self, points: np.ndarray, normals: np.ndarray):
+        """For tuples points/normals [B, K, 3]: cost [B], template [B], assignment [B, K]
+        (contact i -> contact frame index) of the best match."""
+        B = len(points)
+        if self.num_pairs == 0:
+            return np.zeros(B), np.zeros(B, dtype=int), np.tile(self.maps[0], (B, 1))
+        x = _feature_vectors(points, normals)                               # [B, D]
+        d2 = np.einsum("ij,ij->i", x, x)[:, None] + self._y2[None] - 2.0 * x @ self._y.T
+        best = np.argmin(d2, axis=1)
+        cost = np.maximum(d2[np.arange(B), best], 0.0) / self.num_pairs
+        template, amap = np.divmod(best, len(self.maps))
+        return cost, template, self.maps[amap]
+
+
+def place(templates: HandTemplates, template: int, amap: np.ndarray, points: np.ndarray,
+          normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R [3,3] and translation t [3] [m] putting the template's assigned pads on
+    the contacts (rigid fit of pad centres and normals, ik_seeds.kabsch)."""
+    from .ik_seeds import PAD_SCALE, kabsch
+
+    R, t, _ = kabsch(templates.pads[template, amap], points, np.ones(len(points)),
+                     templates.pad_normals[template, amap], normals, PAD_SCALE)
+    return R, t
+
+
+def placed_penetration(templates: HandTemplates, template: int, R: np.ndarray,
+                       t: np.ndarray, field) -> float:
+    """Deepest link sample of the placed template inside the object (PotentialField) [m]."""
+    body = templates.body[template]
+    body = body[~np.isnan(body[:, 0])]
+    return field.penetration(body @ R.T + t)
+
+
+_CACHE: dict[int, tuple[object, HandTemplates]] = {}
+_MATCHERS: dict[tuple[int, int], TemplateMatcher] = {}
+
+
+def matcher(templates: HandTemplates, num_contacts: int) -> TemplateMatcher:
+    """The (cached) TemplateMatcher of `templates` for K = num_contacts."""
+    key = (id(templates), num_contacts)
+    m = _MATCHERS.get(key)
+    if m is None or m.templates is not templates:
+        m = _MATCHERS[key] = TemplateMatcher(templates, num_contacts)
+    return m
+
+
+def hand_templates(robot, count: int = MAX_TEMPLATES, seed: int = 0) -> HandTemplates:
+    """The robot's templates: the mid configuration plus seeded random joint values,
+    self-collision free (pairs colliding at neutral excepted), built once and cached."""
+    entry = _CACHE.get(id(robot))
+    if entry is not None and entry[0] is robot:
+        return entry[1]
+    from .ik import default_collisions  # late: ik imports this module's users
+
+    rng = np.random.default_rng(seed)
+    surfaces = [robot.contact_surfaces[f] for f in robot.contact_frames]
+    frame_ids = np.array([s.frame_id for s in surfaces])
+    tips = np.array([s.points[s.tip_index] for s in surfaces])
+    tip_normals = np.array([s.normals[s.tip_index] for s in surfaces])
+    kin = PointKinematics(robot.model)
+    ignored = default_collisions(robot)
+    identity = np.array([0.0, 0.0, 0.0, 1.0])
+    samples = robot.link_samples
+    keep = np.unique(np.linspace(0, len(samples.points) - 1,
+                                 min(BODY_SAMPLES, len(samples.points))).astype(int))
+    frame_of = {s.frame_id: i for i, s in enumerate(surfaces)}
+    configs, pads, pad_normals, body = [], [], [], []
+    candidates = [robot.mid_configuration()] + [robot.random_configuration(rng)
+                                                for _ in range(3 * count)]
+    for q in candidates:
+        if robot.floating_base:
+            q = robot.with_base_pose(q, np.zeros(3), identity)
+        if any(p not in ignored for p in robot.self_collisions(q)):
+            continue
+        kin.update(q)
+        configs.append(q)
+        pads.append(kin.positions(frame_ids, tips))
+        pad_normals.append(np.einsum("fij,fj->fi", kin.rotations(frame_ids), tip_normals))
+        world = kin.positions(samples.frame_ids[keep], samples.points[keep])
+        near_pad = np.array([fid in frame_of and np.linalg.norm(
+            pt - tips[frame_of[fid]]) < BODY_EXCLUSION
+            for fid, pt in zip(samples.frame_ids[keep], samples.points[keep])])
+        body.append(np.where(near_pad[:, None], np.nan, world))
+        if len(configs) == count:
+            break
+    templates = HandTemplates(np.array(configs), np.array(pads), np.array(pad_normals),
+                              tuple(robot.contact_frames), np.array(body))
+    _CACHE[id(robot)] = (robot, templates)
+    return templates
+
+
+def best_templates(templates: HandTemplates, points: np.ndarray, normals: np.ndarray,
+                   limit: int = 3) -> list[np.ndarray]:
+    """Joint configurations of the `limit` templates that best match one contact tuple
+    (points/normals [K, 3]); the IK seeds its rigid palm fit from them."""
+    K = len(points)
+    if K < 2 or K > len(templates.frames):
+        return []
+    x = _feature_vectors(points, normals)
+    d2 = ((matcher(templates, K)._y - x) ** 2).sum(axis=1).reshape(templates.count, -1).min(axis=1)
+    order = np.argsort(d2, kind="stable")[:limit]
+    return [templates.configs[m].copy() for m in order]
