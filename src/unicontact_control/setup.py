@@ -18,6 +18,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "joint_command_node = unicontact_control.nodes.joint_command_node:main",
+            "sim_arm_driver = unicontact_control.nodes.sim_arm_driver:main",
         ],
     },
 )

@@ -1,0 +1,251 @@
+"""joint_command_node: executes a ContactSet on one MOVO arm, safely.
+
+Action `/unicontact/execute_contacts` (unicontact_msgs/action/ExecuteContacts): phases
+approach -> contact -> squeeze -> hold -> retreat (targets: `unicontact_control.plan`),
+time-parameterised within the MOVO velocity/acceleration limits times `speed_scale`
+(`unicontact_control.trajectory`), published as one JointTrajectory per controller
+(`/movo/<side>_arm_controller/joint_trajectory`, `/movo/<side>_gripper_controller/...`,
+reliable QoS), then monitored against `/joint_states` until the retreat is reached.
+
+What "start state" means here (the decision of issue #9): the ContactSet's `joint_state`
+is the *target* (contact configuration), not a start. Every trajectory is built from the
+measured state, so its first point always equals a measurement; what can go wrong is that
+the arm moves between that measurement and the command (another controller, a pre-empted
+goal still decelerating, someone pushing the arm). The node therefore (1) waits up to
+`start_settle_timeout_sec` for the arm to be at rest: two measurements
+`start_check_window_sec` apart within `start_tolerance` (0.01 rad); (2) plans from that
+measurement; (3) just before publishing compares the newest measurement with the plan's
+first point and refuses with START_STATE_MISMATCH if any joint is off by > 0.01 rad. No
+message field is added.
+
+Goal fields: `speed_scale` in (0, 1] scales the velocity limits (accelerations by its
+square); 0 means `default_speed_scale`. `hold_time_sec` 0 means `default_hold_time_sec`.
+
+Refusals (result error code, nothing published): unknown arm, unknown/missing joints,
+NaN/inf anywhere, bad speed_scale/hold_time -> INVALID_INPUT; a phase target or any
+sampled trajectory point outside URDF limits minus margin -> LIMIT_VIOLATION (a start
+already inside the margin band, e.g. fingers fully open at 0 rad, may move out of the
+band, never deeper into it); `/joint_states` older than
+`state_timeout_sec` (by receipt time) -> ROBOT_STATE_STALE; moving arm -> START_STATE_
+MISMATCH. During execution: tracking error above the explicit tolerances (widened by the
+squeeze offset in squeeze/hold/retreat, which a gripper stalled on the object keeps) ->
+TRACKING_ERROR; stale state -> ROBOT_STATE_STALE; `/unicontact/stop` -> STOPPED; a new
+goal for the same arm -> PREEMPTED; cancel -> CANCELED. Every abort commands a hold at the
+measured position (at the current set point when the state is stale). Refusals report
+failed_phase "validate"; other failures the phase they happened in.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from unicontact_control.arms import SIDES, arm_spec
+from unicontact_msgs.action import ExecuteContacts
+
+from .diagnostics import diagnostics_msg
+from .execution import ExecutionConfig, GoalContext, run_goal
+from .messages import hold_msg
+from .params import ParameterError, declare_float
+
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+# name: (default, lo, hi, doc). Tolerances are explicit and > 0 (stock Kinova configs
+# leave them 0, which means unchecked).
+PARAMS = {
+    "state_timeout_sec": (0.5, 0.01, 5.0, "max age of /joint_states [s]"),
+    "start_tolerance": (0.01, 1e-4, 0.1, "max start-state drift [rad]"),
+    "start_settle_timeout_sec": (1.0, 0.05, 10.0, "wait for the arm to be at rest [s]"),
+    "start_check_window_sec": (0.1, 0.01, 1.0, "rest test window [s]"),
+    "arm_limit_margin": (0.05, 0.0, 0.5, "kept from arm URDF limits [rad]"),
+    "gripper_limit_margin": (0.02, 0.0, 0.2, "kept from finger URDF limits [rad]"),
+    "arm_path_tolerance": (0.1, 1e-3, 1.0, "max arm tracking error [rad]"),
+    "gripper_path_tolerance": (0.15, 1e-3, 1.0, "max finger tracking error [rad]"),
+    "goal_tolerance": (0.02, 1e-4, 0.5, "max final error [rad]"),
+    "goal_time_tolerance_sec": (1.0, 0.0, 10.0, "time after the end to converge [s]"),
+    "monitor_rate_hz": (50.0, 5.0, 500.0, "tracking check rate [Hz]"),
+    "point_period_sec": (0.05, 0.005, 0.5, "trajectory point spacing [s]"),
+    "start_delay_sec": (0.05, 0.0, 1.0, "header stamp lead over now [s]"),
+    "default_speed_scale": (0.5, 0.01, 1.0, "used when a goal's speed_scale is 0"),
+    "default_hold_time_sec": (1.0, 0.0, 60.0, "used when a goal's hold_time_sec is 0 [s]"),
+    "max_hold_time_sec": (30.0, 0.0, 600.0, "longest hold accepted [s]"),
+    "approach_distance": (0.05, 0.0, 0.3, "approach offset along the normals [m]"),
+    "retreat_distance": (0.08, 0.0, 0.3, "retreat offset along the normals [m]"),
+    "arm_stiffness": (150.0, 1.0, 1e5, "joint stiffness K of arm joints [N m/rad]"),
+    "finger_stiffness": (2.0, 0.01, 1e3, "stiffness K of the coupled finger DOF [N m/rad]"),
+    "max_squeeze_offset": (0.3, 0.0, 1.0, "largest compliance offset accepted [rad]"),
+    "preempt_timeout_sec": (2.0, 0.1, 10.0, "wait for a pre-empted goal to end [s]"),
+    "diagnostics_period_sec": (1.0, 0.1, 10.0, "/diagnostics period [s]"),
+}
+
+
+class JointCommandNode(Node):
+    def __init__(self) -> None:
+        super().__init__("joint_command_node")
+        values = {name: declare_float(self, name, *spec) for name, spec in PARAMS.items()}
+        if values["goal_tolerance"] > values["arm_path_tolerance"]:
+            raise ParameterError("goal_tolerance must not exceed arm_path_tolerance")
+        self.config = ExecutionConfig(**{k: v for k, v in values.items()
+                                         if k != "diagnostics_period_sec"})
+        self.specs = {side: arm_spec(side) for side in SIDES}
+        self._lock = threading.Lock()            # guards _state, _active
+        self._publish_lock = threading.RLock()   # orders hold vs. trajectory publications
+        self._state: dict[str, tuple] = {}       # side -> (arm[7], gripper[3], t_rx, seq)
+        self._seq = 0
+        self._active: dict[str, GoalContext] = {}
+        self._last_error = {side: 0.0 for side in SIDES}
+        self.pubs = {}
+        for spec in self.specs.values():
+            for g in (spec.arm, spec.gripper):
+                self.pubs[g.command_topic] = self.create_publisher(
+                    JointTrajectory, g.command_topic, COMMAND_QOS)
+        self.create_subscription(JointState, "/joint_states", self._on_joint_state, STATE_QOS,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_service(Trigger, "/unicontact/stop", self._on_stop,
+                            callback_group=MutuallyExclusiveCallbackGroup())
+        self._action = ActionServer(
+            self, ExecuteContacts, "/unicontact/execute_contacts", self._execute,
+            goal_callback=lambda _goal: GoalResponse.ACCEPT,
+            cancel_callback=lambda _handle: CancelResponse.ACCEPT,
+            callback_group=ReentrantCallbackGroup())
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(values["diagnostics_period_sec"], self._publish_diagnostics,
+                          callback_group=MutuallyExclusiveCallbackGroup())
+        self.get_logger().info("ready: /unicontact/execute_contacts, /unicontact/stop")
+
+    # ----- measured state -----------------------------------------------------------
+    def now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if len(msg.name) != len(msg.position):
+            return
+        index = {n: i for i, n in enumerate(msg.name)}
+        t_rx = self.now()
+        # The measurement time is the header stamp when it is plausible (not in the future,
+        # younger than the stale limit), else the receipt time; staleness uses receipt.
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t_meas = stamp if -0.01 <= t_rx - stamp <= self.config.state_timeout_sec else t_rx
+        with self._lock:
+            self._seq += 1
+            for side, spec in self.specs.items():
+                names = spec.arm.joint_names + spec.gripper.joint_names
+                if all(n in index for n in names):
+                    q = np.array([msg.position[index[n]] for n in names], float)
+                    self._state[side] = (q[:7], q[7:], t_rx, self._seq, t_meas)
+
+    def measured(self, side: str):
+        """(arm[7], gripper[3], age [s], seq, measurement time [s]) or None before the
+        first message."""
+        with self._lock:
+            s = self._state.get(side)
+        if s is None:
+            return None
+        return s[0], s[1], self.now() - s[2], s[3], s[4]
+
+    # ----- commands ---------------------------------------------------------------
+    def publish_hold(self, side: str, at: np.ndarray | None = None) -> bool:
+        """Hold arm and gripper of `side` at `at` [10] or the newest measured position."""
+        if at is None:
+            m = self.measured(side)
+            at = None if m is None else np.concatenate([m[0], m[1]])
+        if at is None or not np.all(np.isfinite(at)):
+            self.get_logger().error(f"cannot hold the {side} arm: no valid joint state")
+            return False
+        spec = self.specs[side]
+        with self._publish_lock:
+            self.pubs[spec.arm.command_topic].publish(hold_msg(spec.arm.joint_names, at[:7]))
+            self.pubs[spec.gripper.command_topic].publish(
+                hold_msg(spec.gripper.joint_names, at[7:]))
+        return True
+
+    def publish_if_active(self, ctx: GoalContext, msgs: dict[str, JointTrajectory]) -> bool:
+        """Publish only while `ctx` is still the arm's live goal (no stop/pre-empt since)."""
+        with self._publish_lock:
+            if ctx.interrupted() or ctx.handle.is_cancel_requested:
+                return False
+            for topic, msg in msgs.items():
+                self.pubs[topic].publish(msg)
+        return True
+
+    def _on_stop(self, _request, response):
+        held = []
+        with self._lock:
+            active = list(self._active.values())
+        for ctx in active:
+            ctx.stopped.set()
+        with self._publish_lock:  # no trajectory can slip in between the two arms' holds
+            for side in SIDES:
+                if self.publish_hold(side):
+                    held.append(side)
+        response.success = len(held) == len(SIDES)
+        response.message = f"holding {held}; stopped {len(active)} goal(s)"
+        self.get_logger().warning(f"/unicontact/stop: {response.message}")
+        return response
+
+    # ----- goals ------------------------------------------------------------------
+    def register(self, ctx: GoalContext) -> GoalContext | None:
+        """Make `ctx` the arm's goal; returns the goal it pre-empts (already signalled)."""
+        with self._lock:
+            old = self._active.get(ctx.side)
+            self._active[ctx.side] = ctx
+        if old is not None:
+            old.preempted.set()
+        return old
+
+    def unregister(self, ctx: GoalContext) -> None:
+        with self._lock:
+            if self._active.get(ctx.side) is ctx:
+                del self._active[ctx.side]
+            self._last_error[ctx.side] = ctx.max_error
+        ctx.done.set()
+
+    def _execute(self, goal_handle):
+        return run_goal(self, goal_handle, ExecuteContacts.Result(),
+                        ExecuteContacts.Feedback)
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            active = {side: ctx.phase for side, ctx in self._active.items()}
+            last = dict(self._last_error)
+        ages = {side: (None if (m := self.measured(side)) is None else m[2]) for side in SIDES}
+        self._diag_pub.publish(diagnostics_msg(self.get_clock().now().to_msg(), ages, active,
+                                               last, self.config.state_timeout_sec))
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = JointCommandNode()
+        executor = MultiThreadedExecutor(num_threads=8)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterError, ParameterException) as exc:
+        print(f"joint_command_node: bad parameters: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,522 @@
+"""joint_command_node + sim_arm_driver as separate processes (installed executables,
+params from src/unicontact_bringup/config/control.yaml).
+
+A contact set is made from MOVO's fingertip pads near the driver's start pose (forward
+kinematics, forces along the inward normals) and executed on both arms at once. The four
+trajectory topics are recorded and checked against the MOVO URDF read here with
+xml.etree (position limits minus the configured margins, velocities by finite differences
+of the points), the final state against the last commanded point, the squeeze offset
+against J^T f / K with finite-difference Jacobians. Stop, cancel, pre-empt, stale state,
+tracking error, out-of-limit, moving-arm start and bad inputs give their error codes and
+the node keeps answering; bad params files make the nodes exit non-zero at start-up.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import math
+import os
+import threading
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+rclpy = pytest.importorskip("rclpy")
+from builtin_interfaces.msg import Duration  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import Point, Vector3  # noqa: E402
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.action import ActionClient  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_srvs.srv import SetBool, Trigger  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
+from unicontact_bringup.graph import NodeGraph, config_file  # noqa: E402
+from unicontact_msgs.action import ExecuteContacts  # noqa: E402
+from unicontact_msgs.msg import Contact, ErrorCode  # noqa: E402
+
+from unicontact_planner.robots import load_robot  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+URDF = REPO / "src/unicontact_planner/unicontact_planner/robots/data/movo.urdf"
+CONFIG = config_file("control.yaml")
+CFG = yaml.safe_load(CONFIG.read_text())
+JCN, SIM = CFG["joint_command_node"]["ros__parameters"], CFG["sim_arm_driver"]["ros__parameters"]
+ARM = ["shoulder_pan_joint", "shoulder_lift_joint", "arm_half_joint", "elbow_joint",
+       "wrist_spherical_1_joint", "wrist_spherical_2_joint", "wrist_3_joint"]
+FINGERS = ["gripper_finger1_joint", "gripper_finger2_joint", "gripper_finger3_joint"]
+TOPICS = [f"/movo/{s}_{k}_controller/joint_trajectory" for s in ("right", "left")
+          for k in ("arm", "gripper")]
+RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+DELTA = np.array([-0.2, 0.15, 0.1, 0.25, -0.2, 0.2, 0.1])   # contact pose - start pose [rad]
+FINGER = 0.5
+FORCE = 2.0   # [N] per contact, along the inward normal
+OWN = "published_by_the_test"   # header.frame_id of trajectories the test sends itself
+
+
+def own_trajectory(joints, positions, duration: Duration) -> JointTrajectory:
+    msg = JointTrajectory(joint_names=list(joints), points=[JointTrajectoryPoint(
+        positions=[float(x) for x in positions], time_from_start=duration)])
+    msg.header.frame_id = OWN
+    return msg
+
+
+def urdf_limits():
+    """{joint: (lower, upper, velocity)} straight from the URDF text."""
+    out = {}
+    for j in ET.parse(URDF).getroot().iter("joint"):
+        lim = j.find("limit")
+        if lim is not None and j.get("type") in ("revolute", "prismatic"):
+            out[j.get("name")] = (float(lim.get("lower")), float(lim.get("upper")),
+                                  float(lim.get("velocity")))
+    return out
+
+
+LIMITS = urdf_limits()
+
+
+def names(side):
+    return [f"{side}_{n}" for n in ARM], [f"{side}_{n}" for n in FINGERS]
+
+
+def contact_set(side, delta=DELTA, finger=FINGER, force=FORCE):
+    """ContactSet msg: fingertip pads of `side` at start + delta, forces into the object."""
+    from unicontact_msgs.msg import ContactSet
+
+    robot = load_robot(f"movo_{side}")
+    arm_names, finger_names = names(side)
+    q_arm = np.array(SIM["initial_positions"][f"{side}_arm"]) + delta
+    q = robot.configuration_from(dict(zip(arm_names + finger_names[:1], list(q_arm) + [finger])))
+    msg = ContactSet(robot=f"movo_{side}")
+    msg.header.frame_id = "base_link"
+    msg.base_pose.orientation.w = 1.0
+    joints = robot.joint_positions(q)
+    msg.joint_state.name, msg.joint_state.position = list(joints), list(joints.values())
+    for link in robot.contact_frames:
+        surf = robot.contact_surfaces[link]
+        lp, n_local = surf.points[surf.tip_index], surf.normals[surf.tip_index]
+        place = robot.frame_placement(q, link)
+        p, n = place.act(lp), place.rotation @ n_local
+        msg.contacts.append(Contact(position=Point(x=p[0], y=p[1], z=p[2]),
+                                    normal=Vector3(x=n[0], y=n[1], z=n[2]),
+                                    force=Vector3(x=force * n[0], y=force * n[1], z=force * n[2]),
+                                    link=link, link_point=Point(x=lp[0], y=lp[1], z=lp[2])))
+    return msg, robot, q
+
+
+class Client:
+    """Test-side node spun in a background thread: recorder, action and service clients."""
+
+    def __init__(self):
+        self.node = rclpy.create_node("joint_command_test_client")
+        self.lock = threading.Lock()
+        self.state, self.state_t, self.traj, self.diag = {}, 0.0, {t: [] for t in TOPICS}, []
+        self.history = collections.deque(maxlen=3000)     # 30 s of /joint_states
+        self.node.create_subscription(JointState, "/joint_states", self._on_state, RELIABLE)
+        for topic in TOPICS:
+            self.node.create_subscription(JointTrajectory, topic,
+                                          lambda m, t=topic: self._on_traj(t, m), RELIABLE)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics",
+                                      lambda m: self.diag.append(m), 10)
+        self.pub = {t: self.node.create_publisher(JointTrajectory, t, RELIABLE) for t in TOPICS}
+        self.action = ActionClient(self.node, ExecuteContacts, "/unicontact/execute_contacts")
+        self.stop = self.node.create_client(Trigger, "/unicontact/stop")
+        self.publishing = self.node.create_client(SetBool, "/sim_arm_driver/set_publishing")
+        self.params = self.node.create_client(SetParameters, "/sim_arm_driver/set_parameters")
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def _on_state(self, msg):
+        with self.lock:
+            self.state = dict(zip(msg.name, msg.position))
+            self.state_t = time.monotonic()
+            self.history.append(self.state)
+
+    def _on_traj(self, topic, msg):
+        if msg.header.frame_id == OWN:   # what this test commands the driver directly
+            return
+        with self.lock:
+            self.traj[topic].append((time.monotonic(), msg))
+
+    def q(self, side):
+        arm, fingers = names(side)
+        with self.lock:
+            return np.array([self.state[n] for n in arm + fingers])
+
+    def count(self):
+        with self.lock:
+            return {t: len(v) for t, v in self.traj.items()}
+
+    def wait(self, future, timeout):
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            assert time.monotonic() < deadline, f"no answer within {timeout} s"
+            time.sleep(0.01)
+        return future.result()
+
+    def in_executor(self, fn, timeout=10.0):
+        """Run `fn` in the spinning thread and wait for the future it returns. rclpy's
+        ActionClient.*_async register their future after sending the request, so the
+        answer can be dropped when another thread spins (ros2/rclpy#1123; the fix, #1517,
+        is not in this rclpy): calling them from the executor thread avoids the race."""
+        task = self.executor.create_task(fn)
+        return self.wait(self.wait(task, timeout), timeout)
+
+    def send(self, contacts, side, speed=1.0, hold=0.3, feedback=None):
+        goal = ExecuteContacts.Goal(contacts=contacts, arm=side, speed_scale=speed,
+                                    hold_time_sec=hold)
+        callback = (lambda m: feedback.append(m.feedback)) if feedback is not None else None
+        handle = self.in_executor(lambda: self.action.send_goal_async(
+            goal, feedback_callback=callback))
+        assert handle.accepted
+        return handle
+
+    def result(self, handle, timeout=30.0):
+        return self.in_executor(handle.get_result_async, timeout).result
+
+    def cancel(self, handle):
+        return self.in_executor(handle.cancel_goal_async, 5.0)
+
+    def call(self, client, request, timeout=5.0):
+        assert client.wait_for_service(timeout_sec=timeout)
+        return self.wait(client.call_async(request), timeout)
+
+    def set_velocity_scale(self, value):
+        p = Parameter(name="velocity_scale", value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+        assert self.call(self.params, SetParameters.Request(parameters=[p])).results[0].successful
+
+    def settled(self, side, window=0.2):
+        a = self.q(side)
+        time.sleep(window)
+        return float(np.abs(self.q(side) - a).max())
+
+
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory):
+    with NodeGraph(log_dir=tmp_path_factory.mktemp("control_graph")) as g:
+        g.add("unicontact_control", "sim_arm_driver", params_files=[CONFIG])
+        g.add("unicontact_control", "joint_command_node", params_files=[CONFIG])
+        g.wait_for_services(["/unicontact/stop", "/sim_arm_driver/set_publishing",
+                             "/unicontact/execute_contacts/_action/send_goal"], timeout=30.0)
+        yield g
+        g.check_alive()                      # nothing died during the tests
+        codes = g.stop(timeout=10.0)
+        assert codes == {"sim_arm_driver": 0, "joint_command_node": 0}, codes  # clean SIGINT
+
+
+@pytest.fixture(scope="module")
+def client(graph):
+    rclpy.init()
+    c = Client()
+    assert c.action.wait_for_server(timeout_sec=20.0)
+    deadline = time.monotonic() + 10.0
+    while not c.state and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert c.state, "no /joint_states from sim_arm_driver"
+    yield c
+    c.executor.shutdown(timeout_sec=5.0)
+    c.thread.join(timeout=5.0)
+    c.node.destroy_node()
+    rclpy.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def sets():
+    """Contact sets built once, before any timing-sensitive step (building one loads the
+    robot model: seconds on a loaded machine)."""
+    return {"right": contact_set("right"), "left": contact_set("left"),
+            "right_half": contact_set("right", delta=DELTA * 0.5)}
+
+
+@pytest.fixture(autouse=True)
+def home(request):
+    """Every test starts with both arms resting at the driver's initial pose (commanded
+    straight to the sim driver), so no test depends on where the previous one ended."""
+    if "client" not in request.fixturenames:
+        yield
+        return
+    c = request.getfixturevalue("client")
+    for side in ("right", "left"):
+        arm, fingers = names(side)
+        for topic, joints, key in ((f"/movo/{side}_arm_controller/joint_trajectory", arm, "arm"),
+                                   (f"/movo/{side}_gripper_controller/joint_trajectory",
+                                    fingers, "gripper")):
+            c.pub[topic].publish(own_trajectory(joints, SIM["initial_positions"][f"{side}_{key}"],
+                                                Duration(nanosec=100_000_000)))
+    home_q = {s: np.array(SIM["initial_positions"][f"{s}_arm"] +
+                          SIM["initial_positions"][f"{s}_gripper"]) for s in ("right", "left")}
+    deadline = time.monotonic() + 15.0
+    while any(np.abs(c.q(s) - home_q[s]).max() > 1e-6 for s in home_q):
+        assert time.monotonic() < deadline, "arms did not return home"
+        time.sleep(0.05)
+    yield
+
+
+def _fd_jacobian(robot, q, link, lp, eps=1e-6):
+    fid = robot.frame_id(link)
+    cols = []
+    for i in range(robot.model.nv):
+        dq = np.zeros(robot.model.nv)
+        dq[i] = eps
+        cols.append((robot.point_positions(robot.integrate(q, dq), [fid], [lp])[0] -
+                     robot.point_positions(robot.integrate(q, -dq), [fid], [lp])[0]) / (2 * eps))
+    return np.array(cols).T
+
+
+def check_commanded(msg, margin_arm, margin_finger):
+    """Every point inside URDF limits minus margin (a start already inside the margin band,
+    e.g. fingers fully open at 0 rad, may only move out of it); FD and reported velocities
+    within the URDF velocity limits. Returns the max velocity / limit ratio."""
+    lo = np.array([LIMITS[n][0] for n in msg.joint_names])
+    hi = np.array([LIMITS[n][1] if n in LIMITS else 0 for n in msg.joint_names])
+    vel = np.array([LIMITS[n][2] for n in msg.joint_names])
+    margin = np.array([margin_finger if "finger" in n else margin_arm for n in msg.joint_names])
+    t = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points])
+    q = np.array([p.positions for p in msg.points])
+    v = np.array([p.velocities for p in msg.points])
+    lo, hi = np.minimum(lo + margin, q[0]), np.maximum(hi - margin, q[0])
+    assert np.all(q >= lo - 1e-9) and np.all(q <= hi + 1e-9)
+    fd = np.abs(np.diff(q, axis=0) / np.diff(t)[:, None])
+    assert np.all(fd <= vel * (1 + 1e-6)) and np.all(np.abs(v) <= vel * (1 + 1e-6))
+    return float(max((fd / vel).max(), (np.abs(v) / vel).max()))
+
+
+def test_execute_on_both_arms_stays_in_limits_and_reaches_the_plan(client, graph, sets):
+    before = client.count()
+    start = {s: client.q(s) for s in ("right", "left")}
+    feedback = {s: [] for s in ("right", "left")}
+    t_start = time.monotonic()
+    with client.lock:
+        client.history.clear()
+    handles = {s: client.send(sets[s][0], s, speed=1.0, hold=0.3, feedback=feedback[s])
+               for s in ("right", "left")}
+    results = {s: client.result(h, 40.0) for s, h in handles.items()}
+    elapsed = time.monotonic() - t_start
+    for side, res in results.items():
+        assert res.error_code == ErrorCode.SUCCESS, res.error_message
+        assert 0.0 < res.max_tracking_error < JCN["arm_path_tolerance"]
+    time.sleep(0.1)
+    ratios, driver_ratios, final_errors = [], [], []
+    with client.lock:
+        new = {t: client.traj[t][before[t]:] for t in TOPICS}
+    for side in ("right", "left"):
+        arm_t, grip_t = (f"/movo/{side}_arm_controller/joint_trajectory",
+                         f"/movo/{side}_gripper_controller/joint_trajectory")
+        assert len(new[arm_t]) == 1 and len(new[grip_t]) == 1   # one trajectory each
+        arm_msg, grip_msg = new[arm_t][0][1], new[grip_t][0][1]
+        margins = JCN["arm_limit_margin"], JCN["gripper_limit_margin"]
+        ratios += [check_commanded(arm_msg, *margins), check_commanded(grip_msg, *margins)]
+        first = np.array(list(arm_msg.points[0].positions) + list(grip_msg.points[0].positions))
+        assert np.abs(first - start[side]).max() <= JCN["start_tolerance"]
+        last = np.array(list(arm_msg.points[-1].positions) + list(grip_msg.points[-1].positions))
+        final = client.q(side)
+        final_errors.append(float(np.abs(final - last).max()))
+        assert final_errors[-1] <= JCN["goal_tolerance"]
+        driver = np.array([0.6109] * 4 + [0.7854] * 3 + [0.6374] * 3)   # movo_facts §2
+        v = np.abs(np.hstack([[p.velocities for p in arm_msg.points],
+                              [p.velocities for p in grip_msg.points]]))
+        driver_ratios.append(float((v / driver).max()))
+        assert driver_ratios[-1] <= 1.0 + 1e-6
+        # The squeeze point (where the arm rests before the hold) = contact + K^-1 J^T f.
+        _, robot, q_c = sets[side]
+        k = np.array([JCN["arm_stiffness"]] * 7 + [JCN["finger_stiffness"]])
+        tau = sum(_fd_jacobian(robot, q_c, c.link, np.array([c.link_point.x, c.link_point.y,
+                                                              c.link_point.z])).T @
+                  np.array([c.force.x, c.force.y, c.force.z]) for c in sets[side][0].contacts)
+        q_squeeze = np.concatenate([q_c[:7], [q_c[7]] * 3]) + np.concatenate(
+            [tau[:7] / k[:7], [tau[7] / k[7]] * 3])
+        commanded = np.hstack([[p.positions for p in arm_msg.points],
+                               [p.positions for p in grip_msg.points]])
+        assert np.abs(commanded - q_squeeze).max(axis=1).min() < 1e-6
+        q_contact = np.concatenate([q_c[:7], [q_c[7]] * 3])
+        assert np.abs(commanded - q_contact).max(axis=1).min() < 1e-6
+        # ... and the measured arm went through both (the sim has no object to stop it).
+        arm_names, finger_names = names(side)
+        with client.lock:
+            measured = np.array([[h[n] for n in arm_names + finger_names]
+                                 for h in client.history])
+        for target in (q_contact, q_squeeze):
+            assert np.abs(measured - target).max(axis=1).min() < JCN["goal_tolerance"]
+        phases = [f.phase for f in feedback[side]]
+        seen = [p for i, p in enumerate(phases) if i == 0 or phases[i - 1] != p]
+        assert seen == ["approach", "contact", "squeeze", "hold", "retreat"], seen
+        # The retreat backed the contacts out of the object (FK at the final state).
+        fids = [robot.frame_id(c.link) for c in sets[side][0].contacts]
+        lps = np.array([[c.link_point.x, c.link_point.y, c.link_point.z]
+                        for c in sets[side][0].contacts])
+        q_final = robot.configuration_from(dict(zip(robot.joint_names[:8], final[:8])))
+        moved = robot.point_positions(q_final, fids, lps) - robot.point_positions(q_c, fids, lps)
+        normals = np.array([[c.normal.x, c.normal.y, c.normal.z] for c in sets[side][0].contacts])
+        assert np.all(np.einsum("ij,ij->i", moved, -normals) > 0.3 * JCN["retreat_distance"])
+    print(f"\nmax commanded velocity / URDF limit {max(ratios):.3f}, / driver limit "
+          f"{max(driver_ratios):.3f}; max tracking error during the run "
+          f"{[round(float(r.max_tracking_error), 4) for r in results.values()]} rad; final "
+          f"error {[round(e, 5) for e in final_errors]} rad; execution {elapsed:.1f} s")
+    assert max(ratios) > 0.5   # the planner did use the speed it was given
+
+
+def _refused(client, contacts, side, code, **kw):
+    before = client.count()
+    res = client.result(client.send(contacts, side, **kw), 15.0)
+    time.sleep(0.15)
+    assert res.error_code == code, res.error_message
+    assert res.failed_phase == "validate" and res.error_message
+    assert client.count() == before, "a refused goal published a trajectory"
+    return res
+
+
+def test_out_of_limit_goal_is_refused(client):
+    upper_elbow = LIMITS["right_elbow_joint"][1]
+    start = np.array(SIM["initial_positions"]["right_arm"])
+    delta = DELTA.copy()
+    delta[3] = upper_elbow - 0.5 * JCN["arm_limit_margin"] - start[3]   # inside the margin
+    msg, _, _ = contact_set("right", delta=delta)
+    res = _refused(client, msg, "right", ErrorCode.LIMIT_VIOLATION)
+    assert "right_elbow_joint" in res.error_message
+
+
+def test_nan_and_malformed_goals_are_refused(client):
+    msg, _, _ = contact_set("right")
+    bad = msg.joint_state.position
+    bad[3] = math.nan
+    _refused(client, msg, "right", ErrorCode.INVALID_INPUT)
+    msg, _, _ = contact_set("right")
+    msg.contacts[1].normal.y = math.nan
+    _refused(client, msg, "right", ErrorCode.INVALID_INPUT)
+    msg, _, _ = contact_set("right")
+    _refused(client, msg, "right", ErrorCode.INVALID_INPUT, speed=math.nan)
+    _refused(client, msg, "middle", ErrorCode.INVALID_INPUT)
+    _refused(client, msg, "left", ErrorCode.INVALID_INPUT)           # right set, left arm
+    msg.joint_state.name[0] = "no_such_joint"
+    _refused(client, msg, "right", ErrorCode.INVALID_INPUT)
+
+
+def test_moving_arm_start_is_refused(client, sets):
+    arm_t = "/movo/right_arm_controller/joint_trajectory"
+    q0 = client.q("right")
+    goal = q0[:7] + np.array([0.0, 0.0, 0.0, 1.2, 0.0, 0.0, 0.0])     # 0.4 rad/s for 3 s
+    client.pub[arm_t].publish(own_trajectory(names("right")[0], goal, Duration(sec=3)))
+    time.sleep(0.3)
+    assert client.settled("right", 0.1) > 2 * JCN["start_tolerance"]   # it is moving
+    res = _refused(client, sets["right"][0], "right", ErrorCode.START_STATE_MISMATCH)
+    assert "moving" in res.error_message
+
+
+def test_stale_joint_states_are_refused(client, graph, sets):
+    assert client.call(client.publishing, SetBool.Request(data=False)).success
+    try:
+        time.sleep(JCN["state_timeout_sec"] + 0.2)
+        _refused(client, sets["left"][0], "left", ErrorCode.ROBOT_STATE_STALE)
+    finally:
+        assert client.call(client.publishing, SetBool.Request(data=True)).success
+    time.sleep(0.2)
+    ages = [float(kv.value) for d in client.diag[-2:] for s in d.status for kv in s.values
+            if kv.key == "state_age_s" and kv.value != "none"]
+    assert ages, "no /diagnostics with state_age_s"
+
+
+def test_state_going_stale_during_execution_aborts(client, sets):
+    handle = client.send(sets["left"][0], "left", speed=0.5)
+    time.sleep(0.8)
+    assert client.call(client.publishing, SetBool.Request(data=False)).success
+    try:
+        res = client.result(handle, 10.0)
+    finally:
+        assert client.call(client.publishing, SetBool.Request(data=True)).success
+    assert res.error_code == ErrorCode.ROBOT_STATE_STALE, res.error_message
+    time.sleep(0.3)
+    assert client.settled("left") < 1e-3       # held
+
+
+def test_stop_halts_both_arms(client, sets):
+    before = client.count()
+    handles = {s: client.send(sets[s][0], s, speed=0.5) for s in ("right", "left")}
+    time.sleep(1.0)
+    assert client.settled("right", 0.05) > 1e-3     # moving
+    response = client.call(client.stop, Trigger.Request())
+    assert response.success, response.message
+    for h in handles.values():
+        res = client.result(h, 5.0)
+        assert res.error_code == ErrorCode.STOPPED, res.error_message
+    time.sleep(0.1)
+    assert client.settled("right") < 1e-3 and client.settled("left") < 1e-3
+    after = client.count()
+    assert all(after[t] >= before[t] + 2 for t in TOPICS)   # trajectory + hold on each
+
+
+def test_cancel_holds_the_arm(client, sets):
+    handle = client.send(sets["right"][0], "right", speed=0.5)
+    time.sleep(1.0)
+    client.cancel(handle)
+    res = client.result(handle, 5.0)
+    assert res.error_code == ErrorCode.CANCELED, res.error_message
+    time.sleep(0.1)
+    assert client.settled("right") < 1e-3
+
+
+def test_new_goal_preempts_the_old_one(client, sets):
+    first = client.send(sets["right"][0], "right", speed=0.5)
+    time.sleep(1.0)
+    second = client.send(sets["right_half"][0], "right", speed=1.0, hold=0.1)
+    res1 = client.result(first, 5.0)
+    assert res1.error_code == ErrorCode.PREEMPTED, res1.error_message
+    res2 = client.result(second, 30.0)
+    assert res2.error_code == ErrorCode.SUCCESS, res2.error_message
+
+
+def test_arm_that_cannot_follow_aborts_with_tracking_error(client, sets):
+    client.set_velocity_scale(0.2)
+    try:
+        handle = client.send(sets["left"][0], "left", speed=1.0)
+        res = client.result(handle, 20.0)
+    finally:
+        client.set_velocity_scale(1.0)
+    assert res.error_code == ErrorCode.TRACKING_ERROR, res.error_message
+    assert res.max_tracking_error > JCN["arm_path_tolerance"]
+    assert res.failed_phase in ("approach", "contact", "squeeze", "hold", "retreat")
+    time.sleep(0.3)
+    assert client.settled("left") < 1e-3
+
+
+BAD_PARAMS = [
+    ("joint_command_node", {"state_timeout_sec": -1.0}),
+    ("joint_command_node", {"arm_path_tolerance": 0.0}),     # 0 would mean "unchecked"
+    ("sim_arm_driver", {"initial_positions.right_arm": [0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0]}),
+    ("sim_arm_driver", {"rate_hz": "fast"}),
+]
+
+
+def test_bad_params_files_fail_at_start_up(graph, tmp_path):
+    """All bad files at once (start-up dominates), each node on a domain of its own."""
+    base = int(os.environ["ROS_DOMAIN_ID"])
+    with contextlib.ExitStack() as stack:
+        procs = []
+        for i, (node, override) in enumerate(BAD_PARAMS):
+            g = stack.enter_context(NodeGraph(log_dir=tmp_path / str(i)))
+            params = yaml.safe_load(CONFIG.read_text())
+            section = params[node]["ros__parameters"]
+            for key, value in override.items():
+                head, _, tail = key.partition(".")
+                if tail:
+                    section[head][tail] = value
+                else:
+                    section[key] = value
+            bad = tmp_path / f"bad_{i}.yaml"
+            bad.write_text(yaml.safe_dump(params))
+            procs.append(g.add("unicontact_control", node, params_files=[bad],
+                               env={"ROS_DOMAIN_ID": str((base + 1 + i) % 100)}))
+        for (node, override), proc in zip(BAD_PARAMS, procs):
+            code = proc.wait(timeout=30.0)
+            assert code != 0, (override, proc.log_text())
+            assert "param" in proc.log_text().lower() and list(override)[0].split(".")[0] in \
+                proc.log_text(), proc.log_text()
