@@ -22,6 +22,10 @@ setup(
     entry_points={
         "console_scripts": [
             "unicontact = unicontact_planner.cli:main",
+            "inference_node = unicontact_planner.nodes.inference_node:main",
+            "refinement_node = unicontact_planner.nodes.refinement_node:main",
+            "ik_node = unicontact_planner.nodes.ik_node:main",
+            "synthesis_node = unicontact_planner.nodes.synthesis_node:main",
         ],
     },
 )

@@ -79,7 +79,9 @@ class HeuristicInitializer:
                  residual_scale: float = 0.5, penetration_scale: float = 0.004,
                  max_misfit: float = 2.0, refine: RefineConfig | None = None) -> None:
         self.robot = robot
-        self.templates = hand_templates(robot)
+        # A fixed-base arm's reach depends on where it stands, not on a hand shape alone:
+        # its proposals are ranked by the wrench residual only (the IK decides reach).
+        self.templates = hand_templates(robot) if robot.floating_base else None
         self.candidates, self.shortlist = candidates, shortlist
         self.residual_scale, self.penetration_scale = residual_scale, penetration_scale
         self.max_misfit = max_misfit
@@ -102,8 +104,10 @@ class HeuristicInitializer:
 
     def propose(self, cloud, regions, region_set, wrench, num_proposals, rng):
         K = len(region_set)
-        if K > len(self.templates.frames):
+        if K > len(self.robot.contact_frames):
             return []
+        if self.templates is None:
+            return self._by_residual(cloud, regions, region_set, wrench, num_proposals, rng)
         match = matcher(self.templates, K)
         tuples = uniform_tuples(regions, tuple(region_set), self.candidates, rng)
         cost, template, amap = match.match(cloud.points[tuples], cloud.normals[tuples])
@@ -127,6 +131,14 @@ class HeuristicInitializer:
             scored.append((score + sol.residual.weighted / self.residual_scale, idx))
         scored.sort(key=lambda item: item[0])
         return [idx for _, idx in scored[:num_proposals]]
+
+    def _by_residual(self, cloud, regions, region_set, wrench, num_proposals, rng):
+        tuples = uniform_tuples(regions, tuple(region_set), self.shortlist, rng)
+        scored = [(solve_contact_forces(cloud.points[idx], cloud.normals[idx], wrench,
+                                        cloud.com, self.refine).residual.weighted, b)
+                  for b, idx in enumerate(tuples)]
+        scored.sort()
+        return [tuples[b].copy() for _, b in scored[:num_proposals]]
 
 
 def make_initializer(name: str, robot=None) -> Initializer:

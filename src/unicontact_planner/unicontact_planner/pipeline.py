@@ -58,7 +58,7 @@ class SynthesisConfig:
     num_regions: int = 16            # S
     init: str = "heuristic"          # initializer name (initializers.py)
     seed: int = 0
-    max_region_sets: int = 24        # feasible sets tried, best margin first
+    max_region_sets: int = 64        # feasible sets tried, best margin first
     proposals_per_set: int = 3       # initializer proposals per region set
     time_budget_s: float = 3.0       # refine + IK attempts stop after this [s]
     max_points: int = 8192           # larger clouds are subsampled (seeded) to this many

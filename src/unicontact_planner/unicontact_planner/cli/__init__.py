@@ -18,6 +18,12 @@ COMMANDS = [
     "robots_cmd",
     "synthesize_cmd",
     "bench_cmd",
+    "dataset_cmd",
+    "train_cmd",
+    "eval_cmd",
+    "unicontact_bringup.cli_bags",
+    "unicontact_bringup.cli_replay",
+    "unicontact_bringup.cli_demo",
 ]
 
 

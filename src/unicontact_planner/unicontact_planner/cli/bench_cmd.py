@@ -18,9 +18,11 @@ from pathlib import Path
 
 BENCHES = {
     "regions": "unicontact_perception.bench_regions",
+    "segmentation_node": "unicontact_perception.bench_segmentation_node",
     "refine": "unicontact_planner.bench.refine",
     "ik": "unicontact_planner.bench.ik",
     "table1": "unicontact_planner.bench.table1",
+    "ros": "unicontact_planner.bench.ros_roundtrip",
 }
 
 

@@ -77,7 +77,8 @@ def link_samples(model: pin.Model, gmodel: pin.GeometryModel, contact_frame_ids:
         pose = _body_to_link(model, obj)
         area = shape_area(obj.geometry)
         k = int(np.clip(round(area * cfg.link_density), cfg.min_per_body, cfg.max_per_body))
-        p, n = sample_shape(obj.geometry, 20 * k, rng)
+        # Farthest-point thinning costs raw x k: dense sets (verification) oversample less.
+        p, n = sample_shape(obj.geometry, (20 if k <= 200 else 4) * k, rng)
         p, n = p @ pose.rotation.T + pose.translation, n @ pose.rotation.T
         p, n = _drop_interior(p, n, _link_bodies(model, gmodel, obj.parentFrame))
         idx = farthest_point_indices(p, k)

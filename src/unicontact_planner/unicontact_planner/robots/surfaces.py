@@ -102,9 +102,35 @@ def sample_shape(shape, n: int, rng: np.random.Generator) -> tuple[np.ndarray, n
                           shape=type(shape).__name__)
 
 
+FPS_MAX = 256  # above this many, voxel thinning (O(n log n)) replaces the greedy O(n k) one
+
+
+def voxel_thinning_indices(points: np.ndarray, k: int) -> np.ndarray:
+    """About `k` (at most k) indices, one per occupied voxel: an even cover like
+    farthest-point sampling, in O(n log n). The voxel edge is bisected to fit k."""
+    lo, hi = 1e-9, float(np.ptp(points, axis=0).max()) + 1e-9
+    best = np.arange(min(k, len(points)))
+    for _ in range(30):
+        h = 0.5 * (lo + hi)
+        cells = np.floor((points - points.min(axis=0)) / h).astype(np.int64)
+        span = cells.max(axis=0) + 1
+        keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+        _, first = np.unique(keys, return_index=True)
+        if len(first) > k:
+            lo = h
+        else:
+            hi, best = h, np.sort(first)
+            if len(first) >= 0.97 * k:
+                break
+    return best
+
+
 def farthest_point_indices(points: np.ndarray, k: int, start: int = 0) -> np.ndarray:
-    """Greedy farthest-point subset of `k` indices (deterministic given `start`)."""
+    """Greedy farthest-point subset of `k` indices (deterministic given `start`); for
+    k > FPS_MAX, voxel_thinning_indices."""
     k = min(k, len(points))
+    if k > FPS_MAX:
+        return voxel_thinning_indices(points, k)
     chosen = np.empty(k, int)
     chosen[0] = start
     dist = np.linalg.norm(points - points[start], axis=1)
