@@ -77,7 +77,7 @@ class HeuristicInitializer:
 
     def __init__(self, robot, candidates: int = 192, shortlist: int = 12,
                  residual_scale: float = 0.5, penetration_scale: float = 0.004,
-                 max_misfit: float = 2.0, refine: RefineConfig | None = None) -> None:
+                 max_misfit: float = 6.0, refine: RefineConfig | None = None) -> None:
         self.robot = robot
         # A fixed-base arm's reach depends on where it stands, not on a hand shape alone:
         # its proposals are ranked by the wrench residual only (the IK decides reach).

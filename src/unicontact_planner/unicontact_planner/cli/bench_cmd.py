@@ -19,6 +19,7 @@ from pathlib import Path
 BENCHES = {
     "regions": "unicontact_perception.bench_regions",
     "segmentation_node": "unicontact_perception.bench_segmentation_node",
+    "scene": "unicontact_perception.scene_bench",
     "refine": "unicontact_planner.bench.refine",
     "ik": "unicontact_planner.bench.ik",
     "table1": "unicontact_planner.bench.table1",
