@@ -296,3 +296,30 @@ def test_bench_module_reports_the_contract_figures():
     assert {"p50_ms", "p95_ms", "lines", "iterations_p50", "success_rate"} <= set(figures)
     assert 0 < figures["p50_ms"] <= figures["p95_ms"] and figures["n"] == 6
     assert figures["force_error_after_mean"] <= figures["force_error_before_mean"]
+
+
+# --- sub-resolution polish (two contacts need positions between cloud points) --------
+def test_two_contact_lift_needs_and_gets_the_continuous_polish():
+    """Two point contacts lifting a sphere: the contacts' chord must pass through the com's
+    vertical to ~0.1 mm, which no pair of 2 mm spaced cloud points does. The discrete loop
+    alone stops above tolerance; with the polish the wrench is met, every contact stays in
+    the tangent plane of its cloud point within polish_radius, and the forces (checked by
+    an independent wrench sum and cone test) produce the target."""
+    p, n = sphere_cloud(2048, 0.03, rng=3)
+    labels = octant_labels(p)
+    i, j = int(np.argmax(p[:, 0])), int(np.argmin(p[:, 0]))
+    wrench = np.array([0.0, 0.0, 4.5, 0.0, 0.0, 0.0])
+    discrete = refine(p, n, labels, np.array([i, j]), wrench, np.zeros(3),
+                      RefineConfig(polish_radius=0.0))
+    assert not discrete.success
+    config = RefineConfig()
+    result = refine(p, n, labels, np.array([i, j]), wrench, np.zeros(3), config)
+    assert result.success
+    achieved = net_wrench(result.positions, result.forces, np.zeros(3))
+    assert np.linalg.norm(achieved[:3] - wrench[:3]) < 1e-4
+    assert np.linalg.norm(achieved[3:] - wrench[3:]) < 1e-5
+    assert np.max(cone_violation(result.forces, result.normals, config.mu)) <= 1e-12
+    base = p[result.contact_indices]
+    offset = result.positions - base
+    assert np.max(np.linalg.norm(offset, axis=1)) <= config.polish_radius + 1e-12
+    assert np.max(np.abs(np.einsum("ij,ij->i", offset, n[result.contact_indices]))) < 1e-12

@@ -1,0 +1,98 @@
+"""Hand shape templates and the robot-aware heuristic initializer (initializers.py)."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from helpers.clouds import object_cloud
+from unicontact_perception.object_cloud import ObjectCloud
+from unicontact_perception.segmentation import SegmentationConfig, segment
+from unicontact_planner.hand_templates import (hand_templates, matcher, pair_features, place)
+from unicontact_planner.initializers import make_initializer
+from unicontact_planner.robots import load_robot
+from unicontact_planner.robots.surfaces import voxel_thinning_indices
+
+
+@pytest.fixture(scope="module")
+def kg3():
+    return load_robot("kinova_kg3")
+
+
+def test_pair_features_are_invariant_to_rigid_motion():
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(3, 3)) * 0.05
+    n = rng.normal(size=(3, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    R = Rotation.random(random_state=1).as_matrix()
+    a = np.concatenate(pair_features(p, n))
+    b = np.concatenate(pair_features(p @ R.T + [0.3, -0.2, 0.1], n @ R.T))
+    np.testing.assert_allclose(a, b, atol=1e-12)
+    d, _, _ = pair_features(p, n)
+    assert d[0] == pytest.approx(np.linalg.norm(p[1] - p[0]))
+
+
+def test_template_pads_are_forward_kinematics_and_match_themselves(kg3):
+    """The pads stored for a template are where pinocchio FK puts the pad centres; a tuple
+    made of a template's own pads (moved rigidly) matches with ~0 misfit, and `place`
+    recovers the rigid motion."""
+    templates = hand_templates(kg3)
+    m = 7
+    q = templates.configs[m]
+    for f, name in enumerate(templates.frames):
+        s = kg3.contact_surfaces[name]
+        world = kg3.point_positions(q, np.array([s.frame_id]), s.points[s.tip_index][None])[0]
+        np.testing.assert_allclose(templates.pads[m, f], world, atol=1e-12)
+    R = Rotation.random(random_state=2).as_matrix()
+    t = np.array([0.1, 0.0, -0.05])
+    amap = np.array([2, 0, 1])
+    pts = templates.pads[m, amap] @ R.T + t
+    nrm = templates.pad_normals[m, amap] @ R.T
+    cost, best, best_map = matcher(templates, 3).match(pts[None], nrm[None])
+    assert cost[0] < 1e-9
+    R_fit, t_fit = place(templates, int(best[0]), best_map[0], pts, nrm)
+    placed = templates.pads[best[0], best_map[0]] @ R_fit.T + t_fit
+    np.testing.assert_allclose(placed, pts, atol=1e-9)
+
+
+def test_heuristic_proposals_lie_in_their_regions_and_fit_the_hand(kg3):
+    """Each proposal has contact i in region region_set[i]; its pair distances are within
+    the hand's reach (max template pad distance), unlike many uniform tuples."""
+    cloud = object_cloud("box", 1500, rng=0)
+    regions = segment(cloud, SegmentationConfig(num_regions=8, seed=0))
+    wrench = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
+    heuristic = make_initializer("heuristic", kg3)
+    templates = hand_templates(kg3)
+    reach = max(np.linalg.norm(templates.pads[:, a] - templates.pads[:, b], axis=1).max()
+                for a in range(3) for b in range(3))
+    rng = np.random.default_rng(0)
+    proposed = 0
+    for region_set in [(0, 1, 2), (0, 3, 5), (1, 1, 4)]:
+        for idx in heuristic.propose(cloud, regions, region_set, wrench, 3, rng):
+            proposed += 1
+            assert [int(regions.labels[i]) for i in idx] == list(region_set)
+            assert len(set(idx.tolist())) == 3
+            d = np.linalg.norm(cloud.points[idx][:, None] - cloud.points[idx][None], axis=2)
+            assert d.max() <= reach + 0.01
+    assert proposed > 0
+
+
+def test_unknown_initializer_and_missing_robot_are_invalid_input():
+    from unicontact_perception.errors import InvalidInput
+    with pytest.raises(InvalidInput):
+        make_initializer("heuristic")
+    with pytest.raises(InvalidInput):
+        make_initializer("nope")
+
+
+def test_voxel_thinning_covers_the_surface_evenly():
+    """At most k points, at least 90% of k, and every raw point within about one voxel
+    of a kept one (an even cover, as farthest-point sampling gives)."""
+    rng = np.random.default_rng(0)
+    raw = rng.normal(size=(20000, 3))
+    raw /= np.linalg.norm(raw, axis=1, keepdims=True)
+    idx = voxel_thinning_indices(raw, 1000)
+    assert 900 <= len(idx) <= 1000
+    from scipy.spatial import cKDTree
+    gaps, _ = cKDTree(raw[idx]).query(raw)
+    spacing = np.sqrt(4 * np.pi / len(idx))
+    assert gaps.max() < 1.5 * spacing
