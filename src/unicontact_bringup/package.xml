@@ -10,6 +10,17 @@
   <exec_depend>unicontact_perception</exec_depend>
   <exec_depend>unicontact_planner</exec_depend>
   <exec_depend>unicontact_control</exec_depend>
+  <exec_depend>unicontact_msgs</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- mcap, mcap-ros2-support: pip (ros_ws/requirements.txt) -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,3 +1,4 @@
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -13,6 +14,9 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
+        # Bundled bags (the demo's): share/unicontact_bringup/bags/<name>/{metadata.yaml,*.mcap}
+        *[("share/" + package_name + "/" + d, [f for f in glob(d + "/*") if os.path.isfile(f)])
+          for d in sorted(glob("bags/*"))],
     ],
     install_requires=["setuptools"],
     zip_safe=False,

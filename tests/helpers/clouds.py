@@ -8,14 +8,14 @@ inward unit normals [N, 3]), deterministic given rng):
 object_cloud(kind, n, rng, **shape_kwargs) -> ObjectCloud with com = the shape centre.
 
 kinect_tabletop_scene(...) -> KinectScene: a box on a table seen by MOVO's head Kinect,
-ray cast (Open3D RaycastingScene) through a QHD pinhole camera (fx = fy = 524.6,
-cx = 472.2, cy = 264.2, 960 x 540, movo_facts.md §4.2); organised camera-frame cloud with
-NaN where a ray hits nothing, optional axial noise.
+rendered by unicontact_perception.kinect_model (Open3D ray casting through a QHD pinhole
+camera, movo_facts.md §4.2); organised camera-frame cloud with NaN where a ray hits
+nothing, optional constant axial noise.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -65,14 +65,6 @@ class KinectScene:
     table_height: float
 
 
-def _box_mesh(size, center):
-    import open3d as o3d
-
-    mesh = o3d.geometry.TriangleMesh.create_box(*size)
-    mesh.translate(np.asarray(center, float) - 0.5 * np.asarray(size, float))
-    return o3d.t.geometry.TriangleMesh.from_legacy(mesh)
-
-
 def kinect_tabletop_scene(box_size=(0.16, 0.10, 0.12), box_xy=(0.80, -0.10),
                           box_yaw: float = 0.0, table_height: float = 0.72,
                           table_size=(0.8, 1.4), table_xy=(1.0, 0.0),
@@ -80,43 +72,21 @@ def kinect_tabletop_scene(box_size=(0.16, 0.10, 0.12), box_xy=(0.80, -0.10),
                           camera_pose: np.ndarray | None = None, noise_std: float = 0.0,
                           rng: int | np.random.Generator = 0, intrinsics=QHD_INTRINSICS
                           ) -> KinectScene:
-    """Render the scene (sizes [m]); the box stands on the table top at box_xy.
-    extra_box = (size, xy): a second box (a distractor). noise_std [m] along each ray."""
-    import open3d as o3d
+    """Render the scene (sizes [m]) with unicontact_perception.kinect_model (no floor,
+    constant axial noise noise_std [m], no lateral noise or flying pixels); the box stands
+    on the table top at box_xy. extra_box = (size, xy): a second box (a distractor)."""
+    from unicontact_perception import kinect_model as km
 
     T = head_camera_pose() if camera_pose is None else np.asarray(camera_pose, float)
-    scene = o3d.t.geometry.RaycastingScene()
-    table_thickness = 0.04
-    scene.add_triangles(_box_mesh((*table_size, table_thickness),
-                                  (*table_xy, table_height - table_thickness / 2)))
-    box = _box_mesh(box_size, (*box_xy, table_height + box_size[2] / 2))
-    if box_yaw:
-        box = box.rotate(o3d.core.Tensor(_rot_z(box_yaw)),
-                         o3d.core.Tensor(np.array([*box_xy, table_height + box_size[2] / 2])))
-    box_id = scene.add_triangles(box)
+    items = [km.SceneItem("box", tuple(box_size), tuple(box_xy), yaw=box_yaw)]
     if extra_box is not None:
         size, xy = extra_box
-        scene.add_triangles(_box_mesh(size, (*xy, table_height + size[2] / 2)))
-    w, h = intrinsics["width"], intrinsics["height"]
-    u, v = np.meshgrid(np.arange(w), np.arange(h))
-    d_cam = np.stack([(u - intrinsics["cx"]) / intrinsics["fx"],
-                      (v - intrinsics["cy"]) / intrinsics["fy"], np.ones_like(u, float)], axis=-1)
-    d_cam /= np.linalg.norm(d_cam, axis=-1, keepdims=True)
-    d_base = d_cam @ T[:3, :3].T
-    rays = np.concatenate([np.broadcast_to(T[:3, 3], d_base.shape), d_base], axis=-1)
-    hit = scene.cast_rays(o3d.core.Tensor(rays.reshape(-1, 6).astype(np.float32)))
-    t = hit["t_hit"].numpy().reshape(h, w).astype(np.float64)
-    ids = hit["geometry_ids"].numpy().reshape(h, w)
-    if noise_std > 0:
-        g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-        t = t + g.normal(0.0, noise_std, size=t.shape)
-    points = np.where(np.isfinite(t)[..., None], d_cam * t[..., None], np.nan)
-    return KinectScene(points=points.astype(np.float32), box_mask=(ids == box_id),
-                       camera_pose=T, box_size=np.asarray(box_size, float),
-                       box_center=np.array([*box_xy, table_height + box_size[2] / 2]),
-                       table_height=float(table_height))
-
-
-def _rot_z(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        items.append(km.SceneItem("box", tuple(size), tuple(xy)))
+    scene = km.TableScene(items=tuple(items), table_height=table_height,
+                          table_size=tuple(table_size), table_xy=tuple(table_xy), floor=False)
+    cam = km.Intrinsics(**intrinsics, frame="kinect2_rgb_optical_frame")
+    noise = replace(km.NoiseModel.off(), axial_std=noise_std or None)
+    frame = km.render(scene, cam, T, noise, rng)
+    return KinectScene(points=frame.points, box_mask=frame.item_mask(0), camera_pose=T,
+                       box_size=np.asarray(box_size, float),
+                       box_center=items[0].center(table_height), table_height=float(table_height))

@@ -1,4 +1,5 @@
-"""Table-top object extraction from a ray-cast Kinect QHD scene (box on a table)."""
+"""Table-top object extraction from ray-cast Kinect QHD scenes (box on a table): noiseless,
+constant axial noise and the full Kinect noise model (lateral jitter, flying pixels ...)."""
 
 from __future__ import annotations
 
@@ -7,10 +8,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from helpers.clouds import kinect_tabletop_scene
+from helpers.clouds import head_camera_pose, kinect_tabletop_scene
+from unicontact_perception import kinect_model as km
 from unicontact_perception.cloud_io import build_cloud, xyz_to_cloud
 from unicontact_perception.errors import InvalidInput, ObjectNotFound, WrongFrame
 from unicontact_perception.scene import SceneConfig, camera_pose_in_base, extract_object
+from unicontact_perception.scene_steps import plane_sample
 
 BOX = (0.16, 0.10, 0.12)
 DISTRACTOR = ((0.20, 0.20, 0.14), (0.95, 0.30))  # larger than the target box
@@ -36,12 +39,29 @@ def kinect_message(scene):
                        offsets={"x": 0, "y": 4, "z": 8, "rgb": 16})
 
 
-def measured_size(obj) -> np.ndarray:
+def measured_size(obj, trim: float = 0.0) -> np.ndarray:
+    """Axis-aligned extent [m] of the object cloud (between the trim and 100 - trim
+    percentiles) and its top's height above the fitted support plane."""
     p = obj.cloud.points
     a, b, c, d = obj.plane
-    top = p[:, 2].max()
-    return np.array([np.ptp(p[:, 0]), np.ptp(p[:, 1]), top + (a * p[:, 0].mean()
+    lo, hi = np.percentile(p, [trim, 100.0 - trim], axis=0)
+    return np.array([hi[0] - lo[0], hi[1] - lo[1], hi[2] + (a * p[:, 0].mean()
                      + b * p[:, 1].mean() + d) / c])
+
+
+def centre_xy(obj) -> np.ndarray:
+    p = obj.cloud.points[:, :2]
+    return p.min(axis=0) + 0.5 * np.ptp(p, axis=0)
+
+
+def inward_share(obj, center) -> float:
+    """Share of normals pointing into the box (toward its true centre)."""
+    return float(np.mean(np.einsum("ij,ij->i", obj.cloud.normals,
+                                   np.asarray(center) - obj.cloud.points) > 0))
+
+
+def table_height_of(obj) -> float:
+    return float(-obj.plane[3] / obj.plane[2])
 
 
 def test_head_extrinsics_match_the_derived_table():
@@ -64,12 +84,88 @@ def test_finds_the_box_with_the_right_size(scene, config):
     obj = extract_object(kinect_message(scene), config, mask=scene.box_mask)
     assert obj.num_clusters == 2
     np.testing.assert_allclose(measured_size(obj), BOX, atol=0.01)
-    centre_xy = obj.cloud.points[:, :2].min(axis=0) + 0.5 * np.ptp(obj.cloud.points[:, :2], axis=0)
-    np.testing.assert_allclose(centre_xy, (0.80, -0.10), atol=0.01)
-    assert abs(-obj.plane[3] / obj.plane[2] - scene.table_height) < 0.005
+    np.testing.assert_allclose(centre_xy(obj), (0.80, -0.10), atol=0.01)
+    assert abs(table_height_of(obj) - scene.table_height) < 0.005
     assert obj.cloud.frame == "base_link"
-    inward = np.einsum("ij,ij->i", obj.cloud.normals, scene.box_center - obj.cloud.points)
-    assert np.mean(inward > 0) > 0.97  # away from the camera = into the box
+    assert inward_share(obj, scene.box_center) > 0.97  # away from the camera = into the box
+
+
+def test_noiseless_frame_gives_the_exact_box():
+    clean = kinect_tabletop_scene(box_size=BOX, box_xy=(0.80, -0.10), extra_box=DISTRACTOR)
+    assert np.mean(np.isnan(clean.points[..., 0])) > 0.2  # sky pixels: NaN rows
+    config = SceneConfig(camera_pose=tuple(map(tuple, clean.camera_pose)))
+    obj = extract_object(clean.points, config, mask=clean.box_mask)
+    assert obj.num_clusters == 2
+    np.testing.assert_allclose(measured_size(obj), BOX, atol=0.01)
+    np.testing.assert_allclose(centre_xy(obj), (0.80, -0.10), atol=0.005)
+    assert abs(table_height_of(obj) - clean.table_height) < 0.002
+    np.testing.assert_allclose(obj.plane[:3], (0, 0, 1), atol=2e-3)
+    # every point lies on the box surface: within 2 mm (voxel averaging) of one face
+    half = 0.5 * np.asarray(BOX)
+    rel = np.abs(obj.cloud.points - clean.box_center)
+    assert np.all(rel <= half + 0.002)
+    assert np.all(np.min(np.abs(rel - half), axis=1) < 0.002)
+    assert inward_share(obj, clean.box_center) > 0.99
+
+
+@pytest.fixture(scope="module")
+def kinect_noise_frame():
+    """The full Kinect v2 noise model (kinect_model.NoiseModel(): depth-dependent axial
+    noise, lateral jitter, flying pixels, 1 mm quantisation), floor in view."""
+    items = (km.SceneItem("box", BOX, (0.80, -0.10)),
+             km.SceneItem("box", DISTRACTOR[0], DISTRACTOR[1]))
+    return km.render(km.TableScene(items=items), km.QHD, head_camera_pose(), km.NoiseModel(),
+                     rng=3)
+
+
+def test_full_kinect_noise_model_still_gives_the_box(kinect_noise_frame):
+    f = kinect_noise_frame
+    config = SceneConfig(camera_pose=tuple(map(tuple, f.camera_pose)))
+    cloud = build_cloud({"x": f.points[..., 0], "y": f.points[..., 1], "z": f.points[..., 2],
+                         "rgb": f.rgb}, frame_id=f.intrinsics.frame)
+    center = f.scene.items[0].center(f.scene.table_height)
+    for obj in (extract_object(cloud, config, mask=f.item_mask(0)),
+                extract_object(cloud, config, target_point=center)):
+        # flying pixels fray the silhouette: compare the 1st..99th percentile extent
+        np.testing.assert_allclose(measured_size(obj, trim=1.0), BOX, atol=0.01)
+        np.testing.assert_allclose(centre_xy(obj), (0.80, -0.10), atol=0.01)
+        assert abs(table_height_of(obj) - f.scene.table_height) < 0.003
+        assert inward_share(obj, center) > 0.97
+    largest = extract_object(cloud, config)
+    np.testing.assert_allclose(measured_size(largest, trim=1.0), DISTRACTOR[0], atol=0.01)
+
+
+def test_plane_subsample_matches_the_full_fit(scene, config):
+    full = replace(config, plane_sample_points=0)
+    for cfg in (replace(config, plane_sample_points=2000), full):
+        obj = extract_object(kinect_message(scene), cfg, mask=scene.box_mask)
+        np.testing.assert_allclose(measured_size(obj), BOX, atol=0.01)
+        assert abs(table_height_of(obj) - scene.table_height) < 0.003
+    a = extract_object(kinect_message(scene), config, mask=scene.box_mask)
+    b = extract_object(kinect_message(scene), full, mask=scene.box_mask)
+    assert np.degrees(np.arccos(min(1.0, a.plane[:3] @ b.plane[:3]))) < 0.2
+    assert abs(a.plane[3] - b.plane[3]) < 0.002
+    assert abs(a.cloud.num_points - b.cloud.num_points) <= 0.05 * b.cloud.num_points
+
+
+def test_plane_sample_falls_back_to_the_whole_frame_when_the_workspace_is_small():
+    rng = np.random.default_rng(0)
+    inside = rng.uniform((0.5, -0.2, 0.7), (1.0, 0.2, 0.8), size=(1000, 3))
+    outside = rng.uniform((3.0, -1.0, 0.0), (4.0, 1.0, 2.0), size=(99000, 3))
+    cloud = np.vstack([inside, outside])[rng.permutation(100000)]
+    cols, T = [cloud[:, i].copy() for i in range(3)], np.eye(4)
+    lo, hi = (0.2, -1.0, 0.2), (2.0, 1.0, 1.8)
+    # a strided 5000-point subsample would hold ~50 workspace points: the whole frame is used
+    p = plane_sample(cols, T, lo, hi, 5000)
+    assert p.shape == (1000, 3)
+    np.testing.assert_allclose(np.sort(p[:, 0]), np.sort(inside[:, 0]))
+    few = plane_sample(cols, T, lo, hi, 200)  # ~2 in the strided sample: every 5th of 1000
+    assert few.shape[0] == 200 and np.all((few >= lo) & (few <= hi))
+    half = np.vstack([inside, outside[:1000]])  # half inside: the strided sample suffices
+    got = plane_sample([half[:, i].copy() for i in range(3)], T, lo, hi, 500)
+    assert got.shape[0] == 250 and np.all((got >= lo) & (got <= hi))  # every 4th row
+    cols[0][:500] = np.inf  # non-finite rows never enter the sample
+    assert np.all(np.isfinite(plane_sample(cols, T, lo, hi, 0)))
 
 
 def test_target_selection_rules(scene, config):

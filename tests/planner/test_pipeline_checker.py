@@ -31,14 +31,7 @@ def subset():
     return bench_tasks(8, seed=7, partial_fraction=0.25, num_points=1024)
 
 
-# Known defect, issue 7 (open): with the random initializer the Panda hand (K=2) finds no
-# solution on this subset, so its zero-false-success check would be void. strict: the
-# marker must go as soon as the Panda succeeds here.
-_PANDA_OPEN = pytest.mark.xfail(strict=True, reason="issue 7: panda_hand has no success on the subset")
-
-
-@pytest.mark.parametrize("hand", [pytest.param(h, marks=_PANDA_OPEN) if h == "panda_hand" else h
-                                  for h in HANDS])
+@pytest.mark.parametrize("hand", HANDS)
 def test_no_false_successes_on_bench_subset(subset, hand):
     robot = load_robot(hand)
     K = CONTACTS_PER_HAND[hand]

@@ -1,18 +1,23 @@
 """Table-top object extraction from MOVO's head Kinect (paper §3.1 input; Open3D geometry).
 
-Pipeline (all in base_link after the first step):
- 1. camera-frame cloud -> base_link with the head extrinsics (movo_facts.md §3.4 chain:
+Pipeline (all in base_link; scene_steps.py has the numeric steps, written so that a
+0.5 M-point QHD frame costs a few elementwise float32 passes and Open3D only ever sees
+small point sets):
+ 1. camera frame -> base_link with the head extrinsics (movo_facts.md §3.4 chain:
     base_link .. linear_joint (torso) .. pan_joint .. tilt_joint .. kinect2 optical frames;
     at torso = pan = tilt = 0 the RGB optical frame sits at (0.310, -0.095, 1.061) m looking
     along +x), or an explicit 4x4 camera pose;
- 2. drop non-finite points, crop to the workspace box;
- 3. voxel downsample, statistical outlier removal;
- 4. RANSAC support plane (must be near-horizontal), refit by least squares on its inliers;
-    keep the points more than plane_distance above it;
+ 2. support plane: RANSAC (must be near-horizontal) on an even subsample of at most
+    plane_sample_points finite points inside the workspace box, refit by least squares on
+    its inliers;
+ 3. one pass over the frame: the points more than plane_distance above the plane (NaN
+    rows drop out here), then the workspace box on those;
+ 4. voxel downsample, statistical outlier removal (on these object-level points);
  5. DBSCAN clustering; pick the target cluster: by a mask / ROI over the organised cloud
     (the cluster holding most masked points: an external segmenter drives it), else the
     cluster whose centroid is closest to target_point, else the largest;
- 6. normals estimated by Open3D and oriented inward = away from the camera (single view).
+ 6. normals estimated by Open3D on that cluster, oriented inward = away from the camera
+    (single view).
 The ObjectCloud's com is the centroid of the visible points (biased toward the camera for
 a single view; pass a better com downstream if known).
 """
@@ -25,9 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from .cloud_io import cloud_frame_id, cloud_to_xyz
+from .cloud_io import cloud_frame_id
 from .errors import InvalidInput, ObjectNotFound, WrongFrame
-from .object_cloud import ObjectCloud, estimate_inward_normals, finite_rows
+from .object_cloud import ObjectCloud, estimate_inward_normals
+from .scene_steps import (choose_cluster, gather_base, in_box, linear_columns, plane_sample,
+                          support_plane, xyz_columns)
 
 BASE_FRAME = "base_link"
 RGB_FRAMES = ("kinect2_rgb_optical_frame", "movo_camera_color_optical_frame")
@@ -74,6 +81,8 @@ def camera_pose_in_base(frame: str = RGB_FRAMES[0], torso: float = 0.0, pan: flo
 
 @dataclass(frozen=True)
 class SceneConfig:
+    """extract_object settings; lengths [m], angles [rad], positions in base_link."""
+
     camera_pose: tuple | None = None  # 4x4 camera-in-base_link override (nested tuples)
     torso: float = 0.0  # [m] linear_joint, used when camera_pose is None
     pan: float = 0.0  # [rad]
@@ -81,14 +90,16 @@ class SceneConfig:
     workspace_min: tuple[float, float, float] = (0.2, -1.0, 0.2)  # [m] base_link
     workspace_max: tuple[float, float, float] = (2.0, 1.0, 1.8)
     voxel_size: float = 0.005  # [m]
-    outlier_neighbors: int = 20
-    outlier_std_ratio: float = 2.5
+    outlier_neighbors: int = 20  # [points] k of the statistical outlier removal
+    outlier_std_ratio: float = 2.5  # [-] drop mean k-NN distance > mean + ratio * std
     plane_distance: float = 0.008  # [m] RANSAC inlier threshold and height cut
     plane_iterations: int = 300
+    plane_sample_points: int = 8000  # [points] at most this many workspace points (even
+    # subsample) for the RANSAC plane and its least-squares refit; 0 = all
     max_plane_tilt: float = 0.35  # [rad] allowed angle between plane normal and +z
     cluster_eps: float = 0.02  # [m] DBSCAN neighbourhood
-    cluster_min_points: int = 20
-    normal_knn: int = 20
+    cluster_min_points: int = 20  # [points]
+    normal_knn: int = 20  # [points]
     seed: int = 0
     object_frame: str = BASE_FRAME
 
@@ -142,63 +153,50 @@ def extract_object(cloud: Any, config: SceneConfig = SceneConfig(), *,
     """
     import open3d as o3d
 
-    if hasattr(cloud, "fields"):
-        xyz = cloud_to_xyz(cloud, organised=True)
-        frame = cloud_frame_id(cloud) if frame_id is None else frame_id
+    cols, shape = xyz_columns(cloud)
+    if frame_id is not None:
+        frame = frame_id
     else:
-        xyz = np.asarray(cloud, dtype=np.float64)
-        frame = RGB_FRAMES[0] if frame_id is None else frame_id
-    if xyz.ndim < 2 or xyz.shape[-1] != 3:
-        raise InvalidInput(f"cloud must be [N, 3] or [H, W, 3], got {xyz.shape}", shape=xyz.shape)
+        frame = cloud_frame_id(cloud) if hasattr(cloud, "fields") else RGB_FRAMES[0]
     if roi is not None:
-        if xyz.ndim != 3:
+        if len(shape) != 2:
             raise InvalidInput("an ROI needs an organised cloud")
-        roi_mask = _roi_mask(roi, xyz.shape[:2])
+        roi_mask = _roi_mask(roi, shape)
         mask = roi_mask if mask is None else (np.asarray(mask, bool) & roi_mask)
     if mask is not None:
         mask = np.asarray(mask, dtype=bool)
-        if mask.shape != xyz.shape[:-1]:
-            raise InvalidInput(f"mask shape {mask.shape} != cloud shape {xyz.shape[:-1]}",
-                               mask=mask.shape, cloud=xyz.shape[:-1])
+        if mask.shape != shape:
+            raise InvalidInput(f"mask shape {mask.shape} != cloud shape {shape}",
+                               mask=mask.shape, cloud=shape)
         mask = mask.reshape(-1)
     T = _camera_transform(frame, config)
-    pts, keep = finite_rows(xyz)
-    base = pts[keep] @ T[:3, :3].T + T[:3, 3]
-    flags = np.zeros(base.shape[0]) if mask is None else mask[keep].astype(float)
-    inside = np.all((base >= config.workspace_min) & (base <= config.workspace_max), axis=1)
-    if not np.any(inside):
-        raise ObjectNotFound("no points inside the workspace box", frame=frame)
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(base[inside]))
-    # The mask rides along as a colour channel, so voxel averaging keeps it per voxel.
-    pcd.colors = o3d.utility.Vector3dVector(np.repeat(flags[inside, None], 3, axis=1))
+    plane = support_plane(plane_sample(cols, T, config.workspace_min, config.workspace_max,
+                                       config.plane_sample_points),
+                          config.plane_distance, config.plane_iterations,
+                          config.max_plane_tilt, config.seed)
+    # The one whole-frame pass: height above the plane, from the camera-frame points
+    # (plane in the camera frame: R^T n, n . t + d); NaN rows compare False.
+    height = linear_columns(cols, T[:3, :3].T @ plane[:3], plane[:3] @ T[:3, 3] + plane[3])
+    above = np.flatnonzero(height > config.plane_distance)
+    points = gather_base(cols, above, T)
+    inside = in_box(points, config.workspace_min, config.workspace_max)
+    above, points = above[inside], points[inside]
+    if above.size == 0:
+        raise ObjectNotFound("nothing above the support plane inside the workspace box")
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    if mask is not None:  # the mask rides along as a colour, so voxel averaging keeps it
+        pcd.colors = o3d.utility.Vector3dVector(
+            np.repeat(mask[above, None].astype(np.float64), 3, axis=1))
     pcd = pcd.voxel_down_sample(config.voxel_size)
     pcd, _ = pcd.remove_statistical_outlier(config.outlier_neighbors, config.outlier_std_ratio)
-    plane = _support_plane(pcd, config)
-    p = np.asarray(pcd.points)
-    height = p @ plane[:3] + plane[3]
-    above = height > config.plane_distance
-    if not np.any(above):
-        raise ObjectNotFound("nothing above the support plane")
-    obj = pcd.select_by_index(np.flatnonzero(above))
-    labels = np.asarray(obj.cluster_dbscan(config.cluster_eps, config.cluster_min_points))
+    labels = np.asarray(pcd.cluster_dbscan(config.cluster_eps, config.cluster_min_points))
     num_clusters = int(labels.max()) + 1 if labels.size else 0
     if num_clusters == 0:
         raise ObjectNotFound("no object cluster above the support plane",
-                             points_above=int(above.sum()))
-    op = np.asarray(obj.points)
-    if mask is not None:
-        masked = np.asarray(obj.colors)[:, 0] > 0.5
-        votes = np.bincount(labels[(labels >= 0) & masked], minlength=num_clusters)
-        if votes.max() == 0:
-            raise ObjectNotFound("no object cluster inside the mask / ROI",
-                                 clusters=num_clusters)
-        chosen = int(np.argmax(votes))
-    elif target_point is not None:
-        centroids = np.stack([op[labels == k].mean(axis=0) for k in range(num_clusters)])
-        chosen = int(np.argmin(np.linalg.norm(centroids - np.asarray(target_point, float),
-                                              axis=1)))
-    else:
-        chosen = int(np.argmax(np.bincount(labels[labels >= 0], minlength=num_clusters)))
+                             points_above=int(above.size))
+    op = np.asarray(pcd.points)
+    masked = None if mask is None else np.asarray(pcd.colors)[:, 0] > 0.5
+    chosen = choose_cluster(labels, op, masked, target_point)
     points = op[labels == chosen]
     if points.shape[0] < 3:
         raise ObjectNotFound("the chosen cluster has fewer than 3 points", n=int(points.shape[0]))
@@ -206,23 +204,3 @@ def extract_object(cloud: Any, config: SceneConfig = SceneConfig(), *,
     normals = estimate_inward_normals(points, viewpoint=camera, knn=config.normal_knn)
     return SceneObject(cloud=ObjectCloud.create(points, normals, frame=config.object_frame),
                        plane=plane, num_clusters=num_clusters, camera_position=camera)
-
-
-def _support_plane(pcd: Any, config: SceneConfig) -> np.ndarray:
-    """Near-horizontal RANSAC plane (Open3D), least-squares refit on its inliers, normal up."""
-    import open3d as o3d
-
-    p = np.asarray(pcd.points)
-    if p.shape[0] < 3:
-        raise ObjectNotFound("fewer than 3 points left for the support plane", n=p.shape[0])
-    o3d.utility.random.seed(config.seed)
-    model, inliers = pcd.segment_plane(config.plane_distance, 3, config.plane_iterations)
-    n = np.asarray(model[:3], dtype=np.float64)
-    if np.arccos(min(1.0, abs(n[2]) / np.linalg.norm(n))) > config.max_plane_tilt:
-        raise ObjectNotFound("the dominant plane is not a horizontal support",
-                             normal=(n / np.linalg.norm(n)).tolist())
-    q = p[np.asarray(inliers)]
-    centre = q.mean(axis=0)
-    normal = np.linalg.svd(q - centre, full_matrices=False)[2][-1]
-    normal = normal if normal[2] > 0 else -normal
-    return np.append(normal, -normal @ centre)
