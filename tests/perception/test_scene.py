@@ -106,6 +106,12 @@ def test_noiseless_frame_gives_the_exact_box():
     assert np.all(rel <= half + 0.002)
     assert np.all(np.min(np.abs(rel - half), axis=1) < 0.002)
     assert inward_share(obj, clean.box_center) > 0.99
+    odd = clean.points.copy()
+    sky = np.isnan(odd[..., 2])
+    odd[sky & (np.arange(odd.shape[1]) % 2 == 0)] = np.inf  # +-inf rows act like NaN ones
+    odd[sky & (np.arange(odd.shape[1]) % 3 == 0), 0] = -np.inf
+    again = extract_object(odd, config, mask=clean.box_mask)
+    np.testing.assert_array_equal(again.cloud.points, obj.cloud.points)
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,137 @@
+"""Numeric steps of scene.extract_object, written for 0.5 M-point Kinect QHD frames.
+
+The whole frame is touched by elementwise passes over its x, y, z columns only (float32
+for a Kinect; no [N, 3] @ R matmul: BLAS gemm with an inner size of 3 is slow, and on a
+loaded machine its threads make it catastrophically slow): a strided subsample for the
+plane, then one height-above-plane pass. NaN rows drop out of every comparison for free
+(NaN compares False). Only small point sets (the plane sample, the points above the
+support, the object) reach Open3D, as float64 base_link points.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .cloud_io import read_fields
+from .errors import InvalidInput, ObjectNotFound
+from .object_cloud import finite_rows
+
+
+def xyz_columns(cloud: Any) -> tuple[list[np.ndarray], tuple[int, ...]]:
+    """Flat x, y, z columns [N] (the cloud's float dtype, float32 for a Kinect) and the
+    cloud's point-grid shape ([H, W] organised, [N] or [1, N] unorganised)."""
+    if hasattr(cloud, "fields"):
+        f = read_fields(cloud, ("x", "y", "z"))
+        shape = f["x"].shape
+        if len(shape) != 2:  # a field with count > 1 is not a position
+            raise InvalidInput("x, y, z fields must be scalars", shape=shape)
+        cols = [np.ascontiguousarray(f[k]).reshape(-1) for k in "xyz"]
+    else:
+        a = np.asarray(cloud)
+        if a.ndim < 2 or a.shape[-1] != 3:
+            raise InvalidInput(f"cloud must be [N, 3] or [H, W, 3], got {a.shape}",
+                               shape=a.shape)
+        if a.dtype not in (np.float32, np.float64):
+            a = a.astype(np.float64)
+        shape = a.shape[:-1]
+        cols = [a[..., i].reshape(-1) for i in range(3)]
+    if cols[0].size == 0:
+        raise InvalidInput("cloud has 0 points", n=0)
+    if not all(np.issubdtype(c.dtype, np.floating) for c in cols):
+        cols = [c.astype(np.float64) for c in cols]
+    return cols, tuple(shape)
+
+
+def linear_columns(cols: list[np.ndarray], coef: Any, offset: float) -> np.ndarray:
+    """coef . p + offset per row [N], in the columns' dtype (Python-float coefficients keep
+    float32; one scratch buffer instead of a temporary per term)."""
+    with np.errstate(invalid="ignore", over="ignore"):  # inf rows: NaN, dropped later
+        out = cols[0] * float(coef[0])
+        tmp = np.multiply(cols[1], float(coef[1]))
+        out += tmp
+        np.multiply(cols[2], float(coef[2]), out=tmp)
+        out += tmp
+        out += float(offset)
+    return out
+
+
+def gather_base(cols: list[np.ndarray], idx: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """[len(idx), 3] float64 base-frame points T (R p + t) of the rows idx."""
+    p = [c[idx].astype(np.float64) for c in cols]
+    return np.stack([linear_columns(p, T[i, :3], T[i, 3]) for i in range(3)], axis=1)
+
+
+def in_box(points: np.ndarray, lo: Any, hi: Any) -> np.ndarray:
+    """bool [N]: rows of points [N, 3] inside the closed box [lo, hi] [m]; False for NaN."""
+    return np.all((points >= np.asarray(lo, float)) & (points <= np.asarray(hi, float)), axis=1)
+
+
+def plane_sample(cols: list[np.ndarray], T: np.ndarray, lo: Any, hi: Any,
+                 target: int) -> np.ndarray:
+    """At most `target` (0: all) workspace points [n, 3] m base_link, an even subsample.
+
+    The box test runs on a strided frame subsample first; only when that holds under a
+    tenth of target workspace points (a small workspace share) is the whole frame tested.
+    Raises InvalidInput (no finite point), ObjectNotFound (none inside the box)."""
+    n = cols[0].size
+    step = -(-n // target) if target else 1
+    p = gather_base(cols, np.arange(0, n, step), T)
+    p = p[in_box(p, lo, hi)]
+    if step > 1 and p.shape[0] < target // 10:
+        inside = np.ones(n, dtype=bool)
+        for i in range(3):  # the whole frame, one base coordinate at a time
+            x = linear_columns(cols, T[i, :3], T[i, 3])
+            inside &= (x >= float(lo[i])) & (x <= float(hi[i]))
+        kept = np.flatnonzero(inside)
+        p = gather_base(cols, kept[::max(1, -(-kept.size // target))], T)
+    if p.shape[0] == 0:
+        finite_rows(np.stack(cols, axis=1))  # InvalidInput when nothing is finite
+        raise ObjectNotFound("no points inside the workspace box")
+    return p
+
+
+def support_plane(points: np.ndarray, distance: float, iterations: int, max_tilt: float,
+                  seed: int) -> np.ndarray:
+    """Near-horizontal RANSAC plane (Open3D) of points [N, 3] m, least-squares refit on its
+    inliers; (a, b, c, d) with the unit normal pointing up (+z)."""
+    import open3d as o3d
+
+    if points.shape[0] < 3:
+        raise ObjectNotFound("fewer than 3 points left for the support plane",
+                             n=int(points.shape[0]))
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    o3d.utility.random.seed(seed)
+    model, inliers = pcd.segment_plane(distance, 3, iterations)
+    n = np.asarray(model[:3], dtype=np.float64)
+    if np.arccos(min(1.0, abs(n[2]) / np.linalg.norm(n))) > max_tilt:
+        raise ObjectNotFound("the dominant plane is not a horizontal support",
+                             normal=(n / np.linalg.norm(n)).tolist())
+    q = points[np.asarray(inliers)]
+    centre = q.mean(axis=0)
+    d = q - centre
+    normal = np.linalg.eigh(np.einsum("ni,nj->ij", d, d))[1][:, 0]  # smallest eigenvalue
+    normal = normal if normal[2] > 0 else -normal
+    return np.append(normal, -normal @ centre)
+
+
+def choose_cluster(labels: np.ndarray, points: np.ndarray, masked: np.ndarray | None,
+                   target_point: Any) -> int:
+    """The target cluster label: most masked points, else centroid nearest target_point
+    [3] m, else the largest (labels >= 0 are clusters, -1 noise)."""
+    k = int(labels.max()) + 1
+    ok = labels >= 0
+    if masked is not None:
+        votes = np.bincount(labels[ok & masked], minlength=k)
+        if votes.max() == 0:
+            raise ObjectNotFound("no object cluster inside the mask / ROI", clusters=k)
+        return int(np.argmax(votes))
+    counts = np.bincount(labels[ok], minlength=k)
+    if target_point is None:
+        return int(np.argmax(counts))
+    sums = np.stack([np.bincount(labels[ok], weights=points[ok, i], minlength=k)
+                     for i in range(3)], axis=1)
+    centroids = sums / np.maximum(counts, 1)[:, None]
+    gap = np.linalg.norm(centroids - np.asarray(target_point, float).reshape(3), axis=1)
+    return int(np.argmin(np.where(counts > 0, gap, np.inf)))
