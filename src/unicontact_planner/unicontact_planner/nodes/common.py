@@ -1,0 +1,188 @@
+"""Shared pieces of the planner nodes: typed parameters, diagnostics, answers, main().
+
+- `declare_parameters(node, SPECS)`: every parameter with a ParameterDescriptor (range,
+  read-only, description) and validated (choices, ranges): a bad params file raises
+  ParameterError, and `main` turns that into a clear message and exit status 2.
+- `StageStats` + `DiagnosticsPublisher`: request / failure counts, last and mean stage
+  times, extra key-values (staleness) on /diagnostics every `diagnostics_period_s`.
+- `error_answer(response, exc)`: error_code / error_message of any exception
+  (UniContactError -> its code, anything else INTERNAL_ERROR: the node stays up).
+- `main(NodeClass)`: rclpy init, MultiThreadedExecutor, KeyboardInterrupt /
+  ExternalShutdownException, try_shutdown (ros2/demos style).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
+
+from unicontact_perception.errors import ERROR_CODES, UniContactError, status_of
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+STATE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+SUCCESS = ERROR_CODES["SUCCESS"]
+
+
+class ParameterError(ValueError):
+    """A parameter value outside its range / choices (bad params file)."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """default; lo/hi: inclusive range (numbers); choices (strings); read_only."""
+
+    default: Any
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] = ()
+    read_only: bool = True
+
+
+def declare_parameters(node, specs: dict[str, Param]) -> dict[str, Any]:
+    """Declare and validate `specs`; returns {name: value}. Raises ParameterError."""
+    values = {}
+    for name, spec in specs.items():
+        desc = ParameterDescriptor(name=name, description=spec.description,
+                                   read_only=spec.read_only)
+        if spec.choices:
+            desc.additional_constraints = "one of: " + ", ".join(spec.choices)
+        if spec.lo is not None and isinstance(spec.default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=float(spec.lo),
+                                                            to_value=float(spec.hi), step=0.0)]
+        elif spec.lo is not None and isinstance(spec.default, int) and not isinstance(spec.default, bool):
+            desc.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
+        try:
+            value = node.declare_parameter(name, spec.default, desc).value
+        except (ParameterException, TypeError, ValueError) as exc:
+            raise ParameterError(f"parameter '{name}': {exc} ({spec.description})") from exc
+        if spec.choices and value not in spec.choices:
+            raise ParameterError(f"parameter '{name}' = {value!r}: must be one of {spec.choices}")
+        if spec.lo is not None and not (spec.lo <= value <= spec.hi):
+            raise ParameterError(f"parameter '{name}' = {value}: outside [{spec.lo}, {spec.hi}]")
+        values[name] = value
+    return values
+
+
+def error_answer(response, exc: BaseException, logger=None):
+    """Fill error_code / error_message from an exception; unknown ones are logged."""
+    response.error_code = ERROR_CODES[status_of(exc)]
+    response.error_message = (str(exc) if isinstance(exc, UniContactError)
+                              else f"internal error: {type(exc).__name__}: {exc}")
+    if logger is not None and not isinstance(exc, UniContactError):
+        logger.error(f"unexpected {type(exc).__name__} while answering: {exc}")
+    return response
+
+
+@dataclass
+class StageStats:
+    """Counts and timings [ms] of one node's requests (thread-safe)."""
+
+    requests: int = 0
+    failures: int = 0
+    last_status: str = ""
+    last_ms: dict[str, float] = field(default_factory=dict)
+    total_ms: dict[str, float] = field(default_factory=dict)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def record(self, status: str, times_ms: dict[str, float]) -> None:
+        with self._lock:
+            self.requests += 1
+            self.failures += status != "SUCCESS"
+            self.last_status = status
+            self.last_ms = dict(times_ms)
+            for k, v in times_ms.items():
+                self.total_ms[k] = self.total_ms.get(k, 0.0) + float(v)
+
+    def key_values(self) -> list[tuple[str, str]]:
+        with self._lock:
+            kv = [("requests", str(self.requests)), ("failures", str(self.failures)),
+                  ("last_status", self.last_status)]
+            kv += [(f"last_{k}_ms", f"{v:.2f}") for k, v in self.last_ms.items()]
+            if self.requests:
+                kv += [(f"mean_{k}_ms", f"{v / self.requests:.2f}") for k, v in self.total_ms.items()]
+        return kv
+
+
+class DiagnosticsPublisher:
+    """Publishes one DiagnosticStatus per period: stats + `extra()` key-values; level from
+    `level()` (OK / WARN / ERROR bytes of DiagnosticStatus)."""
+
+    def __init__(self, node, stats: StageStats, period_s: float, extra=None, level=None) -> None:
+        self._node, self._stats = node, stats
+        self._extra, self._level = extra, level
+        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self._timer = node.create_timer(period_s, self.publish)
+        self._name = f"unicontact: {node.get_fully_qualified_name()}"
+
+    def publish(self) -> None:
+        extra = self._extra() if self._extra else []
+        level, message = self._level() if self._level else (DiagnosticStatus.OK, "ok")
+        status = DiagnosticStatus(level=level, name=self._name, message=message,
+                                  hardware_id="unicontact_planner")
+        status.values = [KeyValue(key=k, value=v) for k, v in self._stats.key_values() + extra]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        self._pub.publish(msg)
+
+
+def elapsed_ms(since: float) -> float:
+    return (time.perf_counter() - since) * 1e3
+
+
+def main(node_class, args=None, threads: int = 4) -> int:
+    """Run one node (ros2/demos style); a bad parameter exits with status 2."""
+    rclpy.init(args=args)
+    node = None
+    status = 0
+    try:
+        node = node_class()
+        executor = MultiThreadedExecutor(num_threads=threads)
+        executor.add_node(node)
+        executor.spin()
+    except ParameterError as exc:
+        print(f"[{node_class.__name__}] bad parameter: {exc}", file=sys.stderr, flush=True)
+        status = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+class LastObject:
+    """The last SegmentedObject decoded (cloud, regions, derived structures), keyed by a
+    hash of its bytes: the distributed loop sends the same object with every call."""
+
+    def __init__(self, decode) -> None:
+        self._decode, self._key, self._value = decode, None, None
+        self._lock = threading.Lock()
+
+    def get(self, msg):
+        import hashlib
+
+        import numpy as np
+
+        h = hashlib.blake2b(bytes(msg.cloud.data), digest_size=16)
+        h.update(np.asarray(msg.labels, dtype=np.int32).tobytes())
+        c = msg.center_of_mass
+        h.update(np.array([c.x, c.y, c.z]).tobytes() + msg.header.frame_id.encode())
+        key = h.digest()
+        with self._lock:
+            if key != self._key:
+                self._value, self._key = self._decode(msg), key
+            return self._value

@@ -1,0 +1,82 @@
+"""refinement_node: contact refinement (paper §3.3, eqs. 2-3) as a service.
+
+Service  /unicontact/refine_contacts  unicontact_msgs/srv/RefineContacts
+Out      /diagnostics
+One proposal (K cloud indices of the SegmentedObject) -> refined contacts and forces
+(stages.refine_stage = the pipeline's refine() call). error_code SUCCESS only when the
+refinement converged with forces in the cones; else INFEASIBLE_WRENCH / OPTIMIZATION_FAILED
+with the stop reason, and the contacts reached are still returned. The object's region
+surfaces (KD-trees) are kept for the next call on the same object.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from unicontact_msgs.srv import RefineContacts
+
+from unicontact_perception.errors import ERROR_CODES, InvalidInput, status_of
+
+from ..refine import RegionSurfaces
+from ..ros_conversions import fill_refined_contacts, segmented_object_from_msg64, wrench_array
+from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
+                     declare_parameters, elapsed_ms, error_answer, main as run_node)
+from .stages import refine_stage
+
+PARAMS = {"diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0)}
+
+
+def _decode(msg):
+    cloud, regions = segmented_object_from_msg64(msg)
+    return cloud, regions, RegionSurfaces(cloud.points, cloud.normals, regions.labels)
+
+
+class RefinementNode(Node):
+    def __init__(self) -> None:
+        super().__init__("refinement_node")
+        self.p = declare_parameters(self, PARAMS)
+        self.stats = StageStats()
+        self.objects = LastObject(_decode)
+        self.create_service(RefineContacts, "/unicontact/refine_contacts", self._on_request,
+                            qos_profile=RELIABLE, callback_group=MutuallyExclusiveCallbackGroup())
+        self.diagnostics = DiagnosticsPublisher(self, self.stats, self.p["diagnostics_period_s"])
+        self.get_logger().info("refinement_node ready")
+
+    def _on_request(self, request, response):
+        start = time.perf_counter()
+        status = "SUCCESS"
+        try:
+            cloud, regions, surfaces = self.objects.get(request.object)
+            w = wrench_array(request.target_wrench)
+            if not np.all(np.isfinite(w)):
+                raise InvalidInput(f"target wrench must be finite, got {w.tolist()}")
+            mu = float(request.friction_coefficient)
+            if not np.isfinite(mu) or mu < 0:
+                raise InvalidInput(f"friction_coefficient must be >= 0, got {mu}")
+            mu = mu if mu > 0 else 0.5
+            indices = np.asarray(request.point_indices, dtype=np.int64)
+            refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces)
+            fill_refined_contacts(response.contacts, refined, regions.labels, w, cloud.com, mu,
+                                  cloud.frame)
+            response.point_indices = [int(i) for i in refined.contact_indices]
+            response.iterations = int(refined.iterations)
+            response.time_ms = float(refined.time_ms)
+            status = refined.status
+            response.error_code = ERROR_CODES[status]
+            response.error_message = "" if refined.success else f"refinement stopped: {refined.stop_reason}"
+        except Exception as exc:  # noqa: BLE001 - bad input is an answer, never a crash
+            status = status_of(exc)
+            error_answer(response, exc, self.get_logger())
+        self.stats.record(status, {"optimization": elapsed_ms(start)})
+        return response
+
+
+def main(args=None) -> int:
+    return run_node(RefinementNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,212 @@
+"""SynthesizeContacts requests without the node: parsing, MOVO frames and arms, answers.
+
+ROS-free apart from the message instances handed in. The node (synthesis_node.py) only
+wires topics and services; `handle_request` does the work for both modes through a
+`solve(task, robot, locked_joints) -> result JSON` callable (in-process pipeline or the
+distributed stage services).
+
+MOVO (`movo`, `movo_right`, `movo_left`): the cloud is expressed in base_link with the
+head chain (scene.camera_pose_in_base) at the latest /joint_states values of linear_joint,
+pan_joint, tilt_joint (older than `max_joint_age_s` or never received -> ROBOT_STATE_STALE;
+a frame that is neither base_link nor a Kinect optical frame -> WRONG_FRAME); the arm model
+locks those joints at the measured values (quantised, so a cached model is reused). `movo`
+tries both arms, the one on the object's side first, and answers with the first that
+succeeds; reachable_arms lists every arm that succeeded. The answer is expressed in the
+request cloud's frame again (header frame = cloud frame).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from unicontact_perception.errors import (ERROR_CODES, InvalidInput, RobotStateStale,
+                                          UniContactError, WrongFrame, code_of)
+from unicontact_perception.scene import BASE_FRAME, IR_FRAMES, RGB_FRAMES, camera_pose_in_base
+
+from ..pipeline import STAGES, failure_result
+from ..ros_conversions import (fill_contact_set, request_object_cloud, transform_cloud,
+                               transform_result, wrench_array, xyz)
+
+MOVO_ARMS = {"movo": ("movo_right", "movo_left"), "movo_right": ("movo_right",),
+             "movo_left": ("movo_left",)}
+HEAD_JOINTS = ("linear_joint", "pan_joint", "tilt_joint")
+STAGE_NAMES = (*STAGES, "total")
+
+
+@dataclass(frozen=True)
+class SynthesisTask:
+    """One validated request. wrench [6] about cloud.com, cloud frame; budget [s]."""
+
+    cloud: object            # ObjectCloud in the request frame
+    wrench: np.ndarray
+    robot: str
+    num_contacts: int
+    mu: float
+    seed: int
+    init: str                # "" = node default
+    contact_frames: tuple[str, ...]
+    budget_s: float
+    frame: str
+    stamp: object = None
+
+
+def parse_request(req, default_budget_s: float, default_mu: float = 0.5) -> SynthesisTask:
+    """Validate a SynthesizeContacts request (InvalidInput / WrongFrame on bad input)."""
+    robot = str(req.robot).strip()
+    if not robot:
+        raise InvalidInput("robot is empty (a bundled robot name, e.g. kinova_kg3 or movo_right)")
+    K = int(req.num_contacts)
+    if K < 1:
+        raise InvalidInput(f"num_contacts must be >= 1, got {K}", K=K)
+    frame = str(req.cloud.header.frame_id)
+    wrench_frame = str(req.target_wrench.header.frame_id)
+    if wrench_frame and wrench_frame != frame:
+        raise WrongFrame(f"target_wrench is in frame '{wrench_frame}' but the cloud in "
+                         f"'{frame}'; express both in the cloud frame", wrench_frame=wrench_frame,
+                         cloud_frame=frame)
+    w = wrench_array(req.target_wrench.wrench)
+    if not np.all(np.isfinite(w)):
+        raise InvalidInput(f"target wrench must be finite, got {w.tolist()}")
+    mu = float(req.friction_coefficient)
+    if not math.isfinite(mu) or mu < 0:
+        raise InvalidInput(f"friction_coefficient must be >= 0 (0 = default), got {mu}")
+    budget = float(req.timeout_sec)
+    if not math.isfinite(budget) or budget < 0:
+        raise InvalidInput(f"timeout_sec must be >= 0 (0 = default), got {budget}")
+    com = xyz(req.center_of_mass)
+    if not req.use_cloud_centroid and not np.all(np.isfinite(com)):
+        raise InvalidInput(f"center_of_mass must be finite, got {com.tolist()}")
+    init = str(req.init).strip()
+    cloud = request_object_cloud(req.cloud, com=com, use_centroid=bool(req.use_cloud_centroid),
+                                 frame=frame)
+    return SynthesisTask(cloud=cloud, wrench=w, robot=robot, num_contacts=K,
+                         mu=mu if mu > 0 else default_mu, seed=int(req.seed), init=init,
+                         contact_frames=tuple(str(f) for f in req.contact_frames if str(f)),
+                         budget_s=budget if budget > 0 else default_budget_s, frame=frame,
+                         stamp=req.cloud.header.stamp)
+
+
+@dataclass
+class JointStateCache:
+    """Latest value and arrival time (monotonic [s]) of every joint heard on /joint_states."""
+
+    values: dict[str, tuple[float, float]] = field(default_factory=dict)
+    messages: int = 0
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def update(self, names, positions) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self.messages += 1
+            for name, value in zip(names, positions):
+                if math.isfinite(value):
+                    self.values[str(name)] = (float(value), now)
+
+    def fresh(self, names, max_age_s: float) -> dict[str, float]:
+        """{name: value} of `names`; RobotStateStale if one is missing or too old."""
+        now = time.monotonic()
+        with self._lock:
+            out, stale = {}, []
+            for name in names:
+                entry = self.values.get(name)
+                if entry is None or now - entry[1] > max_age_s:
+                    stale.append(f"{name} ({'never received' if entry is None else f'{now - entry[1]:.2f} s old'})")
+                else:
+                    out[name] = entry[0]
+        if stale:
+            raise RobotStateStale(f"/joint_states too old or missing (limit {max_age_s} s): "
+                                  + ", ".join(stale), joints=stale)
+        return out
+
+    def age(self, name: str) -> float:
+        with self._lock:
+            entry = self.values.get(name)
+        return math.inf if entry is None else time.monotonic() - entry[1]
+
+
+def movo_pose(frame: str, joints: JointStateCache, max_age_s: float, quantum: tuple[float, float]
+              ) -> tuple[np.ndarray, dict[str, float]]:
+    """(T = pose of the cloud frame in base_link [4x4], locked joint values of the model)."""
+    if frame not in (BASE_FRAME, *RGB_FRAMES, *IR_FRAMES):
+        raise WrongFrame(f"MOVO requests need the cloud in {BASE_FRAME} or a Kinect optical "
+                         f"frame {RGB_FRAMES + IR_FRAMES}, got '{frame}'", frame=frame)
+    head = joints.fresh(HEAD_JOINTS, max_age_s)
+    T = np.eye(4) if frame == BASE_FRAME else camera_pose_in_base(
+        frame, torso=head["linear_joint"], pan=head["pan_joint"], tilt=head["tilt_joint"])
+    q_torso, q_head = quantum
+    locked = {"linear_joint": round(round(head["linear_joint"] / q_torso) * q_torso, 6),
+              "pan_joint": round(round(head["pan_joint"] / q_head) * q_head, 6),
+              "tilt_joint": round(round(head["tilt_joint"] / q_head) * q_head, 6)}
+    return T, locked
+
+
+def _arm_order(arms: tuple[str, ...], com_base: np.ndarray) -> tuple[str, ...]:
+    """The arm on the object's side first (base_link +y is MOVO's left)."""
+    if len(arms) < 2:
+        return arms
+    return tuple(sorted(arms, key=lambda a: (a == "movo_left") == (com_base[1] < 0)))
+
+
+def solve_task(task: SynthesisTask, solve, joints: JointStateCache | None = None,
+               max_joint_age_s: float = 0.5, quantum=(0.001, 0.05)
+               ) -> tuple[dict, list[str]]:
+    """(result JSON in the request frame, reachable arms). `solve(task, robot, locked)`
+    runs one robot on task.cloud / task.wrench (expressed in the robot's world frame)."""
+    arms = MOVO_ARMS.get(task.robot)
+    if arms is None:
+        return solve(task, task.robot, None), []
+    T, locked = movo_pose(task.frame, joints or JointStateCache(), max_joint_age_s, quantum)
+    R = T[:3, :3]
+    base_task = SynthesisTask(**{**task.__dict__,
+                                 "cloud": transform_cloud(task.cloud, T, BASE_FRAME),
+                                 "wrench": np.concatenate([R @ task.wrench[:3], R @ task.wrench[3:]])})
+    results = {}
+    for arm in _arm_order(arms, base_task.cloud.com):
+        results[arm] = solve(base_task, arm, locked)
+    reachable = [a for a, r in results.items() if r["success"]]
+    chosen = results[reachable[0]] if reachable else next(iter(results.values()))
+    return transform_result(chosen, np.linalg.inv(T)), reachable
+
+
+def fill_response(response, result: dict, frame: str, stamp=None, reachable=()):
+    """SynthesizeContacts.Response from a result object (interfaces.md §2) in `frame`."""
+    response.error_code = code_of(result["status"]) if not result["success"] else ERROR_CODES["SUCCESS"]
+    response.error_message = str(result.get("message", ""))
+    response.failed_stage = str(result.get("failed_stage", ""))
+    fill_contact_set(response.solution, result, frame)
+    if stamp is not None:
+        response.solution.header.stamp = stamp
+    timing = result.get("timing_ms", {})
+    response.stage_names = list(STAGE_NAMES)
+    response.stage_times_ms = [float(timing.get(k, 0.0)) for k in STAGE_NAMES]
+    response.reachable_arms = list(reachable)
+    return response
+
+
+def handle_request(req, response, solve, *, default_budget_s: float, joints=None,
+                   max_joint_age_s: float = 0.5, quantum=(0.001, 0.05), logger=None):
+    """Answer one request: never raises (bad input -> error code, message, failed_stage)."""
+    start = time.perf_counter()
+    frame = str(req.cloud.header.frame_id)
+    try:
+        task = parse_request(req, default_budget_s)
+        result, reachable = solve_task(task, solve, joints, max_joint_age_s, quantum)
+    except Exception as exc:  # noqa: BLE001 - every failure becomes an answer
+        if logger is not None and not isinstance(exc, UniContactError):
+            logger.error(f"unexpected {type(exc).__name__}: {exc}")
+        w = None
+        try:
+            w = wrench_array(req.target_wrench.wrench)
+        except Exception:  # noqa: BLE001
+            pass
+        result = failure_result(exc, str(req.robot), w).to_json()
+        if isinstance(exc, RobotStateStale):
+            result["failed_stage"] = "robot_state"
+        result["timing_ms"]["total"] = (time.perf_counter() - start) * 1e3
+        return fill_response(response, result, frame, req.cloud.header.stamp), result
+    return fill_response(response, result, frame, task.stamp, reachable), result

@@ -1,0 +1,87 @@
+"""pytest helpers over unicontact_bringup.graph.NodeGraph: start installed nodes once per
+module, call their services from a client node in the test process.
+
+    graph = start_graph(tmp_path_factory, [("unicontact_planner", "ik_node", {})], services=[...])
+    client = RosClient()                       # rclpy.init + one node + an executor thread
+    response = client.call(SynthesizeContacts, "/unicontact/synthesize_contacts", request, 30.0)
+    client.close(); graph.stop()
+
+`synthesis_request(cloud, wrench, robot, K, ...)` builds a SynthesizeContacts request from
+an ObjectCloud (float32 x y z normal_* cloud, as a task planner would send it).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from unicontact_bringup.graph import NodeGraph, config_file
+
+PLANNER_YAML = config_file("planner.yaml")
+
+
+def start_graph(log_dir, nodes, services=(), timeout: float = 60.0) -> NodeGraph:
+    """nodes: (package, executable, add() keyword arguments) triples; waits for `services`."""
+    graph = NodeGraph(log_dir=log_dir)
+    try:
+        for package, executable, kwargs in nodes:
+            graph.add(package, executable, **kwargs)
+        if services:
+            graph.wait_for_services(services, timeout=timeout)
+    except BaseException:
+        graph.stop()
+        raise
+    return graph
+
+
+class RosClient:
+    """One rclpy node in the test process, spun by a background executor thread."""
+
+    def __init__(self, name: str = "test_client") -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+        self._clients = {}
+
+    def client(self, srv_type, name: str):
+        if name not in self._clients:
+            self._clients[name] = self.node.create_client(srv_type, name)
+        return self._clients[name]
+
+    def call(self, srv_type, name: str, request, timeout: float = 30.0):
+        client = self.client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=timeout), f"service {name} not available"
+        done = threading.Event()
+        future = client.call_async(request)
+        future.add_done_callback(lambda _: done.set())
+        assert done.wait(timeout), f"no answer from {name} within {timeout} s"
+        return future.result()
+
+    def timed_call(self, srv_type, name: str, request, timeout: float = 30.0):
+        start = time.perf_counter()
+        response = self.call(srv_type, name, request, timeout)
+        return response, (time.perf_counter() - start) * 1e3
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def synthesis_request(cloud, wrench, robot: str, num_contacts: int, **kwargs):
+    """A SynthesizeContacts request: cloud (with inward normals), wrench [6] about cloud.com
+    (keywords: seed, init, timeout_sec, frame, mu; ros_conversions.fill_synthesis_request)."""
+    from unicontact_msgs.srv import SynthesizeContacts
+    from unicontact_planner.ros_conversions import fill_synthesis_request
+
+    return fill_synthesis_request(SynthesizeContacts.Request(), cloud, wrench, robot,
+                                  num_contacts, **kwargs)
