@@ -59,6 +59,9 @@ def _skew_batch(r: np.ndarray) -> np.ndarray:
     return out
 
 
+SELF_COLLISION_TOLERANCE = 1e-3  # [m] overlap of two robot bodies still accepted
+
+
 @dataclass(eq=False)
 class RobotModel:
     """Immutable after construction (built by `load_robot`, cached there).
@@ -304,6 +307,9 @@ class RobotModel:
         objs = self.collision_model.geometryObjects
         tf = [coal.Transform3s(m.rotation, m.translation) for m in self._gdata.oMg]
         req = coal.CollisionRequest()
+        # A negative security margin: bodies collide only when they overlap by more than
+        # this (touching or grazing fingers are not a collision; coarse URDF primitives).
+        req.security_margin = -SELF_COLLISION_TOLERANCE
         out = np.zeros(len(pairs), bool)
         for i, (a, b) in enumerate(pairs):
             out[i] = coal.collide(objs[a].geometry, tf[a], objs[b].geometry, tf[b], req,
