@@ -26,27 +26,15 @@ from unicontact_perception.segmentation import SegmentationConfig, segment
 from .ik import IKConfig, PotentialField, push_out, solve_contact_ik
 from .hand_templates import best_templates, hand_templates
 from .initializers import make_initializer
-from .refine import RefineConfig, RegionSurfaces, refine
-from .robots import LinkSamples, RobotModel, load_robot
-from .robots.samples import SamplingConfig, link_samples
+from .refine import RefineConfig, RegionSurfaces
+from .robots import RobotModel, load_robot
+from .stages import (PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage, bounded_cloud,
+                     feasible_region_sets, further_failure, iter_proposals, refine_stage)
 
 MIN_REGIONS = 4    # coarsest segmentation tried when no region set is feasible
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
-# Which failure got furthest decides the status when nothing succeeds.
-_FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
-
-
-# Acceptance: the IK's own samples are ~6 mm apart (fast); before a result is returned the
-# whole robot surface, sampled ~1.5 mm apart, must be outside the cloud by this much [m].
-VERIFY_SAMPLING = SamplingConfig(link_density=1.0 / 2.5e-6, min_per_body=60, max_per_body=3000)
-VERIFY_PENETRATION = 1.2e-3
-
-# A result must pass the physical checks of interfaces.md §2 (penetration <= 2 mm), which
-# count the fingertip's own geometry: only the immediate neighbourhood of each contact
-# point is excused. A proposal whose IK fails is not worth many restarts: the next
-# proposal is usually cheaper than the 5th-best seed of this one.
-PIPELINE_IK = IKConfig(contact_exclusion_radius=0.003, penetration_tolerance=1.0e-3,
-                       max_attempts=4)
+__all__ = ["ContactSynthesizer", "SynthesisConfig", "SynthesisResult", "ContactResult",
+           "failure_result", "PIPELINE_IK", "VERIFY_PENETRATION", "VERIFY_SAMPLING", "STAGES"]
 
 
 @dataclass(frozen=True)
@@ -160,10 +148,7 @@ class ContactSynthesizer:
         self.config = config
         self.robot = robot if isinstance(robot, RobotModel) else load_robot(robot, contact_frames)
         self._robot_label = robot if isinstance(robot, str) else self.robot.name
-        contact_ids = {surface.frame_id for surface in self.robot.contact_surfaces.values()}
-        self._verify_samples = LinkSamples(*link_samples(
-            self.robot.model, self.robot.collision_model, contact_ids, VERIFY_SAMPLING))
-        self._templates = hand_templates(self.robot) if self.robot.floating_base else None
+        self._ik = IKStage(self.robot, config.ik or PIPELINE_IK)
         self._initializers: dict[str, object] = {}
 
     def initializer(self, name: str):
@@ -172,18 +157,11 @@ class ContactSynthesizer:
             self._initializers[name] = make_initializer(name, self.robot)
         return self._initializers[name]
 
-    def _penetration(self, q: np.ndarray, potential: PotentialField) -> float:
-        """Deepest point of the densely sampled robot surface inside the cloud [m]."""
-        samples = self._verify_samples
-        world = self.robot.point_positions(q, samples.frame_ids, samples.points)
-        return potential.penetration(world)
-
     def _stage_configs(self, K: int, mu: float, seed: int):
         c = self.config
         seg = replace(c.segmentation or SegmentationConfig(), num_regions=c.num_regions, seed=seed)
         sets = replace(c.region_sets or RegionSetConfig(), num_contacts=K, mu=mu, seed=seed)
-        ref = replace(c.refine or RefineConfig(), mu=mu)
-        return seg, sets, ref, c.ik or PIPELINE_IK
+        return seg, sets, c.refine or RefineConfig()
 
     def synthesize(self, cloud: ObjectCloud, wrench, num_contacts: int | None = None,
                    seed: int | None = None, init: str | None = None, mu: float | None = None
@@ -199,9 +177,9 @@ class ContactSynthesizer:
             raise InvalidInput(f"target wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()}")
         if K < 1:
             raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
-        cloud = self._bounded(cloud, seed)
+        cloud = bounded_cloud(cloud, self.config, seed)
         initializer = self.initializer(init or self.config.init)
-        seg_cfg, set_cfg, ref_cfg, ik_cfg = self._stage_configs(K, mu, seed)
+        seg_cfg, set_cfg, ref_cfg = self._stage_configs(K, mu, seed)
         base = dict(robot=self._robot_label, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
 
         # Fewer, larger regions when no set of K of them can produce the wrench (a wrench
@@ -211,8 +189,8 @@ class ContactSynthesizer:
             t = time.perf_counter()
             regions = segment(cloud, replace(seg_cfg, num_regions=num_regions))
             t = timer.add("segmentation", t)
-            decisions = decide_region_sets(cloud, regions, w, set_cfg, com=cloud.com)
-            feasible_sets = [s for s in decisions.top(self.config.max_region_sets) if s.feasible]
+            feasible_sets = feasible_region_sets(cloud, regions, w, K, mu, seed,
+                                                 self.config.max_region_sets, set_cfg)
             t = timer.add("region_sets", t)
             if feasible_sets or num_regions <= max(K, MIN_REGIONS):
                 break
@@ -228,66 +206,39 @@ class ContactSynthesizer:
         potential = PotentialField(cloud.points, cloud.normals)
         furthest, message, attempts = "INFEASIBLE_WRENCH", "", 0
         deadline = timer.start + self.config.time_budget_s
-        for region_set in feasible_sets:
+        proposals = iter_proposals(initializer, cloud, regions, feasible_sets, w,
+                                   self.config.proposals_per_set, rng)
+        while True:
             t = time.perf_counter()
-            proposals = initializer.propose(cloud, regions, region_set.regions, w,
-                                            self.config.proposals_per_set, rng)
+            pair = next(proposals, None)
             t = timer.add("initialization", t)
-            for proposal in proposals:
-                if time.perf_counter() > deadline:
-                    return self._failure("TIMED_OUT", f"time budget {self.config.time_budget_s} s "
-                                         f"spent; furthest failure: {furthest} {message}",
-                                         furthest, attempts, timer, base)
-                attempts += 1
-                t = time.perf_counter()
-                try:
-                    refined = refine(cloud.points, cloud.normals, regions.labels, proposal, w,
-                                     cloud.com, ref_cfg, surfaces=surfaces)
-                except OptimizationFailed as exc:  # a QP the solver could not finish
-                    timer.add("optimization", t)
-                    furthest, message = _further(furthest, message, exc.status, str(exc))
-                    continue
-                t = timer.add("optimization", t)
-                if not refined.success:
-                    furthest, message = _further(furthest, message, refined.status,
-                                                 f"refinement stopped: {refined.stop_reason}")
-                    continue
-                seeds = (best_templates(self._templates, refined.positions, refined.normals)
-                         if self._templates is not None else [])
-                ik = solve_contact_ik(self.robot, refined.positions, refined.normals,
-                                      config=ik_cfg, rng=np.random.default_rng(seed + attempts),
-                                      field=potential, joint_seeds=seeds)
-                t = timer.add("ik", t)
-                if not ik.success:
-                    furthest, message = _further(furthest, message, "NO_IK_SOLUTION",
-                                                 f"IK failed: {ik.failure_reason}: {ik.message}")
-                    continue
-                depth = self._penetration(ik.q, potential)
-                if depth > VERIFY_PENETRATION:  # clear the dense surface, contacts held
-                    pushed = push_out(self.robot, ik, refined.positions, refined.normals,
-                                      potential, self._verify_samples, ik_cfg)
-                    if pushed is not None:
-                        ik, depth = pushed, self._penetration(pushed.q, potential)
-                t = timer.add("ik", t)
-                if depth > VERIFY_PENETRATION:
-                    furthest, message = _further(furthest, message, "NO_IK_SOLUTION",
-                                                 f"robot {depth * 1e3:.1f} mm inside the object")
-                    continue
-                return self._success(refined, ik, regions.labels, attempts, timer, base)
+            if pair is None:
+                break
+            if time.perf_counter() > deadline:
+                return self._failure("TIMED_OUT", f"time budget {self.config.time_budget_s} s "
+                                     f"spent; furthest failure: {furthest} {message}",
+                                     furthest, attempts, timer, base)
+            attempts += 1
+            try:
+                refined = refine_stage(cloud, regions.labels, pair[1], w, mu, surfaces, ref_cfg)
+            except OptimizationFailed as exc:  # a QP the solver could not finish
+                timer.add("optimization", t)
+                furthest, message = further_failure(furthest, message, exc.status, str(exc))
+                continue
+            t = timer.add("optimization", t)
+            if not refined.success:
+                furthest, message = further_failure(furthest, message, refined.status,
+                                                    f"refinement stopped: {refined.stop_reason}")
+                continue
+            ik, failure = self._ik.solve(refined.positions, refined.normals, potential,
+                                         seed + attempts)
+            timer.add("ik", t)
+            if failure:
+                furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION", failure)
+                continue
+            return self._success(refined, ik, regions.labels, attempts, timer, base)
         return self._failure(furthest, message or "every proposal failed", furthest, attempts,
                              timer, base)
-
-    def _bounded(self, cloud: ObjectCloud, seed: int) -> ObjectCloud:
-        """The cloud itself, or a seeded uniform subsample when it has more than max_points."""
-        n = cloud.num_points
-        if n > self.config.reject_points:
-            raise InvalidInput(f"object cloud has {n} points; more than {self.config.reject_points} "
-                               "is refused (downsample it first)", n=n)
-        if n <= self.config.max_points:
-            return cloud
-        keep = np.sort(np.random.default_rng(seed).choice(n, self.config.max_points, replace=False))
-        return ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
-                           frame=cloud.frame, com=cloud.com)
 
     def _success(self, refined, ik, labels, attempts, timer, base) -> SynthesisResult:
         contacts = tuple(
@@ -308,13 +259,6 @@ class ContactSynthesizer:
                  "NO_IK_SOLUTION": "ik"}.get(furthest, "")
         return SynthesisResult(False, status, message, failed_stage=stage, attempts=attempts,
                                timing_ms=timer.totals(), **base)
-
-
-def _further(status: str, message: str, new_status: str, new_message: str) -> tuple[str, str]:
-    """Keep whichever failure got further down the pipeline."""
-    if _FAILURE_ORDER.index(new_status) >= _FAILURE_ORDER.index(status):
-        return new_status, new_message
-    return status, message
 
 
 def failure_result(exc: BaseException, robot: str, wrench=None) -> SynthesisResult:

@@ -1,7 +1,7 @@
 """The synthesis loop over ROS: ProposeContacts -> RefineContacts -> SolveContactIK.
 
 The same loop as ContactSynthesizer.synthesize (pipeline.py), with its stages behind the
-inference / refinement / IK services (stages.py holds their bodies):
+inference / refinement / IK services (unicontact_planner.stages holds their bodies):
   segment here (seeded, S regions; S halved down to max(K, MIN_REGIONS) while no region
   set is feasible) -> ProposeContacts for the first P proposals (P =
   proposals_per_set, doubled whenever they are used up: the answer is a prefix of one
@@ -31,12 +31,13 @@ from unicontact_msgs.srv import ProposeContacts, RefineContacts, SolveContactIK
 from unicontact_perception.errors import ERROR_CODES, UniContactError
 from unicontact_perception.segmentation import SegmentationConfig, segment
 
-from ..pipeline import MIN_REGIONS, ContactResult, SynthesisResult, _further  # the pipeline's failure ranking
+from ..pipeline import MIN_REGIONS, ContactResult, SynthesisResult
+
 from ..robots import load_robot
 from ..ros_conversions import (contact_arrays, fill_segmented_object64, joint_state_dict,
                                pose_arrays, set_joint_state, set_wrench, wrench_array, xyz)
 from .common import RELIABLE
-from .stages import bounded_cloud
+from ..stages import bounded_cloud, further_failure
 
 STATUS_OF = {v: k for k, v in ERROR_CODES.items()}
 # The refinement's own outcomes; any other code is a failure of the call itself.
@@ -128,14 +129,14 @@ class DistributedSynthesis:
                     attempts += 1
                     refined = self._refine(obj, w, indices, mu, ms)
                     if refined.error_code != ERROR_CODES["SUCCESS"]:
-                        furthest, message = _further(furthest, message,
+                        furthest, message = further_failure(furthest, message,
                                                      STATUS_OF[refined.error_code],
                                                      refined.error_message)
                         continue
                     ik = self._ik(obj, refined.contacts, robot, task.contact_frames, seed_state,
                                   seed + attempts, ms)
                     if ik.error_code != ERROR_CODES["SUCCESS"]:
-                        furthest, message = _further(furthest, message, "NO_IK_SOLUTION",
+                        furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION",
                                                      ik.error_message)
                         continue
                     return self._success(refined, ik, attempts, result)

@@ -33,7 +33,7 @@ from ..ros_conversions import (contact_arrays, joint_state_dict, segmented_objec
                                set_joint_state, set_pose, set_xyz)
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node)
-from .stages import IKStage, locked_joints
+from ..stages import IKStage, locked_joints
 
 PARAMS = {
     "preload_robots": Param("", "comma-separated robots built at start-up"),

@@ -29,7 +29,7 @@ from ..pipeline import SynthesisConfig
 from ..ros_conversions import segmented_object_from_msg64, wrench_array
 from .common import (RELIABLE, SUCCESS, DiagnosticsPublisher, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node)
-from .stages import ProposalStage
+from ..stages import ProposalStage
 
 _D = SynthesisConfig()
 PARAMS = {

@@ -24,7 +24,7 @@ from ..refine import RegionSurfaces
 from ..ros_conversions import fill_refined_contacts, segmented_object_from_msg64, wrench_array
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node)
-from .stages import refine_stage
+from ..stages import refine_stage
 
 PARAMS = {"diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0)}
 

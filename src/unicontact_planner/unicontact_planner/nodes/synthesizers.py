@@ -14,7 +14,7 @@ from dataclasses import replace
 
 from ..pipeline import ContactSynthesizer, SynthesisConfig
 from ..robots import load_robot
-from .stages import locked_joints
+from ..stages import locked_joints
 
 
 class SynthesizerCache:

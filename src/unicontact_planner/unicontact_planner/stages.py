@@ -1,7 +1,5 @@
-"""The pipeline's stages one call at a time, for the distributed nodes (ROS-free).
-
-Each is the step ContactSynthesizer.synthesize runs inside its loop (pipeline.py), built
-from the same public functions and constants; nothing here is a second algorithm:
+"""The pipeline's stages one call at a time: ContactSynthesizer.synthesize (pipeline.py)
+runs its loop over these, and the distributed nodes call them one service at a time.
   bounded_cloud      the seeded subsample of clouds above max_points
   ProposalStage      decide_region_sets + initializer.propose over the feasible sets, best
                      margin first, one shared seeded rng (so the first P proposals are the
@@ -10,9 +8,8 @@ from the same public functions and constants; nothing here is a second algorithm
   IKStage            solve_contact_ik with PIPELINE_IK, the hand templates as joint seeds
                      and the dense-surface penetration check (VERIFY_SAMPLING /
                      VERIFY_PENETRATION, after push_out) the pipeline accepts results with
-NOTE for the lead: a public per-stage API on ContactSynthesizer (e.g. `stages()` giving
-propose / refine / ik callables and the loop taking them) would let pipeline.py and the
-distributed orchestrator share one loop; this module is the only place to change then.
+  further_failure    which of two failures got further down the pipeline (the status
+                     reported when nothing succeeds)
 """
 
 from __future__ import annotations
@@ -29,14 +26,36 @@ from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
 from unicontact_perception.segmentation import Regions
 
-from ..hand_templates import best_templates, hand_templates
-from ..ik import PotentialField, push_out, solve_contact_ik
-from ..initializers import make_initializer
-from ..pipeline import PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, SynthesisConfig
-from ..refine import RefineConfig, RefineResult, RegionSurfaces, refine
-from ..robots import LinkSamples, RobotModel, load_robot
-from ..robots.catalog import bundled_specs
-from ..robots.samples import link_samples
+from .hand_templates import best_templates, hand_templates
+from .ik import IKConfig, PotentialField, push_out, solve_contact_ik
+from .initializers import make_initializer
+from .refine import RefineConfig, RefineResult, RegionSurfaces, refine
+from .robots import LinkSamples, RobotModel, load_robot
+from .robots.catalog import bundled_specs
+from .robots.samples import SamplingConfig, link_samples
+
+# Acceptance: the IK's own samples are ~6 mm apart (fast); before a result is returned the
+# whole robot surface, sampled ~1.5 mm apart, must be outside the cloud by this much [m].
+VERIFY_SAMPLING = SamplingConfig(link_density=1.0 / 2.5e-6, min_per_body=60, max_per_body=3000)
+VERIFY_PENETRATION = 1.2e-3
+
+# A result must pass the physical checks of interfaces.md §2 (penetration <= 2 mm), which
+# count the fingertip's own geometry: only the immediate neighbourhood of each contact
+# point is excused. A proposal whose IK fails is not worth many restarts: the next
+# proposal is usually cheaper than the 5th-best seed of this one.
+PIPELINE_IK = IKConfig(contact_exclusion_radius=0.003, penetration_tolerance=1.0e-3,
+                       max_attempts=4)
+
+# Which failure got furthest decides the status when nothing succeeds.
+FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
+
+
+def further_failure(status: str, message: str, new_status: str, new_message: str
+                    ) -> tuple[str, str]:
+    """Keep whichever failure (status, message) got further down the pipeline."""
+    if FAILURE_ORDER.index(new_status) >= FAILURE_ORDER.index(status):
+        return new_status, new_message
+    return status, message
 
 
 @functools.lru_cache(maxsize=64)
@@ -55,8 +74,9 @@ def locked_joints(robot: str, contact_frames, overrides: dict[str, float] | None
     return lockable
 
 
-def bounded_cloud(cloud: ObjectCloud, config: SynthesisConfig, seed: int) -> ObjectCloud:
-    """The cloud, or the pipeline's seeded uniform subsample of config.max_points points."""
+def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> ObjectCloud:
+    """The cloud, or the pipeline's seeded uniform subsample of config.max_points points
+    (config: a SynthesisConfig); InvalidInput above config.reject_points."""
     n = cloud.num_points
     if n > config.reject_points:
         raise InvalidInput(f"object cloud has {n} points; more than {config.reject_points} "
@@ -93,27 +113,44 @@ class ProposalStage:
             raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
         initializer = self.initializer(init, robot)
         t0 = time.perf_counter()
-        set_cfg = replace(RegionSetConfig(), num_contacts=K, mu=mu, seed=seed)
-        decisions = decide_region_sets(cloud, regions, wrench, set_cfg, com=cloud.com)
-        feasible = [s for s in decisions.top(self.max_region_sets) if s.feasible]
+        feasible = feasible_region_sets(cloud, regions, wrench, K, mu, seed,
+                                        self.max_region_sets)
         t1 = time.perf_counter()
-        rng = np.random.default_rng(seed)
         out = []
-        for region_set in feasible:
+        for pair in iter_proposals(initializer, cloud, regions, feasible, wrench,
+                                   self.proposals_per_set, np.random.default_rng(seed)):
             if len(out) >= max_proposals:
                 break
-            for proposal in initializer.propose(cloud, regions, region_set.regions, wrench,
-                                                self.proposals_per_set, rng):
-                out.append((region_set, np.asarray(proposal, dtype=np.int64)))
+            out.append(pair)
         t2 = time.perf_counter()
-        return out[:max_proposals], len(feasible), {"region_sets": (t1 - t0) * 1e3,
-                                                    "initialization": (t2 - t1) * 1e3}
+        return out, len(feasible), {"region_sets": (t1 - t0) * 1e3,
+                                    "initialization": (t2 - t1) * 1e3}
+
+
+def feasible_region_sets(cloud: ObjectCloud, regions: Regions, wrench: np.ndarray, K: int,
+                         mu: float, seed: int, max_sets: int,
+                         config: RegionSetConfig | None = None) -> list:
+    """The feasible RegionSets of K regions (eq. 1), best margin first, at most max_sets."""
+    set_cfg = replace(config or RegionSetConfig(), num_contacts=K, mu=mu, seed=seed)
+    decisions = decide_region_sets(cloud, regions, wrench, set_cfg, com=cloud.com)
+    return [s for s in decisions.top(max_sets) if s.feasible]
+
+
+def iter_proposals(initializer, cloud: ObjectCloud, regions: Regions, feasible: list,
+                   wrench: np.ndarray, per_set: int, rng: np.random.Generator):
+    """(RegionSet, proposal [K] indices) in trial order: each feasible set's proposals,
+    drawn lazily from one shared rng (the same sequence whoever consumes it)."""
+    for region_set in feasible:
+        for proposal in initializer.propose(cloud, regions, region_set.regions, wrench,
+                                            per_set, rng):
+            yield region_set, np.asarray(proposal, dtype=np.int64)
 
 
 def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wrench, mu: float,
-                 surfaces: RegionSurfaces | None = None) -> RefineResult:
+                 surfaces: RegionSurfaces | None = None,
+                 config: RefineConfig | None = None) -> RefineResult:
     """The pipeline's refinement of one proposal (raises OptimizationFailed like refine)."""
-    cfg = replace(RefineConfig(), mu=mu)
+    cfg = replace(config or RefineConfig(), mu=mu)
     return refine(cloud.points, cloud.normals, labels, np.asarray(indices, dtype=np.int64),
                   np.asarray(wrench, dtype=float), cloud.com, cfg, surfaces=surfaces)
 
@@ -121,8 +158,8 @@ def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wr
 class IKStage:
     """Collision-free IK for one robot model, accepted as the pipeline accepts it."""
 
-    def __init__(self, robot: RobotModel) -> None:
-        self.robot = robot
+    def __init__(self, robot: RobotModel, config: IKConfig = PIPELINE_IK) -> None:
+        self.robot, self.config = robot, config
         contact_ids = {s.frame_id for s in robot.contact_surfaces.values()}
         self._verify = LinkSamples(*link_samples(robot.model, robot.collision_model,
                                                  contact_ids, VERIFY_SAMPLING))
@@ -134,13 +171,13 @@ class IKStage:
         seed + attempt number."""
         seeds = (best_templates(self._templates, positions, normals)
                  if self._templates is not None else [])
-        ik = solve_contact_ik(self.robot, positions, normals, config=PIPELINE_IK,
+        ik = solve_contact_ik(self.robot, positions, normals, config=self.config,
                               rng=np.random.default_rng(seed), field=field, joint_seeds=seeds)
         if not ik.success:
             return ik, f"IK failed: {ik.failure_reason}: {ik.message}"
         depth = self._penetration(ik.q, field)
         if depth > VERIFY_PENETRATION:  # clear the dense surface, contacts held
-            pushed = push_out(self.robot, ik, positions, normals, field, self._verify, PIPELINE_IK)
+            pushed = push_out(self.robot, ik, positions, normals, field, self._verify, self.config)
             if pushed is not None:
                 ik, depth = pushed, self._penetration(pushed.q, field)
         if depth > VERIFY_PENETRATION:
