@@ -164,3 +164,21 @@ def test_dual_arm_movo_joint_state_drives_one_side():
         phase_targets("left", ContactInput("movo", {**joints, "linear_joint": 0.2},
                                            c.positions, c.normals, c.forces, c.links,
                                            c.link_points), params)
+
+
+def test_head_pan_tilt_of_the_plan_do_not_block_the_arm():
+    """The planner solves MOVO at the measured head pan/tilt (camera extrinsics); the head
+    does not move the arm, so a tilted head gives the same arm targets as a level one."""
+    _, q, c = fingertip_contacts("left", [-x for x in HOMED], 0.4)
+    both = load_robot("movo")
+    joints = both.joint_positions(both.neutral())
+    joints.update(c.joint_positions)
+    params = PlanParams()
+    level = phase_targets("left", ContactInput("movo", joints, c.positions, c.normals,
+                                               c.forces, c.links, c.link_points), params)
+    tilted = phase_targets("left", ContactInput("movo", {**joints, "tilt_joint": -0.7,
+                                                         "pan_joint": 0.2},
+                                                c.positions, c.normals, c.forces, c.links,
+                                                c.link_points), params)
+    assert np.allclose(level.contact, tilted.contact, atol=1e-12)
+    assert np.allclose(level.approach, tilted.approach, atol=1e-12)

@@ -109,8 +109,13 @@ def contact_input_from_msg(msg) -> ContactInput:
 def contact_configuration(spec: ArmSpec, robot, joints: dict[str, float]) -> np.ndarray:
     """Model q [8] of `spec`'s side from a full or partial MOVO joint_state."""
     other = arm_spec([s for s in SIDES if s != spec.side][0])
-    ignored = set(other.arm.joint_names + other.gripper.joint_names)  # not commanded here
-    own_names = set(spec.arm.joint_names + spec.gripper.joint_names + BODY_JOINTS)
+    # Not commanded here: the other arm, and the head, which the planner solves at its
+    # measured pan / tilt (camera extrinsics) but which does not move the arm. The torso
+    # does move the arm: it must equal the model's (locked) value.
+    head = {"pan_joint", "tilt_joint"}
+    ignored = set(other.arm.joint_names + other.gripper.joint_names) | head
+    own_names = (set(spec.arm.joint_names) | set(spec.gripper.joint_names)
+                 | set(BODY_JOINTS)) - head
     own = {n: v for n, v in joints.items() if n in own_names}
     unknown = [n for n in joints if n not in own_names and n not in ignored]
     missing = [n for n in spec.model_joints if n not in own]

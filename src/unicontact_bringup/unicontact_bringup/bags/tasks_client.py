@@ -151,16 +151,7 @@ def _execute(player, solution, out, log) -> None:
         out.execute_code, out.execute_phase = SERVICE_UNAVAILABLE, "start"
         log(f"[replay]   execute: {EXECUTE_ACTION} not available")
         return
-    # The head joints do not move the arms, but joint_command_node's arm model locks them
-    # at 0 and refuses any other value (issue #9); the torso, which does move the arms,
-    # stays in. Everything else of the solution goes as planned.
-    import copy
-
-    sent = copy.deepcopy(solution)
-    keep = [i for i, n in enumerate(sent.joint_state.name) if n not in ("pan_joint", "tilt_joint")]
-    sent.joint_state.name = [sent.joint_state.name[i] for i in keep]
-    sent.joint_state.position = [sent.joint_state.position[i] for i in keep]
-    goal = ExecuteContacts.Goal(contacts=sent, arm=out.arm)
+    goal = ExecuteContacts.Goal(contacts=solution, arm=out.arm)
     t0 = time.monotonic()
     handle = wait_future(client.send_goal_async(goal), 10.0)
     if handle is None or not handle.accepted:
