@@ -189,7 +189,7 @@ def test_handle_request_turns_every_failure_into_an_answer():
 def test_cached_models_are_keyed_by_every_locked_joint():
     import yaml
 
-    from unicontact_planner.nodes.stages import locked_joints
+    from unicontact_planner.stages import locked_joints
     from unicontact_planner.robots.catalog import DATA_DIR
 
     defaults = yaml.safe_load((DATA_DIR / "movo_right.yaml").read_text())["locked_joints"]
