@@ -16,7 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
-from unicontact_perception.errors import InvalidInput
+from unicontact_perception.errors import InvalidInput, OptimizationFailed
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.segmentation import Regions
 
@@ -127,17 +127,25 @@ class HeuristicInitializer:
             if self.robot.floating_base:
                 R, t = place(self.templates, m, a, pts, nrm)
                 score += placed_penetration(self.templates, m, R, t, field) / self.penetration_scale
-            sol = solve_contact_forces(pts, nrm, wrench, cloud.com, self.refine)
-            scored.append((score + sol.residual.weighted / self.residual_scale, idx))
+            residual = self._residual(pts, nrm, wrench, cloud.com)
+            if np.isfinite(residual):
+                scored.append((score + residual / self.residual_scale, idx))
         scored.sort(key=lambda item: item[0])
         return [idx for _, idx in scored[:num_proposals]]
 
+    def _residual(self, points, normals, wrench, com) -> float:
+        """Weighted wrench residual [N] of the best in-cone forces; inf when the QP fails
+        (the tuple is then not proposed)."""
+        try:
+            return solve_contact_forces(points, normals, wrench, com, self.refine).residual.weighted
+        except OptimizationFailed:
+            return np.inf
+
     def _by_residual(self, cloud, regions, region_set, wrench, num_proposals, rng):
         tuples = uniform_tuples(regions, tuple(region_set), self.shortlist, rng)
-        scored = [(solve_contact_forces(cloud.points[idx], cloud.normals[idx], wrench,
-                                        cloud.com, self.refine).residual.weighted, b)
+        scored = [(self._residual(cloud.points[idx], cloud.normals[idx], wrench, cloud.com), b)
                   for b, idx in enumerate(tuples)]
-        scored.sort()
+        scored = sorted(item for item in scored if np.isfinite(item[0]))
         return [tuples[b].copy() for _, b in scored[:num_proposals]]
 
 
