@@ -204,3 +204,23 @@ def test_file_readers(tmp_path):
         load_object_cloud(tmp_path / "x.xyz")
     with pytest.raises(InvalidInput, match="not found"):
         load_object_cloud(tmp_path / "missing.npy")
+
+
+def test_smoothed_surface_removes_depth_noise_and_keeps_clean_clouds_and_edges():
+    """Kinect-like noise along the view ray on a sphere: after smoothing the points are
+    much closer to the true sphere (independent distance | |p| - r |); a clean cloud is
+    returned unchanged, and points move only along their own normals."""
+    from helpers.clouds import object_cloud
+    from unicontact_perception.object_cloud import ObjectCloud, smoothed_surface
+
+    rng = np.random.default_rng(0)
+    clean = object_cloud("sphere", 2048, rng=1, radius=0.04)
+    assert smoothed_surface(clean) is clean
+    noisy_pts = clean.points + rng.normal(scale=1.5e-3, size=len(clean.points))[:, None] * [0, 0, 1.0]
+    noisy = ObjectCloud.create(noisy_pts, clean.normals, com=np.zeros(3))
+    before = np.abs(np.linalg.norm(noisy.points, axis=1) - 0.04)
+    after = np.abs(np.linalg.norm(smoothed_surface(noisy).points, axis=1) - 0.04)
+    assert np.percentile(after, 95) < 0.5 * np.percentile(before, 95)
+    move = smoothed_surface(noisy).points - noisy.points
+    tangential = move - np.einsum("ij,ij->i", move, noisy.normals)[:, None] * noisy.normals
+    assert np.abs(tangential).max() < 1e-12

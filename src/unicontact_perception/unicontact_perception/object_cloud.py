@@ -159,6 +159,41 @@ def estimate_inward_normals(points: np.ndarray, *, viewpoint: np.ndarray | None 
     return n / np.where(norms > 0, norms, 1.0)
 
 
+EDGE_COSINE = 0.95     # mean normal agreement with the neighbours below which a point stays
+CLEAN_OFFSET = 4e-4    # [m] median plane offset below which the cloud counts as noise-free
+
+
+def smoothed_surface(cloud: ObjectCloud, neighbours: int = 16) -> ObjectCloud:
+    """The cloud with every point moved along its normal onto the plane fitted (least
+    squares) to its `neighbours` nearest points: depth noise (Kinect: ~1.5 mm at 1 m) is
+    averaged out, so contacts chosen on the cloud lie on the object's surface, not on a
+    noise sample off it. A flat patch is unchanged; a curved one moves inward by about
+    r^2 / (2 R) (r: neighbourhood radius, R: radius of curvature; ~0.3 mm for 4 mm / 3 cm).
+    Normals are kept; points at edges (EDGE_COSINE) stay; a cloud whose median offset is
+    below CLEAN_OFFSET, or of fewer than `neighbours` points, is returned as it is."""
+    from scipy.spatial import cKDTree
+
+    points, normals = cloud.points, cloud.normals
+    k = int(neighbours)
+    if len(points) < max(k, 4):
+        return cloud
+    _, idx = cKDTree(points).query(points, k=k)
+    centred = points[idx] - points[idx].mean(axis=1, keepdims=True)
+    # plane normal = the covariance's smallest eigenvector, oriented like the point normal
+    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))
+    plane_n = vecs[:, :, 0]
+    plane_n *= np.sign(np.einsum("ij,ij->i", plane_n, normals))[:, None]
+    offset = np.einsum("ij,ij->i", points - points[idx].mean(axis=1), plane_n)
+    # Edges and corners are not planes: points whose neighbours' normals disagree stay.
+    smooth = np.einsum("nkj,nj->nk", normals[idx], normals).mean(axis=1) >= EDGE_COSINE
+    if not smooth.any() or np.median(np.abs(offset[smooth])) < CLEAN_OFFSET:
+        return cloud  # a clean (synthetic, or already filtered) cloud
+    along = np.where(smooth, offset / np.maximum(np.einsum("ij,ij->i", normals, plane_n), 0.5),
+                     0.0)
+    return ObjectCloud(points=points - along[:, None] * normals, normals=normals,
+                       frame=cloud.frame, com=cloud.com)
+
+
 def load_object_cloud(path: str | Path, *, frame: str = "object", com: np.ndarray | None = None,
                       normals: str = "auto", viewpoint: np.ndarray | None = None,
                       knn: int = 30) -> ObjectCloud:

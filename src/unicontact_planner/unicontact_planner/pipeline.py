@@ -51,6 +51,7 @@ class SynthesisConfig:
     time_budget_s: float = 3.0       # refine + IK attempts stop after this [s]
     max_points: int = 8192           # larger clouds are subsampled (seeded) to this many
     reject_points: int = 5_000_000   # larger clouds are refused as bad input
+    smooth_neighbours: int = 16      # depth noise averaged over this many points (0: off)
     segmentation: SegmentationConfig | None = None
     region_sets: RegionSetConfig | None = None
     refine: RefineConfig | None = None
@@ -177,7 +178,9 @@ class ContactSynthesizer:
             raise InvalidInput(f"target wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()}")
         if K < 1:
             raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
+        t = time.perf_counter()
         cloud = bounded_cloud(cloud, self.config, seed)
+        timer.add("segmentation", t)
         initializer = self.initializer(init or self.config.init)
         seg_cfg, set_cfg, ref_cfg = self._stage_configs(K, mu, seed)
         base = dict(robot=self._robot_label, wrench_target=w, mu=mu, com=np.asarray(cloud.com))

@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from unicontact_perception.errors import InvalidInput
-from unicontact_perception.object_cloud import ObjectCloud
+from unicontact_perception.object_cloud import ObjectCloud, smoothed_surface
 from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
 from unicontact_perception.segmentation import Regions
 
@@ -75,17 +75,21 @@ def locked_joints(robot: str, contact_frames, overrides: dict[str, float] | None
 
 
 def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> ObjectCloud:
-    """The cloud, or the pipeline's seeded uniform subsample of config.max_points points
-    (config: a SynthesisConfig); InvalidInput above config.reject_points."""
+    """The cloud the pipeline works on (config: a SynthesisConfig): a seeded uniform
+    subsample when it has more than config.max_points points, with its depth noise
+    smoothed (object_cloud.smoothed_surface, config.smooth_neighbours; 0 = off).
+    InvalidInput above config.reject_points."""
     n = cloud.num_points
     if n > config.reject_points:
         raise InvalidInput(f"object cloud has {n} points; more than {config.reject_points} "
                            "is refused (downsample it first)", n=n)
-    if n <= config.max_points:
-        return cloud
-    keep = np.sort(np.random.default_rng(seed).choice(n, config.max_points, replace=False))
-    return ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
-                       frame=cloud.frame, com=cloud.com)
+    if n > config.max_points:
+        keep = np.sort(np.random.default_rng(seed).choice(n, config.max_points, replace=False))
+        cloud = ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
+                            frame=cloud.frame, com=cloud.com)
+    if config.smooth_neighbours > 1:
+        cloud = smoothed_surface(cloud, config.smooth_neighbours)
+    return cloud
 
 
 class ProposalStage:
