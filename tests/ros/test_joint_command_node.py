@@ -201,11 +201,23 @@ class Client:
         return float(np.abs(self.q(side) - a).max())
 
 
+TEST_STATE_TIMEOUT = 1.5  # [s]
+
+
+def test_shipped_state_timeout_is_the_specified_one():
+    assert JCN["state_timeout_sec"] == 0.5   # issue 9: stale /joint_states > 0.5 s
+
+
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
     with NodeGraph(log_dir=tmp_path_factory.mktemp("control_graph")) as g:
+        # The shipped watchdog (0.5 s, test_shipped_state_timeout_is_the_specified_one)
+        # can trip when a 2-core CI machine starves the sim driver; here it is 1.5 s.
+        override = tmp_path_factory.mktemp("control_params") / "override.yaml"
+        override.write_text(yaml.safe_dump({"joint_command_node": {"ros__parameters": {
+            "state_timeout_sec": TEST_STATE_TIMEOUT}}}))
         g.add("unicontact_control", "sim_arm_driver", params_files=[CONFIG])
-        g.add("unicontact_control", "joint_command_node", params_files=[CONFIG])
+        g.add("unicontact_control", "joint_command_node", params_files=[CONFIG, override])
         g.wait_for_services(["/unicontact/stop", "/sim_arm_driver/set_publishing",
                              "/unicontact/execute_contacts/_action/send_goal"], timeout=30.0)
         yield g
@@ -415,7 +427,7 @@ def test_moving_arm_start_is_refused(client, sets):
 def test_stale_joint_states_are_refused(client, graph, sets):
     assert client.call(client.publishing, SetBool.Request(data=False)).success
     try:
-        time.sleep(JCN["state_timeout_sec"] + 0.2)
+        time.sleep(TEST_STATE_TIMEOUT + 0.2)
         _refused(client, sets["left"][0], "left", ErrorCode.ROBOT_STATE_STALE)
     finally:
         assert client.call(client.publishing, SetBool.Request(data=True)).success

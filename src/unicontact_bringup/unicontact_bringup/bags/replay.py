@@ -153,7 +153,11 @@ class BagPlayer:
         min_discovery_s to match the others."""
         deadline = time.monotonic() + self.opt.wait_for_timeout_s
         time.sleep(self.opt.min_discovery_s)
-        pending = [t for t in self.opt.wait_for if t in self._pubs]
+        # a topic this player records is matched by its own recorder: wait for that too
+        recorded = set(self.opt.record_topics) if self.opt.record is not None else set()
+        wanted = list(self.opt.wait_for) + [t for t in self._pubs
+                                            if self.opt.remap.get(t, t) in recorded]
+        pending = [t for t in dict.fromkeys(wanted) if t in self._pubs]
         while pending and time.monotonic() < deadline:
             pending = [t for t in pending if self._pubs[t].get_subscription_count() == 0]
             time.sleep(0.05)
