@@ -47,6 +47,19 @@ def wrench_array(msg: Any) -> np.ndarray:
     return np.concatenate([xyz(msg.force), xyz(msg.torque)])
 
 
+def request_wrench_and_mu(wrench_msg: Any, friction_coefficient: float,
+                          default_mu: float = 0.5) -> tuple[np.ndarray, float]:
+    """A service request's target wrench [6] and friction coefficient, validated
+    (InvalidInput on NaN / negative); a coefficient of 0 means `default_mu`."""
+    w = wrench_array(wrench_msg)
+    if not np.all(np.isfinite(w)):
+        raise InvalidInput(f"target wrench must be finite, got {w.tolist()}")
+    mu = float(friction_coefficient)
+    if not np.isfinite(mu) or mu < 0:
+        raise InvalidInput(f"friction_coefficient must be >= 0 (0 = default), got {mu}")
+    return w, (mu if mu > 0 else default_mu)
+
+
 def set_wrench(msg: Any, value) -> Any:
     w = np.asarray(value, dtype=float).reshape(6)
     set_xyz(msg.force, w[:3])

@@ -17,16 +17,15 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from unicontact_msgs.msg import RegionSet
 from unicontact_msgs.srv import ProposeContacts
 
-from unicontact_perception.errors import ERROR_CODES, InvalidInput, UniContactError, status_of
+from unicontact_perception.errors import ERROR_CODES, UniContactError, status_of
 
 from ..pipeline import SynthesisConfig
-from ..ros_conversions import segmented_object_from_msg64, wrench_array
+from ..ros_conversions import request_wrench_and_mu, segmented_object_from_msg64
 from .common import (RELIABLE, SUCCESS, DiagnosticsPublisher, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node)
 from ..stages import ProposalStage
@@ -74,16 +73,11 @@ class InferenceNode(Node):
         status, times = "SUCCESS", {}
         try:
             cloud, regions = segmented_object_from_msg64(request.object)
-            w = wrench_array(request.target_wrench)
-            if not np.all(np.isfinite(w)):
-                raise InvalidInput(f"target wrench must be finite, got {w.tolist()}")
-            mu = float(request.friction_coefficient)
-            if not np.isfinite(mu) or mu < 0:
-                raise InvalidInput(f"friction_coefficient must be >= 0, got {mu}")
+            w, mu = request_wrench_and_mu(request.target_wrench, request.friction_coefficient)
             K = int(request.num_contacts)
             limit = int(request.max_proposals) or self.p["max_proposals"]
             pairs, feasible, times = self.stage.propose(
-                cloud, regions, w, str(request.robot), K, mu if mu > 0 else 0.5,
+                cloud, regions, w, str(request.robot), K, mu,
                 int(request.seed), str(request.init).strip() or self.p["init"], limit)
             response.region_sets = [RegionSet(regions=list(s.regions), feasible=s.feasible,
                                               margin=float(s.margin)) for s, _ in pairs]

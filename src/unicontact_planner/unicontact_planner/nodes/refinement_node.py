@@ -18,10 +18,11 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from unicontact_msgs.srv import RefineContacts
 
-from unicontact_perception.errors import ERROR_CODES, InvalidInput, status_of
+from unicontact_perception.errors import ERROR_CODES, status_of
 
 from ..refine import RegionSurfaces
-from ..ros_conversions import fill_refined_contacts, segmented_object_from_msg64, wrench_array
+from ..ros_conversions import (fill_refined_contacts, request_wrench_and_mu,
+                               segmented_object_from_msg64)
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node)
 from ..stages import refine_stage
@@ -50,13 +51,7 @@ class RefinementNode(Node):
         status = "SUCCESS"
         try:
             cloud, regions, surfaces = self.objects.get(request.object)
-            w = wrench_array(request.target_wrench)
-            if not np.all(np.isfinite(w)):
-                raise InvalidInput(f"target wrench must be finite, got {w.tolist()}")
-            mu = float(request.friction_coefficient)
-            if not np.isfinite(mu) or mu < 0:
-                raise InvalidInput(f"friction_coefficient must be >= 0, got {mu}")
-            mu = mu if mu > 0 else 0.5
+            w, mu = request_wrench_and_mu(request.target_wrench, request.friction_coefficient)
             indices = np.asarray(request.point_indices, dtype=np.int64)
             refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces)
             fill_refined_contacts(response.contacts, refined, regions.labels, w, cloud.com, mu,

@@ -30,7 +30,7 @@ from unicontact_perception.scene import BASE_FRAME, IR_FRAMES, RGB_FRAMES, camer
 
 from ..pipeline import STAGES, failure_result
 from ..ros_conversions import (fill_contact_set, request_object_cloud, transform_cloud,
-                               transform_result, wrench_array, xyz)
+                               request_wrench_and_mu, transform_result, xyz)
 
 MOVO_ARMS = {"movo": ("movo_right", "movo_left"), "movo_right": ("movo_right",),
              "movo_left": ("movo_left",)}
@@ -69,12 +69,8 @@ def parse_request(req, default_budget_s: float, default_mu: float = 0.5) -> Synt
         raise WrongFrame(f"target_wrench is in frame '{wrench_frame}' but the cloud in "
                          f"'{frame}'; express both in the cloud frame", wrench_frame=wrench_frame,
                          cloud_frame=frame)
-    w = wrench_array(req.target_wrench.wrench)
-    if not np.all(np.isfinite(w)):
-        raise InvalidInput(f"target wrench must be finite, got {w.tolist()}")
-    mu = float(req.friction_coefficient)
-    if not math.isfinite(mu) or mu < 0:
-        raise InvalidInput(f"friction_coefficient must be >= 0 (0 = default), got {mu}")
+    w, mu = request_wrench_and_mu(req.target_wrench.wrench, req.friction_coefficient,
+                                  default_mu)
     budget = float(req.timeout_sec)
     if not math.isfinite(budget) or budget < 0:
         raise InvalidInput(f"timeout_sec must be >= 0 (0 = default), got {budget}")
@@ -85,7 +81,7 @@ def parse_request(req, default_budget_s: float, default_mu: float = 0.5) -> Synt
     cloud = request_object_cloud(req.cloud, com=com, use_centroid=bool(req.use_cloud_centroid),
                                  frame=frame)
     return SynthesisTask(cloud=cloud, wrench=w, robot=robot, num_contacts=K,
-                         mu=mu if mu > 0 else default_mu, seed=int(req.seed), init=init,
+                         mu=mu, seed=int(req.seed), init=init,
                          contact_frames=tuple(str(f) for f in req.contact_frames if str(f)),
                          budget_s=budget if budget > 0 else default_budget_s, frame=frame,
                          stamp=req.cloud.header.stamp)
