@@ -39,7 +39,7 @@ class HandTemplates:
     pads: np.ndarray          # [M, F, 3] pad centres in the root frame [m]
     pad_normals: np.ndarray   # [M, F, 3] outward unit pad normals, root frame
     frames: tuple[str, ...]   # F contact frame names, the robot's contact_frames order
-    body: np.ndarray          # [M, S, 3] link surface samples in the root frame [m], minus
+    body: np.ndarray          # [M, S, 3] link surface samples in the root frame [m], except
                               # those within BODY_EXCLUSION of a pad (they touch by design)
 
     @property
@@ -105,6 +105,12 @@ class TemplateMatcher:
         template, amap = np.divmod(best, len(self.maps))
         return cost, template, self.maps[amap]
 
+    def template_costs(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """[M] squared feature distance of one tuple (points/normals [K, 3]) to each
+        template, at that template's best assignment."""
+        x = _feature_vectors(points, normals)
+        return ((self._y - x) ** 2).sum(axis=1).reshape(self.templates.count, -1).min(axis=1)
+
 
 def place(templates: HandTemplates, template: int, amap: np.ndarray, points: np.ndarray,
           normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,9 +126,7 @@ def place(templates: HandTemplates, template: int, amap: np.ndarray, points: np.
 def placed_penetration(templates: HandTemplates, template: int, R: np.ndarray,
                        t: np.ndarray, field) -> float:
     """Deepest link sample of the placed template inside the object (PotentialField) [m]."""
-    body = templates.body[template]
-    body = body[~np.isnan(body[:, 0])]
-    return field.penetration(body @ R.T + t)
+    return field.penetration(templates.body[template] @ R.T + t)
 
 
 _CACHE: dict[int, tuple[object, HandTemplates]] = {}
@@ -157,7 +161,13 @@ def hand_templates(robot, count: int = MAX_TEMPLATES, seed: int = 0) -> HandTemp
     samples = robot.link_samples
     keep = np.unique(np.linspace(0, len(samples.points) - 1,
                                  min(BODY_SAMPLES, len(samples.points))).astype(int))
-    frame_of = {s.frame_id: i for i, s in enumerate(surfaces)}
+    # samples of a contact link near its own pad touch the object by design: not counted
+    body_frames, body_points = samples.frame_ids[keep], samples.points[keep]
+    near_pad = np.zeros(len(keep), dtype=bool)
+    for fid, tip in zip(frame_ids, tips):
+        near_pad |= (body_frames == fid) & (np.linalg.norm(body_points - tip, axis=1)
+                                            < BODY_EXCLUSION)
+    body_frames, body_points = body_frames[~near_pad], body_points[~near_pad]
     configs, pads, pad_normals, body = [], [], [], []
     candidates = [robot.mid_configuration()] + [robot.random_configuration(rng)
                                                 for _ in range(3 * count)]
@@ -170,11 +180,7 @@ def hand_templates(robot, count: int = MAX_TEMPLATES, seed: int = 0) -> HandTemp
         configs.append(q)
         pads.append(kin.positions(frame_ids, tips))
         pad_normals.append(np.einsum("fij,fj->fi", kin.rotations(frame_ids), tip_normals))
-        world = kin.positions(samples.frame_ids[keep], samples.points[keep])
-        near_pad = np.array([fid in frame_of and np.linalg.norm(
-            pt - tips[frame_of[fid]]) < BODY_EXCLUSION
-            for fid, pt in zip(samples.frame_ids[keep], samples.points[keep])])
-        body.append(np.where(near_pad[:, None], np.nan, world))
+        body.append(kin.positions(body_frames, body_points))
         if len(configs) == count:
             break
     templates = HandTemplates(np.array(configs), np.array(pads), np.array(pad_normals),
@@ -190,7 +196,6 @@ def best_templates(templates: HandTemplates, points: np.ndarray, normals: np.nda
     K = len(points)
     if K < 2 or K > len(templates.frames):
         return []
-    x = _feature_vectors(points, normals)
-    d2 = ((matcher(templates, K)._y - x) ** 2).sum(axis=1).reshape(templates.count, -1).min(axis=1)
-    order = np.argsort(d2, kind="stable")[:limit]
+    order = np.argsort(matcher(templates, K).template_costs(points, normals),
+                       kind="stable")[:limit]
     return [templates.configs[m].copy() for m in order]

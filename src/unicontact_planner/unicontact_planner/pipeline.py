@@ -20,11 +20,10 @@ import numpy as np
 from unicontact_perception.errors import (InvalidInput, OptimizationFailed, UniContactError,
                                           status_of)
 from unicontact_perception.object_cloud import ObjectCloud
-from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
+from unicontact_perception.region_sets import RegionSetConfig
 from unicontact_perception.segmentation import SegmentationConfig, segment
 
-from .ik import IKConfig, PotentialField, push_out, solve_contact_ik
-from .hand_templates import best_templates, hand_templates
+from .ik import IKConfig, PotentialField
 from .initializers import make_initializer
 from .refine import RefineConfig, RegionSurfaces
 from .robots import RobotModel, load_robot
@@ -158,12 +157,6 @@ class ContactSynthesizer:
             self._initializers[name] = make_initializer(name, self.robot)
         return self._initializers[name]
 
-    def _stage_configs(self, K: int, mu: float, seed: int):
-        c = self.config
-        seg = replace(c.segmentation or SegmentationConfig(), num_regions=c.num_regions, seed=seed)
-        sets = replace(c.region_sets or RegionSetConfig(), num_contacts=K, mu=mu, seed=seed)
-        return seg, sets, c.refine or RefineConfig()
-
     def synthesize(self, cloud: ObjectCloud, wrench, num_contacts: int | None = None,
                    seed: int | None = None, init: str | None = None, mu: float | None = None
                    ) -> SynthesisResult:
@@ -182,7 +175,9 @@ class ContactSynthesizer:
         cloud = bounded_cloud(cloud, self.config, seed)
         timer.add("segmentation", t)
         initializer = self.initializer(init or self.config.init)
-        seg_cfg, set_cfg, ref_cfg = self._stage_configs(K, mu, seed)
+        c = self.config
+        seg_cfg = replace(c.segmentation or SegmentationConfig(), num_regions=c.num_regions,
+                          seed=seed)
         base = dict(robot=self._robot_label, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
 
         # Fewer, larger regions when no set of K of them can produce the wrench (a wrench
@@ -193,7 +188,7 @@ class ContactSynthesizer:
             regions = segment(cloud, replace(seg_cfg, num_regions=num_regions))
             t = timer.add("segmentation", t)
             feasible_sets = feasible_region_sets(cloud, regions, w, K, mu, seed,
-                                                 self.config.max_region_sets, set_cfg)
+                                                 c.max_region_sets, c.region_sets)
             t = timer.add("region_sets", t)
             if feasible_sets or num_regions <= max(K, MIN_REGIONS):
                 break
@@ -223,7 +218,7 @@ class ContactSynthesizer:
                                      furthest, attempts, timer, base)
             attempts += 1
             try:
-                refined = refine_stage(cloud, regions.labels, pair[1], w, mu, surfaces, ref_cfg)
+                refined = refine_stage(cloud, regions.labels, pair[1], w, mu, surfaces, c.refine)
             except OptimizationFailed as exc:  # a QP the solver could not finish
                 timer.add("optimization", t)
                 furthest, message = further_failure(furthest, message, exc.status, str(exc))
