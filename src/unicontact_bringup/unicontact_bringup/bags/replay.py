@@ -153,13 +153,21 @@ class BagPlayer:
         min_discovery_s to match the others."""
         deadline = time.monotonic() + self.opt.wait_for_timeout_s
         time.sleep(self.opt.min_discovery_s)
-        # a topic this player records is matched by its own recorder: wait for that too
-        recorded = set(self.opt.record_topics) if self.opt.record is not None else set()
+        # A topic this player records is matched by its own recorder: wait for that too,
+        # from both ends (DDS matches writer and reader separately; a reader that has not
+        # matched the writer yet drops its samples).
+        recorders = {sub.topic_name: sub for sub in getattr(self, "_subs", [])}
         wanted = list(self.opt.wait_for) + [t for t in self._pubs
-                                            if self.opt.remap.get(t, t) in recorded]
+                                            if self.opt.remap.get(t, t) in recorders]
         pending = [t for t in dict.fromkeys(wanted) if t in self._pubs]
+
+        def matched(topic: str) -> bool:
+            recorder = recorders.get(self.opt.remap.get(topic, topic))
+            return (self._pubs[topic].get_subscription_count() > 0
+                    and (recorder is None or recorder.get_publisher_count() > 0))
+
         while pending and time.monotonic() < deadline:
-            pending = [t for t in pending if self._pubs[t].get_subscription_count() == 0]
+            pending = [t for t in pending if not matched(t)]
             time.sleep(0.05)
         for topic in pending:
             self.opt.log(f"[replay] warning: nobody subscribes to {topic} after "
