@@ -11,6 +11,8 @@ The node's camera chain is compared with the extrinsics composed by hand (test h
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -74,6 +76,12 @@ def client(graph):
         pub.publish(msg)
 
     timer = c.node.create_timer(0.02, publish)  # 50 Hz, like MOVO's merged joint states
+    # both synthesis nodes must have the state before the first request (discovery takes
+    # a while on a loaded machine; a request before that is rightly ROBOT_STATE_STALE)
+    deadline = time.monotonic() + 30.0
+    while pub.get_subscription_count() < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.2)
     yield c
     c.node.destroy_timer(timer)
     c.close()
