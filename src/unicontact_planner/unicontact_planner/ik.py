@@ -36,7 +36,7 @@ from .ik_seeds import (Candidate, fixed_candidates, floating_candidates,
                        hungarian_assignment, named_poses)
 from .ik_stage_one import (ContactTask, StageOneResult, blocked_by_limits,
                            realign_contact_points, stage_one)
-from .ik_stage_two import counted_samples, stage_two
+from .ik_stage_two import counted_samples, stage_two, thinned
 from .potential_field import PotentialField
 
 __all__ = ["IKConfig", "IKResult", "solve_contact_ik", "solve_contact_ik_or_raise", "push_out",
@@ -125,6 +125,12 @@ def _validate(robot, contact_points, contact_normals, assignment):
     return p, n / norms[:, None], assignment
 
 
+def _body_samples(robot, config: IKConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(frame ids, local points) of every avoidance_stride-th robot surface sample."""
+    stride = max(1, config.avoidance_stride)
+    return robot.link_samples.frame_ids[::stride], robot.link_samples.points[::stride]
+
+
 def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed_assignment,
                 joint_seeds=()):
     frames = list(robot.contact_frames)
@@ -141,7 +147,9 @@ def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed
         cands = floating_candidates(robot, kin, seeds, tip_frames, tip_points,
                                     tip_normals, contacts, normals, field.points.mean(axis=0),
                                     max_perm, config.roll_angles,
-                                    config.max_attempts if fixed_assignment is None else 10**6)
+                                    config.max_attempts if fixed_assignment is None else 10**6,
+                                    field=field if config.rank_by_penetration else None,
+                                    body_samples=_body_samples(robot, config))
     else:
         seeds = [robot.clamp(np.asarray(seed_q, dtype=float))] if seed_q is not None else []
         seeds += [robot.clamp(np.asarray(q, dtype=float)) for q in joint_seeds]
@@ -207,6 +215,9 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
     ignored = default_collisions(robot) if config.check_self_collision else frozenset()
 
     frames = list(robot.contact_frames)
+    # Avoidance while reaching needs joints to spare once the contacts are held.
+    avoiding = (config.avoidance_weight > 0
+                and robot.model.nv - 3 * len(contacts) >= config.avoidance_min_redundancy)
     best = None  # (rank, -quality, fields...)
     attempts = 0
     for cand in cands[:config.max_attempts]:
@@ -217,13 +228,16 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
         task = ContactTask(frame_ids=tip_frames[sigma], link_points=tip_points[sigma],
                            link_normals=tip_normals[sigma], targets=contacts,
                            target_normals=normals)
-        one = stage_one(robot, kin, solver, bounds, task, cand.q, config)
+        avoid = ((field, thinned(counted_samples(robot.link_samples, task, config),
+                                 config.avoidance_stride))
+                 if avoiding else None)
+        one = stage_one(robot, kin, solver, bounds, task, cand.q, config, avoid=avoid)
         for _ in range(config.realign_rounds if one.reached else 0):
             moved = realign_contact_points(kin, task, one.q,
                                            [robot.contact_surfaces[frames[j]] for j in sigma])
             if moved is None:
                 break
-            again = stage_one(robot, kin, solver, bounds, moved, one.q, config)
+            again = stage_one(robot, kin, solver, bounds, moved, one.q, config, avoid=avoid)
             if not again.reached:
                 break
             task, one = moved, StageOneResult(again.q, again.reach_error,

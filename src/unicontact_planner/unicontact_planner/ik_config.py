@@ -26,6 +26,15 @@ class IKConfig:
     orientation_iterations: int = 15
     orientation_decay: float = 0.5
     realign_rounds: int = 3                # contact point re-chosen on the link surface
+    # Object avoidance while reaching: link samples inside the object get soft rows
+    # n.J dq = -(P + clearance) of this weight (per m of penetration), held for
+    # `avoidance_iterations`, then decaying like the pad term (0: stage one ignores the
+    # object, as in the paper).
+    avoidance_weight: float = 0.0
+    avoidance_iterations: int = 15
+    avoidance_stride: int = 3              # every n-th link sample (stage two counts all)
+    avoidance_min_redundancy: int = 3      # only when nv - 3K is at least this (the
+    # contacts leave joints free to route links around the object; grippers have none)
     # --- stage two: null-space potential-field descent
     clearance: float = 1e-3                # stage two aims at P <= -clearance [m] ...
     penetration_tolerance: float = 5e-4    # ... and succeeds when every P <= this [m]
@@ -43,8 +52,9 @@ class IKConfig:
     # --- search
     max_attempts: int = 8                  # (assignment, seed) pairs tried, best first
     max_permutations: int = 24             # above this, a cost-based (Hungarian) assignment
-    roll_angles: int = 4                   # seeds rotated about the approach axis (K <= 1)
+    roll_angles: int = 8                   # fits turned about the free roll axis (K <= 2)
     random_seeds: int = 2                  # extra random joint seeds (fixed-base arms)
+    rank_by_penetration: bool = False      # floating hands: placed-hand depth in the ranking
     check_self_collision: bool = True
     time_budget_s: float = 2.0
 

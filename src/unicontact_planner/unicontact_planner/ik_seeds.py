@@ -10,7 +10,7 @@ palm poses facing the contacts: the palm outside the object, behind the contacts
 approach direction u (the mean inward normal when it is well defined, else the direction to
 the object centroid / the normal of the contacts' plane), the fingers pointing along u (the
 fit maps the palm origin onto c - h u; c: contact centroid, h: palm-to-fingertip distance);
-for K = 1 rolls about the contact normal.
+for K <= 2 rolls about the contact normal / the chord (the fit leaves them free).
 Fixed-base arms: the given state, the named poses of movo_facts.md §1.6 (homed, tuck, stow),
 the mid configuration and a few random ones.
 Candidates are ordered by the Kabsch misfit (+ a pad-orientation term), best first.
@@ -40,6 +40,11 @@ NAMED_ARM_POSES: dict[str, tuple[float, ...]] = {
 ORIENTATION_COST = 0.05  # [m] of misfit per unit of (1 - cos) pad misalignment
 PAD_SCALE = 0.05         # [m]: weight of the pad normals in the rigid fit
 APPROACH_PENALTY = 0.02  # [m] added to approach-family seeds so rigid fits rank first
+# Floating hands: the best fits by misfit (RERANK_POINTS / samples of them, at least 8)
+# are re-scored with the depth of the placed hand inside the object: PENETRATION_WEIGHT m
+# of misfit per m of depth (a hand 4 mm deep costs as much as 1 cm of misfit).
+PENETRATION_WEIGHT = 2.5
+RERANK_POINTS = 12000   # placed-hand samples looked up per IK call (fits x samples)
 
 
 @dataclass(frozen=True)
@@ -140,21 +145,27 @@ def floating_candidates(robot, kin: PointKinematics, joint_seeds: list[np.ndarra
                         tip_frames, tip_points, tip_normals, contacts: np.ndarray,
                         normals: np.ndarray, object_centroid: np.ndarray,
                         max_permutations: int, roll_angles: int, limit: int,
-                        pad_scale: float = PAD_SCALE) -> list[Candidate]:
+                        pad_scale: float = PAD_SCALE, field=None,
+                        body_samples=None) -> list[Candidate]:
     """Palm poses for the assignments (module docstring), the best `limit` first.
 
     Two families: (a) the rigid fit of the seed's fingertip points and pad normals onto the
     contacts and their inward normals, for every assignment; (b) the approach fit, palm
     behind the contacts along the approach direction u, for the two best assignments of (a)
-    (its cost carries APPROACH_PENALTY, so it ranks as a fallback).
+    (its cost carries APPROACH_PENALTY, so it ranks as a fallback). With a PotentialField
+    `field` and `body_samples` (frame_ids, points: robot samples), the best fits
+    also pay PENETRATION_WEIGHT x the depth of the placed hand inside the object.
     """
     K, F = len(contacts), len(tip_frames)
     c = contacts.mean(axis=0)
     fits: list[tuple[float, tuple[int, ...], np.ndarray, np.ndarray, np.ndarray]] = []
     identity = np.array([0.0, 0.0, 0.0, 1.0])
+    bodies = []   # per seed: its body samples with the base at identity [L,3]
     for q_joints in joint_seeds:
         q0 = robot.with_base_pose(q_joints, np.zeros(3), identity)
         tips0, pads0 = _tips(kin, q0, tip_frames, tip_points, tip_normals)
+        if body_samples is not None:
+            bodies.append(kin.positions(*body_samples))
         palm0 = np.zeros(3)  # root link origin (base at identity)
         reach = float(np.linalg.norm(tips0.mean(axis=0) - palm0))
         cost = np.linalg.norm(contacts[:, None, :] - tips0[None, :, :], axis=2)
@@ -174,18 +185,39 @@ def floating_candidates(robot, kin: PointKinematics, joint_seeds: list[np.ndarra
                 weights = np.concatenate([np.ones(K), [max(1.0, 0.5 * K)]])
                 R, t, res = kabsch(src, dst, weights, pads0[sel], normals, pad_scale)
                 fits.append((res + APPROACH_PENALTY, sigma, R, t, q_joints))
-        if K == 1:  # the rigid fit leaves the roll about the contact normal free
-            extra = []
-            for res, sigma, R, t, qj in fits:
-                p0 = R.T @ (contacts[0] - t)  # fingertip point in the root frame
-                for angle in np.linspace(0, 2 * np.pi, roll_angles, endpoint=False)[1:]:
-                    Rr = Rotation.from_rotvec(angle * normals[0]).as_matrix() @ R
-                    extra.append((res + 1e-6, sigma, Rr, contacts[0] - Rr @ p0, qj))
-            fits += extra
+    if K <= 2:  # the fit leaves (nearly) free the roll about the normal / the chord
+        fits += rolled(fits, contacts, normals, roll_angles)
     fits.sort(key=lambda f: f[0])
+    if field is not None and body_samples is not None:
+        seed_of = {id(qj): i for i, qj in enumerate(joint_seeds)}
+        reranked = max(8, RERANK_POINTS // max(len(body_samples[0]), 1))
+        head = [(res + PENETRATION_WEIGHT * field.penetration(bodies[seed_of[id(qj)]] @ R.T + t),
+                 sigma, R, t, qj) for res, sigma, R, t, qj in fits[:reranked]]
+        fits = sorted(head, key=lambda f: f[0]) + fits[reranked:]
     return [Candidate(res, tuple(sigma),
                       robot.with_base_pose(qj, t, Rotation.from_matrix(R).as_quat()))
             for res, sigma, R, t, qj in fits[:limit]]
+
+
+def roll_axis(contacts: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pivot [3], unit axis [3]) of the roll a K <= 2 rigid fit leaves (nearly) free: the
+    contact normal through a single contact, the chord through two."""
+    if len(contacts) == 1:
+        return contacts[0], normals[0]
+    chord = contacts[1] - contacts[0]
+    return contacts.mean(axis=0), chord / max(float(np.linalg.norm(chord)), 1e-12)
+
+
+def rolled(fits: list, contacts: np.ndarray, normals: np.ndarray, roll_angles: int) -> list:
+    """Copies of the fits (res, sigma, R, t, q) turned about the roll_axis by the other
+    `roll_angles - 1` equally spaced angles (cost + 1e-6 so the unrolled fit ranks first)."""
+    pivot, axis = roll_axis(contacts, normals)
+    out = []
+    for res, sigma, R, t, qj in fits:
+        for angle in np.linspace(0, 2 * np.pi, roll_angles, endpoint=False)[1:]:
+            turn = Rotation.from_rotvec(angle * axis).as_matrix()
+            out.append((res + 1e-6, sigma, turn @ R, turn @ (t - pivot) + pivot, qj))
+    return out
 
 
 def named_poses(robot) -> list[np.ndarray]:

@@ -56,10 +56,14 @@ def _capped(e: np.ndarray, cap: float) -> np.ndarray:
 def stage_one(robot, kin: PointKinematics, solver: BoxedLeastSquares, bounds: TangentBounds,
               task: ContactTask, q0: np.ndarray, config: IKConfig,
               respect_limits: bool = True, orientation: bool = True,
-              max_iterations: int | None = None) -> StageOneResult:
-    """Run stage one from q0; `respect_limits=False` drops the joint limits (diagnosis)."""
+              max_iterations: int | None = None, avoid=None) -> StageOneResult:
+    """Run stage one from q0; `respect_limits=False` drops the joint limits (diagnosis).
+    avoid: (PotentialField, SampleSet) to keep the other link samples out of the object
+    while reaching (soft rows, weight config.avoidance_weight, decaying like the pad term)."""
     q = q0.copy()
     weight = config.orientation_weight if orientation else 0.0
+    avoid_weight = config.avoidance_weight if avoid is not None else 0.0
+    touching = avoid_weight > 0   # some link sample inside at the last check
     iterations = max_iterations or config.stage_one_max_iterations
     best_q, best_err = q.copy(), np.inf
     stall = 0
@@ -75,9 +79,11 @@ def stage_one(robot, kin: PointKinematics, solver: BoxedLeastSquares, bounds: Ta
             best_q, best_err, stall = q.copy(), worst, 0
         else:
             stall += 1
-        if worst < config.stage_one_tolerance and (weight < 1e-5 or it > 1 and aligned):
+        avoiding = touching and avoid_weight >= 1e-3
+        if (worst < config.stage_one_tolerance and (weight < 1e-5 or it > 1 and aligned)
+                and not avoiding):
             break
-        if stall >= 12 and weight < 1e-5:
+        if stall >= 12 and weight < 1e-5 and not avoiding:
             break
         J = kin.jacobians(task.frame_ids, task.link_points).reshape(-1, kin.model.nv)
         rhs = _capped(e, config.max_reach_step).ravel()
@@ -88,6 +94,14 @@ def stage_one(robot, kin: PointKinematics, solver: BoxedLeastSquares, bounds: Ta
             rhs = np.concatenate([rhs, weight * (task.target_normals - d).ravel()])
             if it >= config.orientation_iterations or aligned:
                 weight *= config.orientation_decay
+        if avoid_weight >= 1e-3:
+            rows, values = _avoidance_rows(kin, avoid[0], avoid[1], config)
+            touching = len(values) > 0
+            if touching:
+                J = np.vstack([J, avoid_weight * rows])
+                rhs = np.concatenate([rhs, avoid_weight * values])
+            if it >= config.avoidance_iterations:
+                avoid_weight *= config.orientation_decay
         lb, ub = bounds.box(q, respect_limits)
         dq = solver.solve(J, rhs, config.damping, lb, ub)
         q = robot.integrate(q, dq)
@@ -102,6 +116,19 @@ def stage_one(robot, kin: PointKinematics, solver: BoxedLeastSquares, bounds: Ta
     err = np.linalg.norm(contact_errors(kin, task), axis=1)
     return StageOneResult(q=best_q, reach_error=err, iterations=it,
                           reached=bool(err.max() < config.reach_tolerance))
+
+
+def _avoidance_rows(kin: PointKinematics, field, samples, config: IKConfig):
+    """Rows n_l^T J_l [A,nv] and targets -(P_l + clearance + overshoot) [A] [m] of the
+    link samples inside the object or closer than the clearance."""
+    values = field.evaluate(kin.positions(samples.frame_ids, samples.points))
+    excess = values.potential + samples.clearance
+    active = np.flatnonzero(excess > 0.0)
+    if len(active) == 0:
+        return np.zeros((0, kin.model.nv)), np.zeros(0)
+    J_l = kin.jacobians(samples.frame_ids[active], samples.points[active])
+    rows = np.einsum("li,lij->lj", values.normals[active], J_l)
+    return rows, -(excess[active] + config.overshoot)
 
 
 def realign_contact_points(kin: PointKinematics, task: ContactTask, q: np.ndarray,

@@ -7,8 +7,9 @@ the null space of the fingertip Jacobian J_t [3K,nv], N = I - J_t^+ J_t, plus th
 correction J_t^+ e_t of any fingertip drift e_t:
     gradient (paper):  dq = J_t^+ e_t - alpha N grad L_p,   grad L_p = sum_l J_l^T n_l
     gauss_newton:      dq = J_t^+ e_t + N z,  z = argmin ||A N z + r||^2 + mu ||z||^2
-with A rows n_l^T J_l and r_l = P(l) + clearance + overshoot (the linearised potential of
-every active sample brought to -clearance). A joint that would leave its limits is set onto
+with A rows n_l^T J_l and r_l = P(l) + clearance + overshoot over the active samples that
+violate (r_l > 0) and those the step would push past -(clearance + overshoot) (a few
+active-set passes of the inequality A dq <= -r: samples already clear are not pulled in). A joint that would leave its limits is set onto
 the limit and the others re-solved with its motion moved to the right-hand sides. Stops when every counted sample has
 P <= -clearance (contact-link samples: <= -contact_link_clearance) and the fingertips are
 within the reach tolerance. Each step is backtracked (halved) until the merit
@@ -67,6 +68,14 @@ def counted_samples(link_samples, task: ContactTask, config: IKConfig) -> Sample
     return SampleSet(frame_ids=frames[keep], points=points[keep], clearance=clearance[keep])
 
 
+def thinned(samples: SampleSet, stride: int) -> SampleSet:
+    """Every `stride`-th sample (a cheaper, coarser set for the reaching stage)."""
+    if stride <= 1:
+        return samples
+    return SampleSet(frame_ids=samples.frame_ids[::stride], points=samples.points[::stride],
+                     clearance=samples.clearance[::stride])
+
+
 def _freeze_limited(dq: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
     return (dq < lb - 1e-12) | (dq > ub + 1e-12)
 
@@ -88,10 +97,24 @@ def _null_space_step(J_t: np.ndarray, e_t: np.ndarray, A: np.ndarray, r: np.ndar
             return correction
         alpha = config.gradient_rate * float(r.max()) / float(-rate.min())
         return correction + alpha * d
+    # One-sided: rows of samples that violate (r > 0) are brought to their target; rows
+    # that are fine (r <= 0: P may still rise by -r) join only when the step would push
+    # them past it (an active-set pass of the inequality A dq <= -r).
     AN = A @ N
-    H = AN.T @ AN
-    H[np.diag_indices_from(H)] += config.field_damping
-    z = np.linalg.solve(H, -AN.T @ r)
+    base = A @ correction
+    rows = r + base > 0
+    z = np.zeros(nv)
+    for _ in range(3):
+        if not rows.any():
+            break
+        An, rn = AN[rows], r[rows] + base[rows]
+        H = An.T @ An
+        H[np.diag_indices_from(H)] += config.field_damping
+        z = np.linalg.solve(H, -An.T @ rn)
+        grown = rows | (AN @ z + r + base > 1e-9)
+        if np.array_equal(grown, rows):
+            break
+        rows = grown
     return correction + N @ z
 
 
