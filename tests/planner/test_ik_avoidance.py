@@ -1,8 +1,9 @@
 """Issue 7: object-aware IK pieces (stage-one avoidance, one-sided stage two, free rolls of
-two-contact fits, placed-hand depth in the candidate ranking).
+two-contact fits, placed-hand depth in the candidate ranking, self-collision rows).
 
 Independent references: finite differences of the potential along the configuration,
-the rigid-motion algebra of a roll about an axis, analytic sphere signed distances.
+the rigid-motion algebra of a roll about an axis, analytic sphere signed distances (the
+object, and two overlapping fingertip spheres for the self-collision rows).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from helpers.clouds import sphere_cloud
 
 from unicontact_planner.ik import IKConfig, PotentialField, solve_contact_ik
@@ -120,3 +122,67 @@ def test_object_aware_ik_solves_reachable_ball_grasps_at_least_as_often():
             assert case.signed_distance(world).min() >= -1.2e-3
             wins[name] += 1
     assert wins["pipeline"] >= wins["paper"] and wins["pipeline"] >= 6, wins
+
+
+def _overlapping_tip_spheres(robot, rng):
+    """A configuration where two fingertip spheres overlap by 1-4 mm, and those two."""
+    import pinocchio as pin
+
+    objs = robot.collision_model.geometryObjects
+    spheres = [i for i, g in enumerate(objs) if type(g.geometry).__name__ == "Sphere"]
+    pairs = set(robot._collision_pairs(True))
+    data, gdata = robot.model.createData(), pin.GeometryData(robot.collision_model)
+    for _ in range(20000):
+        q = robot.random_configuration(rng)
+        pin.updateGeometryPlacements(robot.model, data, robot.collision_model, gdata, q)
+        for a in spheres:
+            for b in spheres:
+                if (a, b) not in pairs:
+                    continue
+                ca, cb = gdata.oMg[a].translation, gdata.oMg[b].translation
+                gap = (np.linalg.norm(cb - ca) - objs[a].geometry.radius
+                       - objs[b].geometry.radius)
+                if -4e-3 < gap < -1e-3:
+                    return q, a, b
+    raise AssertionError("no overlapping fingertip spheres found")
+
+
+def test_self_contacts_match_the_analytic_sphere_overlap_and_its_rate():
+    import pinocchio as pin
+
+    from unicontact_planner.ik_stage_two import _self_rows
+
+    robot = load_robot("allegro")
+    q, a, b = _overlapping_tip_spheres(robot, np.random.default_rng(7))
+    objs = robot.collision_model.geometryObjects
+    ra, rb = objs[a].geometry.radius, objs[b].geometry.radius
+    frames = {objs[a].parentFrame, objs[b].parentFrame}
+
+    def analytic(q):
+        data, gdata = robot.model.createData(), pin.GeometryData(robot.collision_model)
+        pin.updateGeometryPlacements(robot.model, data, robot.collision_model, gdata, q)
+        ca, cb = gdata.oMg[a].translation, gdata.oMg[b].translation
+        return np.linalg.norm(cb - ca) - ra - rb, ca, cb
+
+    d, ca, cb = analytic(q)
+    contacts = robot.self_contacts(q, overlap=5e-4)
+    mine = [i for i in range(len(contacts.distances))
+            if {contacts.frames_a[i], contacts.frames_b[i]} == frames]
+    assert len(mine) == 1
+    i = mine[0]
+    assert contacts.distances[i] == pytest.approx(d, abs=1e-6)
+    n = (cb - ca) / np.linalg.norm(cb - ca)
+    sign = 1.0 if contacts.frames_a[i] == objs[a].parentFrame else -1.0
+    np.testing.assert_allclose(contacts.normals[i], sign * n, atol=1e-6)
+    # rows: A dq is minus the rate of the distance (finite differences of the analytic one)
+    kin = PointKinematics(robot.model)
+    kin.update(q)
+    config = IKConfig()
+    A, r = _self_rows(kin, contacts, config, robot.model.nv)
+    assert r[i] == pytest.approx(-(d + config.self_collision_target), abs=1e-6)
+    eps = 1e-6
+    for k in range(robot.model.nv):
+        dq = np.zeros(robot.model.nv)
+        dq[k] = eps
+        rate = (analytic(robot.integrate(q, dq))[0] - d) / eps
+        assert -A[i, k] == pytest.approx(rate, abs=2e-4)

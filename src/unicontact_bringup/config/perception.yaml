@@ -39,7 +39,7 @@ segmentation_node:
     # --- contact-aware segmentation (paper §3.1) -------------------------------------------
     num_regions: 16             # S (a request's num_regions = 0 uses this)
     segmentation_restarts: 4
-    segmentation_iterations: 50
+    segmentation_iterations: 20
     # --- RViz / health --------------------------------------------------------------------
     publish_markers: true
     marker_point_size: 0.005    # [m]

@@ -32,7 +32,7 @@ class SegmentationConfig:
     position_weight: float = 1.0
     normal_weight: float = 1.0
     torque_weight: float = 1.0
-    iterations: int = 50  # Lloyd iterations per k-means run
+    iterations: int = 20  # Lloyd iterations per k-means run (inertia within ~1% of 50)
     restarts: int = 4  # k-means runs from different seeds; the lowest inertia wins
 
 

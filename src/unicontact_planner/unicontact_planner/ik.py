@@ -237,7 +237,8 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
                                            [robot.contact_surfaces[frames[j]] for j in sigma])
             if moved is None:
                 break
-            again = stage_one(robot, kin, solver, bounds, moved, one.q, config, avoid=avoid)
+            again = stage_one(robot, kin, solver, bounds, moved, one.q, config,
+                              avoid=avoid if config.avoid_while_realigning else None)
             if not again.reached:
                 break
             task, one = moved, StageOneResult(again.q, again.reach_error,

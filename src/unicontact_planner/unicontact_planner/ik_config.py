@@ -32,6 +32,7 @@ class IKConfig:
     # object, as in the paper).
     avoidance_weight: float = 0.0
     avoidance_iterations: int = 15
+    avoid_while_realigning: bool = False   # also in the re-convergence after a realign
     avoidance_stride: int = 3              # every n-th link sample (stage two counts all)
     avoidance_min_redundancy: int = 3      # only when nv - 3K is at least this (the
     # contacts leave joints free to route links around the object; grippers have none)
@@ -46,6 +47,10 @@ class IKConfig:
     stage_two_max_iterations: int = 60
     stage_two_backtracks: int = 4          # step halvings before stage two gives up
     stage_two_step: str = "gauss_newton"   # "gauss_newton" | "gradient" (paper's plain step)
+    # Stage two also separates robot bodies overlapping by more than this (coal witness
+    # points, rows like the object's), so the final self-collision check passes [m].
+    self_collision_rows: bool = False
+    self_collision_target: float = 5e-4
     gradient_rate: float = 1.0             # "gradient": fraction of the linear estimate
     null_space_rcond: float = 1e-6         # pinv cut-off of the fingertip Jacobian
     field_damping: float = 1e-5

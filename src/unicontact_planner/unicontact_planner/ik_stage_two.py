@@ -119,15 +119,32 @@ def _null_space_step(J_t: np.ndarray, e_t: np.ndarray, A: np.ndarray, r: np.ndar
 
 
 def _merit(kin: PointKinematics, field: PotentialField, task: ContactTask,
-           samples: SampleSet, q: np.ndarray, jacobians: bool):
-    """(merit, field values, excess, fingertip errors) at q; merit = sum max(0, excess)^2
-    + ||e_t||^2 [m^2] (the truncated squared potential plus the fingertip lock)."""
+           samples: SampleSet, q: np.ndarray, jacobians: bool, robot=None,
+           config: IKConfig | None = None):
+    """(merit, field values, excess, fingertip errors, self contacts) at q; merit = sum
+    max(0, excess)^2 + ||e_t||^2 [m^2] (the truncated squared potential plus the fingertip
+    lock), plus the squared excess overlaps of robot bodies when `robot` is given."""
     kin.update(q, jacobians=jacobians)
     values = field.evaluate(kin.positions(samples.frame_ids, samples.points))
     excess = values.potential + samples.clearance
     e_t = contact_errors(kin, task)
     merit = float(np.sum(np.maximum(excess, 0.0) ** 2) + np.sum(e_t ** 2))
-    return merit, values, excess, e_t
+    contacts = None
+    if robot is not None:
+        contacts = robot.self_contacts(q, overlap=config.self_collision_target)
+        merit += float(np.sum((contacts.distances + config.self_collision_target) ** 2))
+    return merit, values, excess, e_t, contacts
+
+
+def _self_rows(kin: PointKinematics, contacts, config: IKConfig, nv: int):
+    """Rows A [C,nv] and r [C] of A dq <= -r that separate overlapping bodies to
+    config.self_collision_target: the distance d = n.(p_b - p_a) moves by n.(J_b - J_a) dq."""
+    if contacts is None or len(contacts.distances) == 0:
+        return np.zeros((0, nv)), np.zeros(0)
+    J_a = kin.jacobians(contacts.frames_a, contacts.points_a)
+    J_b = kin.jacobians(contacts.frames_b, contacts.points_b)
+    A = -np.einsum("ci,cij->cj", contacts.normals, J_b - J_a)
+    return A, -(contacts.distances + config.self_collision_target)
 
 
 def stage_two(robot, kin: PointKinematics, bounds: TangentBounds, field: PotentialField,
@@ -136,12 +153,15 @@ def stage_two(robot, kin: PointKinematics, bounds: TangentBounds, field: Potenti
     """Run stage two from the stage-one configuration q0 (backtracking on the merit)."""
     q = q0.copy()
     nv = kin.model.nv
-    merit, values, excess, e_t = _merit(kin, field, task, samples, q, True)
+    separating = robot if config.self_collision_rows and config.check_self_collision else None
+    merit, values, excess, e_t, contacts = _merit(kin, field, task, samples, q, True,
+                                                  separating, config)
     it = 0
     for it in range(1, config.stage_two_max_iterations + 1):
         violation = float(excess.max()) if len(excess) else -np.inf
         drift = float(np.linalg.norm(e_t, axis=1).max())
-        if violation <= 0.0 and drift < config.stage_one_tolerance:
+        overlapping = contacts is not None and len(contacts.distances) > 0
+        if violation <= 0.0 and drift < config.stage_one_tolerance and not overlapping:
             it -= 1
             break
         active = np.flatnonzero(excess > -config.activation_band)
@@ -152,6 +172,9 @@ def stage_two(robot, kin: PointKinematics, bounds: TangentBounds, field: Potenti
             r = excess[active] + config.overshoot
         else:
             A, r = np.zeros((0, nv)), np.zeros(0)
+        if overlapping:
+            A_s, r_s = _self_rows(kin, contacts, config, nv)
+            A, r = np.vstack([A, A_s]), np.concatenate([r, r_s])
         lb, ub = bounds.box(q, with_step=False)
         # saturation in the null space: a joint that would cross its limit is set onto
         # the limit, its motion moved to the right-hand sides, the rest solved again
@@ -173,10 +196,10 @@ def stage_two(robot, kin: PointKinematics, bounds: TangentBounds, field: Potenti
         accepted = False
         for _ in range(config.stage_two_backtracks + 1):
             q_try = robot.clamp(robot.integrate(q, step))
-            trial = _merit(kin, field, task, samples, q_try, False)
+            trial = _merit(kin, field, task, samples, q_try, False, separating, config)
             if trial[0] < merit:
                 q, accepted = q_try, True
-                merit, values, excess, e_t = trial
+                merit, values, excess, e_t, contacts = trial
                 break
             step = 0.5 * step
         if not accepted:

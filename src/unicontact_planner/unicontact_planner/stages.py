@@ -45,6 +45,7 @@ VERIFY_PENETRATION = 1.2e-3
 # proposal is usually cheaper than the 5th-best seed of this one.
 PIPELINE_IK = IKConfig(contact_exclusion_radius=0.003, penetration_tolerance=1.0e-3,
                        avoidance_weight=1.0, rank_by_penetration=True,
+                       self_collision_rows=True,
                        max_attempts=4)
 
 # Which failure got furthest decides the status when nothing succeeds.

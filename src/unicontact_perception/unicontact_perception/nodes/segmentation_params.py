@@ -34,7 +34,7 @@ RANGED = {
     "seed": (0, I, 0, 2**31 - 1, "RANSAC / k-means seed"),
     "num_regions": (16, I, 1, 62, "S, contact regions (request 0 = this)"),
     "segmentation_restarts": (4, I, 1, 64, "k-means restarts"),
-    "segmentation_iterations": (50, I, 1, 10000, "Lloyd iterations per k-means run"),
+    "segmentation_iterations": (20, I, 1, 10000, "Lloyd iterations per k-means run"),
     "marker_point_size": (0.005, F, 0.0001, 0.1, "RViz point size [m]"),
     "marker_arrow_length": (0.05, F, 0.001, 1.0, "RViz region normal arrow length [m]"),
     "marker_lifetime_s": (0.0, F, 0.0, 3600.0, "RViz marker lifetime, 0 = forever [s]"),

@@ -62,6 +62,25 @@ def _skew_batch(r: np.ndarray) -> np.ndarray:
 SELF_COLLISION_TOLERANCE = 1e-3  # [m] overlap of two robot bodies still accepted
 
 
+@dataclass(frozen=True)
+class SelfContacts:
+    """Overlapping body pairs (RobotModel.self_contacts): frames [C] and local witness points
+    [C,3] of the first (a) and second (b) body, world normals a -> b [C,3], signed
+    distances [C] [m] (negative: overlap)."""
+
+    frames_a: np.ndarray
+    points_a: np.ndarray
+    frames_b: np.ndarray
+    points_b: np.ndarray
+    normals: np.ndarray
+    distances: np.ndarray
+
+    @staticmethod
+    def empty() -> "SelfContacts":
+        z = np.zeros((0, 3))
+        return SelfContacts(np.zeros(0, int), z, np.zeros(0, int), z, z, np.zeros(0))
+
+
 @dataclass(eq=False)
 class RobotModel:
     """Immutable after construction (built by `load_robot`, cached there).
@@ -315,6 +334,40 @@ class RobotModel:
             out[i] = coal.collide(objs[a].geometry, tf[a], objs[b].geometry, tf[b], req,
                                   coal.CollisionResult())
         return out
+
+    def self_contacts(self, q, overlap: float = SELF_COLLISION_TOLERANCE) -> SelfContacts:
+        """Body pairs (those `self_collisions` tests) overlapping by more than `overlap` [m]
+        at q, with coal's witness points: for each, the frames of the two bodies, the
+        deepest point of each inside the other in its frame [m], the world normal n from
+        the first to the second and the signed distance d = n.(p_b - p_a) < 0 [m]."""
+        import coal
+
+        pairs = self._collision_pairs(True)
+        pin.updateGeometryPlacements(self.model, self._data, self.collision_model,
+                                     self._gdata, np.asarray(q, float))
+        pin.updateFramePlacements(self.model, self._data)
+        objs = self.collision_model.geometryObjects
+        tf = [coal.Transform3s(m.rotation, m.translation) for m in self._gdata.oMg]
+        req = coal.CollisionRequest()
+        req.enable_contact = True
+        req.security_margin = -float(overlap)
+        rows = []
+        for a, b in pairs:
+            result = coal.CollisionResult()
+            if not coal.collide(objs[a].geometry, tf[a], objs[b].geometry, tf[b], req, result):
+                continue
+            contact = result.getContact(0)
+            fa, fb = objs[a].parentFrame, objs[b].parentFrame
+            pa, pb = contact.getNearestPoint1(), contact.getNearestPoint2()
+            Ma, Mb = self._data.oMf[fa], self._data.oMf[fb]
+            rows.append((fa, Ma.rotation.T @ (pa - Ma.translation), fb,
+                         Mb.rotation.T @ (pb - Mb.translation), np.asarray(contact.normal),
+                         float(contact.penetration_depth)))
+        if not rows:
+            return SelfContacts.empty()
+        fa, la, fb, lb, n, d = zip(*rows)
+        return SelfContacts(np.array(fa), np.array(la), np.array(fb), np.array(lb),
+                            np.array(n), np.array(d))
 
     def self_collisions(self, q, ignore_adjacent: bool = True) -> list[tuple[str, str]]:
         """Colliding (link, link) pairs at q (coal); see `_collision_pairs` for exclusions."""
