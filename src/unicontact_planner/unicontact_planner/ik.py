@@ -7,14 +7,17 @@ Frames: everything in the model's world frame, i.e. the object frame for a float
 (the returned base pose is the palm/root link pose in it) and the robot's root link frame
 (MOVO: base_link) for a fixed-base arm. Lengths [m].
 
-Per candidate (assignment, seed; ik_seeds.py, best first):
+Per candidate (assignment, seed; ik_seeds.py, best first; with config.rank_by_penetration
+a floating hand's ranking also counts how deep the placed hand sits in the object):
   stage one (ik_stage_one.py): the contact point of each assigned link (first the pad
-     centre, ContactSurface.tip_index) to its target, joint limits as QP bounds; then, for
-     up to `realign_rounds`, the contact point moves to the link's surface sample whose
-     outward normal best matches the inward contact normal (tangent contact) and stage
-     one re-converges;
+     centre, ContactSurface.tip_index) to its target, joint limits as QP bounds (with
+     config.avoidance_weight, and joints to spare, soft rows also keep the other link
+     samples out of the object while reaching); then, for up to `realign_rounds`, the
+     contact point moves to the link's surface sample whose outward normal best matches
+     the inward contact normal (tangent contact) and stage one re-converges;
   stage two (ik_stage_two.py): fingertips locked, null-space descent of the object
-     potential P(l) = n.(l - p) (potential_field.py) until every link sample is outside;
+     potential P(l) = n.(l - p) (potential_field.py) until every link sample is outside
+     (with config.self_collision_rows, overlapping robot bodies are separated too);
   final self-collision check with coal (robot.self_collisions).
 The first candidate passing all three is returned; otherwise the failure that got furthest
 (unreachable < joint_limits < collision < self_collision).
