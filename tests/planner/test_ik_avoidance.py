@@ -186,3 +186,19 @@ def test_self_contacts_match_the_analytic_sphere_overlap_and_its_rate():
         dq[k] = eps
         rate = (analytic(robot.integrate(q, dq))[0] - d) / eps
         assert -A[i, k] == pytest.approx(rate, abs=2e-4)
+
+
+def test_ik_stage_starts_no_attempt_after_the_callers_budget():
+    from unicontact_planner.stages import IKStage
+
+    robot = load_robot("allegro")
+    stage = IKStage(robot)
+    points, normals = sphere_cloud(1024, radius=0.03, center=np.zeros(3), rng=0)
+    field = PotentialField(points, normals)
+    # contacts 40 cm apart: no attempt can reach them, so every allowed attempt is made
+    contacts = np.array([[0.2, 0.0, 0.0], [-0.2, 0.0, 0.0], [0.0, 0.2, 0.0]])
+    inward = -contacts / np.linalg.norm(contacts, axis=1, keepdims=True)
+    unlimited, failure = stage.solve(contacts, inward, field, seed=0)
+    assert failure and unlimited.attempts == stage.config.max_attempts
+    limited, failure = stage.solve(contacts, inward, field, seed=0, time_left=0.0)
+    assert failure and limited.attempts == 1

@@ -229,7 +229,7 @@ class ContactSynthesizer:
                                                     f"refinement stopped: {refined.stop_reason}")
                 continue
             ik, failure = self._ik.solve(refined.positions, refined.normals, potential,
-                                         seed + attempts)
+                                         seed + attempts, deadline - time.perf_counter())
             timer.add("ik", t)
             if failure:
                 furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION", failure)

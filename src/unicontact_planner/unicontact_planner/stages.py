@@ -172,12 +172,17 @@ class IKStage:
         self._templates = hand_templates(robot) if robot.floating_base else None
 
     def solve(self, positions: np.ndarray, normals: np.ndarray, field: PotentialField,
-              seed: int):
+              seed: int, time_left: float | None = None):
         """(IKResult, failure message or ''): '' = accepted. seed: the pipeline's
-        seed + attempt number."""
+        seed + attempt number; time_left [s]: what remains of the caller's budget (no new
+        IK attempt starts after it; the first always runs)."""
         seeds = (best_templates(self._templates, positions, normals)
                  if self._templates is not None else [])
-        ik = solve_contact_ik(self.robot, positions, normals, config=self.config,
+        config = self.config
+        if time_left is not None:
+            config = replace(config, time_budget_s=max(min(config.time_budget_s, time_left),
+                                                       1e-3))
+        ik = solve_contact_ik(self.robot, positions, normals, config=config,
                               rng=np.random.default_rng(seed), field=field, joint_seeds=seeds)
         if not ik.success:
             return ik, f"IK failed: {ik.failure_reason}: {ik.message}"
