@@ -188,7 +188,7 @@ class IKStage:
             return ik, f"IK failed: {ik.failure_reason}: {ik.message}"
         depth = self._penetration(ik.q, field)
         if depth > VERIFY_PENETRATION:  # clear the dense surface, contacts held
-            pushed = push_out(self.robot, ik, positions, normals, field, self._verify, self.config)
+            pushed = push_out(self.robot, ik, positions, normals, field, self._verify, config)
             if pushed is not None:
                 ik, depth = pushed, self._penetration(pushed.q, field)
         if depth > VERIFY_PENETRATION:
