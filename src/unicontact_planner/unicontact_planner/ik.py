@@ -11,7 +11,7 @@ Per candidate (assignment, seed; ik_seeds.py, best first; with config.rank_by_pe
 a floating hand's ranking also counts how deep the placed hand sits in the object):
   stage one (ik_stage_one.py): the contact point of each assigned link (first the pad
      centre, ContactSurface.tip_index) to its target, joint limits as QP bounds (with
-     config.avoidance_weight, and joints to spare, soft rows also keep the other link
+     config.avoidance_weight, on a floating hand with joints to spare, soft rows also keep the other link
      samples out of the object while reaching); then, for up to `realign_rounds`, the
      contact point moves to the link's surface sample whose outward normal best matches
      the inward contact normal (tangent contact) and stage one re-converges;
@@ -218,8 +218,9 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
     ignored = default_collisions(robot) if config.check_self_collision else frozenset()
 
     frames = list(robot.contact_frames)
-    # Avoidance while reaching needs joints to spare once the contacts are held.
-    avoiding = (config.avoidance_weight > 0
+    # Avoidance while reaching needs joints to spare once the contacts are held; it was
+    # measured on floating hands only (a fixed-base arm's many seeds already vary its pose).
+    avoiding = (config.avoidance_weight > 0 and robot.floating_base
                 and robot.model.nv - 3 * len(contacts) >= config.avoidance_min_redundancy)
     best = None  # (rank, -quality, fields...)
     attempts = 0

@@ -34,8 +34,9 @@ class IKConfig:
     avoidance_iterations: int = 15
     avoid_while_realigning: bool = False   # also in the re-convergence after a realign
     avoidance_stride: int = 3              # every n-th link sample (stage two counts all)
-    avoidance_min_redundancy: int = 3      # only when nv - 3K is at least this (the
-    # contacts leave joints free to route links around the object; grippers have none)
+    avoidance_min_redundancy: int = 3      # floating hands only, when nv - 3K is at least
+    # this (the contacts leave joints free to route links around the object; grippers
+    # have none)
     # --- stage two: null-space potential-field descent
     clearance: float = 1e-3                # stage two aims at P <= -clearance [m] ...
     penetration_tolerance: float = 5e-4    # ... and succeeds when every P <= this [m]
