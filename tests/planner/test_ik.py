@@ -270,3 +270,7 @@ def test_bad_cloud_and_config_are_rejected():
         IKConfig(reach_tolerance=0.0)
     with pytest.raises(InvalidInput):
         IKConfig(stage_two_step="newton")
+    for bad in (dict(avoidance_weight=-1.0), dict(self_collision_target=-1e-3),
+                dict(avoidance_stride=0), dict(roll_angles=0)):
+        with pytest.raises(InvalidInput):
+            IKConfig(**bad)

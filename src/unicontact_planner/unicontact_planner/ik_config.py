@@ -73,11 +73,14 @@ class IKConfig:
                 raise InvalidInput(f"IKConfig.{name} must be > 0, got {getattr(self, name)}",
                                    field=name)
         for name in ("clearance", "contact_link_clearance", "contact_exclusion_radius",
-                     "orientation_weight", "overshoot"):
+                     "orientation_weight", "overshoot", "avoidance_weight",
+                     "self_collision_target"):
             if getattr(self, name) < 0:
                 raise InvalidInput(f"IKConfig.{name} must be >= 0", field=name)
         if self.stage_two_step not in ("gauss_newton", "gradient"):
             raise InvalidInput("IKConfig.stage_two_step must be 'gauss_newton' or 'gradient'",
                                value=self.stage_two_step)
+        if self.avoidance_stride < 1 or self.roll_angles < 1:
+            raise InvalidInput("IKConfig.avoidance_stride and roll_angles must be >= 1")
         if self.max_attempts < 1 or self.stage_one_max_iterations < 1:
             raise InvalidInput("IKConfig.max_attempts and iteration caps must be >= 1")
