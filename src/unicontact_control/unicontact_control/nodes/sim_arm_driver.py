@@ -18,10 +18,7 @@ import sys
 import threading
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -32,7 +29,8 @@ from unicontact_control.arms import all_groups
 from unicontact_control.sim import make_trajectory, step
 from unicontact_perception.errors import InvalidInput
 
-from .params import ParameterError, declare_float, declare_floats
+from .params import declare_float, declare_floats
+from .run import run_node
 
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -170,21 +168,7 @@ class SimArmDriver(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimArmDriver()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ParameterError, ParameterException) as exc:
-        print(f"sim_arm_driver: bad parameters: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SimArmDriver, "sim_arm_driver", args)
 
 
 if __name__ == "__main__":
