@@ -318,7 +318,9 @@ class RobotModel:
             self._pairs[ignore_adjacent] = pairs
         return self._pairs[ignore_adjacent]
 
-    def _colliding(self, q, pairs: list[tuple[int, int]]) -> np.ndarray:
+    def _overlaps(self, q, pairs: list[tuple[int, int]], overlap: float, contact: bool):
+        """(pair index, coal.CollisionResult) of the body pairs overlapping by more than
+        `overlap` [m] at q (with witness points when `contact`)."""
         import coal
 
         pin.updateGeometryPlacements(self.model, self._data, self.collision_model,
@@ -326,13 +328,24 @@ class RobotModel:
         objs = self.collision_model.geometryObjects
         tf = [coal.Transform3s(m.rotation, m.translation) for m in self._gdata.oMg]
         req = coal.CollisionRequest()
+        req.enable_contact = contact
         # A negative security margin: bodies collide only when they overlap by more than
         # this (touching or grazing fingers are not a collision; coarse URDF primitives).
-        req.security_margin = -SELF_COLLISION_TOLERANCE
-        out = np.zeros(len(pairs), bool)
+        req.security_margin = -float(overlap)
         for i, (a, b) in enumerate(pairs):
-            out[i] = coal.collide(objs[a].geometry, tf[a], objs[b].geometry, tf[b], req,
-                                  coal.CollisionResult())
+            result = coal.CollisionResult()
+            if coal.collide(objs[a].geometry, tf[a], objs[b].geometry, tf[b], req, result):
+                yield i, result
+
+    def _frame_pose(self, frame_id: int) -> pin.SE3:
+        """World pose of a frame from the joint placements of the last _overlaps call."""
+        frame = self.model.frames[int(frame_id)]
+        return self._data.oMi[frame.parentJoint] * frame.placement
+
+    def _colliding(self, q, pairs: list[tuple[int, int]]) -> np.ndarray:
+        out = np.zeros(len(pairs), bool)
+        for i, _ in self._overlaps(q, pairs, SELF_COLLISION_TOLERANCE, contact=False):
+            out[i] = True
         return out
 
     def self_contacts(self, q, overlap: float = SELF_COLLISION_TOLERANCE) -> SelfContacts:
@@ -340,26 +353,15 @@ class RobotModel:
         at q, with coal's witness points: for each, the frames of the two bodies, the
         deepest point of each inside the other in its frame [m], the world normal n from
         the first to the second and the signed distance d = n.(p_b - p_a) < 0 [m]."""
-        import coal
-
         pairs = self._collision_pairs(True)
-        pin.updateGeometryPlacements(self.model, self._data, self.collision_model,
-                                     self._gdata, np.asarray(q, float))
-        pin.updateFramePlacements(self.model, self._data)
         objs = self.collision_model.geometryObjects
-        tf = [coal.Transform3s(m.rotation, m.translation) for m in self._gdata.oMg]
-        req = coal.CollisionRequest()
-        req.enable_contact = True
-        req.security_margin = -float(overlap)
         rows = []
-        for a, b in pairs:
-            result = coal.CollisionResult()
-            if not coal.collide(objs[a].geometry, tf[a], objs[b].geometry, tf[b], req, result):
-                continue
+        for i, result in self._overlaps(q, pairs, overlap, contact=True):
+            a, b = pairs[i]
             contact = result.getContact(0)
             fa, fb = objs[a].parentFrame, objs[b].parentFrame
             pa, pb = contact.getNearestPoint1(), contact.getNearestPoint2()
-            Ma, Mb = self._data.oMf[fa], self._data.oMf[fb]
+            Ma, Mb = self._frame_pose(fa), self._frame_pose(fb)
             rows.append((fa, Ma.rotation.T @ (pa - Ma.translation), fb,
                          Mb.rotation.T @ (pb - Mb.translation), np.asarray(contact.normal),
                          float(contact.penetration_depth)))
