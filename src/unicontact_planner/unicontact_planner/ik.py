@@ -152,7 +152,8 @@ def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed
                                     max_perm, config.roll_angles,
                                     config.max_attempts if fixed_assignment is None else 10**6,
                                     field=field if config.rank_by_penetration else None,
-                                    body_samples=_body_samples(robot, config))
+                                    body_samples=(_body_samples(robot, config)
+                                                  if config.rank_by_penetration else None))
     else:
         seeds = [robot.clamp(np.asarray(seed_q, dtype=float))] if seed_q is not None else []
         seeds += [robot.clamp(np.asarray(q, dtype=float)) for q in joint_seeds]

@@ -160,12 +160,13 @@ def floating_candidates(robot, kin: PointKinematics, joint_seeds: list[np.ndarra
     c = contacts.mean(axis=0)
     fits: list[tuple[float, tuple[int, ...], np.ndarray, np.ndarray, np.ndarray]] = []
     identity = np.array([0.0, 0.0, 0.0, 1.0])
-    bodies = []   # per seed: its body samples with the base at identity [L,3]
+    rank = field is not None and body_samples is not None
+    bodies = {}   # id(seed) -> its body samples with the base at identity [L,3]
     for q_joints in joint_seeds:
         q0 = robot.with_base_pose(q_joints, np.zeros(3), identity)
         tips0, pads0 = _tips(kin, q0, tip_frames, tip_points, tip_normals)
-        if body_samples is not None:
-            bodies.append(kin.positions(*body_samples))
+        if rank:
+            bodies[id(q_joints)] = kin.positions(*body_samples)
         palm0 = np.zeros(3)  # root link origin (base at identity)
         reach = float(np.linalg.norm(tips0.mean(axis=0) - palm0))
         cost = np.linalg.norm(contacts[:, None, :] - tips0[None, :, :], axis=2)
@@ -188,10 +189,9 @@ def floating_candidates(robot, kin: PointKinematics, joint_seeds: list[np.ndarra
     if K <= 2:  # the fit leaves (nearly) free the roll about the normal / the chord
         fits += rolled(fits, contacts, normals, roll_angles)
     fits.sort(key=lambda f: f[0])
-    if field is not None and body_samples is not None:
-        seed_of = {id(qj): i for i, qj in enumerate(joint_seeds)}
+    if rank:
         reranked = max(8, RERANK_POINTS // max(len(body_samples[0]), 1))
-        head = [(res + PENETRATION_WEIGHT * field.penetration(bodies[seed_of[id(qj)]] @ R.T + t),
+        head = [(res + PENETRATION_WEIGHT * field.penetration(bodies[id(qj)] @ R.T + t),
                  sigma, R, t, qj) for res, sigma, R, t, qj in fits[:reranked]]
         fits = sorted(head, key=lambda f: f[0]) + fits[reranked:]
     return [Candidate(res, tuple(sigma),
