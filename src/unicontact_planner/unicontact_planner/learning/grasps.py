@@ -10,7 +10,7 @@
    is within `max_pad_angle` of the surface's inward normal, and no robot surface sample
    away from the contacts is inside the object by more than `max_penetration` (cloud
    potential field of the IK, paper §3.4).
-3. Combinations of successful fingers (K of them) are the grasps.
+3. Combinations of successful fingers (K of them, the largest K first) are the grasps.
 4. Forces: per contact a random non-negative combination of the inscribed friction-cone
    edges (mu, 8 edges), magnitude 0.2-2 N; the wrench is their sum about the com.
 Coupled (mimic) fingers move together: the IK is over all joints at once, so a parallel
@@ -228,7 +228,10 @@ def sample_grasps(hand: HandSampler, points: np.ndarray, normals: np.ndarray,
             continue  # coupled fingers (mimic) could not be reverted independently
         good = np.flatnonzero(ok)
         combos = [c for k in ks if k <= len(good) for c in itertools.combinations(good, k)]
-        for c in rng.permutation(len(combos))[:max_per_pose]:
+        # Larger grasps first: poses with K = 3 successful fingers are rare, and pairs
+        # would otherwise crowd their triples out of the per-pose quota.
+        order = sorted(rng.permutation(len(combos)), key=lambda c: -len(combos[c]))
+        for c in order[:max_per_pose]:
             fingers = np.asarray(combos[c])
             cidx = idx[fingers]
             forces = sample_forces(normals[cidx], config, rng)
