@@ -4,12 +4,17 @@ region region_set[i]), with or without a robot, through make_initializer."""
 import numpy as np
 import pytest
 
+import helpers.reference_solvers as ref
+
 from unicontact_perception.errors import InvalidInput
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.segmentation import SegmentationConfig, segment
 from unicontact_perception.shapes import box_cloud
+from unicontact_perception.wrench import tangent_basis
 from unicontact_planner.initializers import make_initializer
 from unicontact_planner.learning.initializer import NetworkInitializer
+from unicontact_planner.refine_config import RefineConfig, characteristic_length
+from unicontact_planner.stages import feasible_region_sets
 from unicontact_planner.robots import load_robot
 
 
@@ -46,3 +51,50 @@ def test_make_initializer_and_bad_input(scene):
         init.propose(cloud, regions, (1, 99), np.ones(6), 2, np.random.default_rng(0))
     with pytest.raises(InvalidInput):
         init.propose(cloud, regions, (1, 2), np.full(6, np.nan), 2, np.random.default_rng(0))
+
+
+def _reference_residual(cloud, idx, wrench, config):
+    """(weighted residual, within tolerance) of the best edge-cone forces (cvxpy)."""
+    p, n = cloud.points[idx], cloud.normals[idx]
+    Gm = ref.grasp_matrix(p, tangent_basis(n), cloud.com)
+    weights = config.weights(characteristic_length(p, cloud.com, config))
+    value, f = ref.residual_qp(Gm, wrench, weights, config.mu, config.num_edges, config.eta,
+                               config.f_max)
+    err = Gm @ f - wrench
+    within = (np.linalg.norm(err[:3]) <= config.tol_force
+              and np.linalg.norm(err[3:]) <= config.tol_torque)
+    return value, within
+
+
+def test_ranked_proposals_are_the_raw_samples_best_first_by_a_reference_qp(scene):
+    """candidates=12: the proposals are the network's own 12 draws (same rng), ordered by
+    the wrench residual of an independent QP: tuples that produce the wrench first, in the
+    network's order, then increasing residual; no dropped draw is better than a kept one."""
+    cloud, regions = scene
+    hand = load_robot("allegro")
+    raw_init = NetworkInitializer(hand, candidates=0)
+    ranked_init = NetworkInitializer(hand, candidates=12)
+    wrench = np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.03])   # lift with a twist [N; N m]
+    config = RefineConfig()
+    sets = feasible_region_sets(cloud, regions, wrench, 3, config.mu, 0, 8)
+    assert sets
+    checked_mixed = False
+    for region_set in (s.regions for s in sets[:4]):
+        raw = raw_init.propose(cloud, regions, region_set, wrench, 12, np.random.default_rng(5))
+        ranked = ranked_init.propose(cloud, regions, region_set, wrench, 4,
+                                     np.random.default_rng(5))
+        raw_keys = [tuple(r.tolist()) for r in raw]
+        positions = [raw_keys.index(tuple(r.tolist())) for r in ranked]   # each is a raw draw
+        scores = {}
+        for key in raw_keys:
+            value, within = _reference_residual(cloud, np.array(key), wrench, config)
+            scores[key] = 0.0 if within else value
+        ranked_scores = [scores[raw_keys[i]] for i in positions]
+        assert np.all(np.diff(ranked_scores) > -1e-6)       # increasing residual
+        zero = [i for i, s in zip(positions, ranked_scores) if s == 0.0]
+        assert zero == sorted(zero)                  # feasible ones keep the network's order
+        dropped = [scores[k] for i, k in enumerate(raw_keys) if i not in positions]
+        if len(ranked) == 4 and dropped:
+            assert min(dropped) >= ranked_scores[-1] - 1e-6
+        checked_mixed |= len({s == 0.0 for s in scores.values()}) == 2
+    assert checked_mixed, "no region set mixed feasible and infeasible draws: weak test"

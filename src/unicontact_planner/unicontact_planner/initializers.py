@@ -7,11 +7,13 @@ point indices, the i-th inside the i-th region of the set. They are chosen by na
                 well one of the hand's shape templates matches them (hand_templates.py)
                 and by the wrench residual of the best forces at them (force_qp); region
                 sets no template can match give no proposals
-    "network"   UniContactNet (unicontact_planner.learning), when trained weights exist
+    "network"   UniContactNet (unicontact_planner.learning), when trained weights exist:
+                tuples sampled from the network, ranked by the same wrench residual
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
@@ -51,6 +53,35 @@ def uniform_tuples(regions: Regions, region_set: tuple[int, ...], count: int,
                     picks[clash, i] = members[rng.integers(len(members), size=int(clash.sum()))]
                     clash = picks[:, i] == picks[:, j]
     return picks
+
+
+def wrench_residual(points: np.ndarray, normals: np.ndarray, wrench: np.ndarray,
+                    com: np.ndarray, refine: RefineConfig) -> float:
+    """Weighted wrench residual [N] of the best in-cone forces at these contacts (points
+    [K,3] m, inward normals [K,3], wrench [6] about com); inf when the QP fails."""
+    try:
+        return solve_contact_forces(points, normals, wrench, com, refine).residual.weighted
+    except OptimizationFailed:
+        return np.inf
+
+
+def rank_by_residual(cloud: ObjectCloud, tuples, wrench: np.ndarray, keep: int,
+                     refine: RefineConfig | None = None) -> list[np.ndarray]:
+    """The `keep` tuples (arrays [K] of cloud indices) whose contacts come closest to
+    producing `wrench`, best first: those that already produce it (residual within the
+    refinement tolerance) in their given order, then by residual. Tuples whose force QP
+    fails are dropped. Only the residual QP runs (eq. 2, no minimum-force step)."""
+    refine = replace(refine or RefineConfig(), minimize_force=False)
+    scored = []
+    for order, idx in enumerate(tuples):
+        try:
+            sol = solve_contact_forces(cloud.points[idx], cloud.normals[idx], wrench, cloud.com,
+                                       refine)
+        except OptimizationFailed:
+            continue
+        scored.append((0.0 if sol.feasible else sol.residual.weighted, order, idx))
+    scored.sort(key=lambda item: item[:2])
+    return [np.asarray(idx).copy() for _, _, idx in scored[:keep]]
 
 
 class RandomInitializer:
@@ -127,26 +158,15 @@ class HeuristicInitializer:
             if self.robot.floating_base:
                 R, t = place(self.templates, m, a, pts, nrm)
                 score += placed_penetration(self.templates, m, R, t, field) / self.penetration_scale
-            residual = self._residual(pts, nrm, wrench, cloud.com)
+            residual = wrench_residual(pts, nrm, wrench, cloud.com, self.refine)
             if np.isfinite(residual):
                 scored.append((score + residual / self.residual_scale, idx))
         scored.sort(key=lambda item: item[0])
         return [idx for _, idx in scored[:num_proposals]]
 
-    def _residual(self, points, normals, wrench, com) -> float:
-        """Weighted wrench residual [N] of the best in-cone forces; inf when the QP fails
-        (the tuple is then not proposed)."""
-        try:
-            return solve_contact_forces(points, normals, wrench, com, self.refine).residual.weighted
-        except OptimizationFailed:
-            return np.inf
-
     def _by_residual(self, cloud, regions, region_set, wrench, num_proposals, rng):
         tuples = uniform_tuples(regions, tuple(region_set), self.shortlist, rng)
-        scored = [(self._residual(cloud.points[idx], cloud.normals[idx], wrench, cloud.com), b)
-                  for b, idx in enumerate(tuples)]
-        scored = sorted(item for item in scored if np.isfinite(item[0]))
-        return [tuples[b].copy() for _, b in scored[:num_proposals]]
+        return rank_by_residual(cloud, tuples, wrench, num_proposals, self.refine)
 
 
 def make_initializer(name: str, robot=None) -> Initializer:

@@ -3,8 +3,12 @@
     init = NetworkInitializer(robot)        # robot: RobotModel (or None, see below)
     init.propose(cloud, regions, region_set, wrench, num_proposals, rng)
         -> [array [K] of cloud indices], the i-th inside region region_set[i]
-Proposal 0 is the greedy selection; the others are sampled from the network's
-distribution (Gumbel-max with a seed drawn from `rng`), duplicates dropped.
+Tuple 0 is the greedy selection; the others are sampled from the network's distribution
+(Gumbel-max with a seed drawn from `rng`), duplicates dropped. With `candidates` > 0,
+that many tuples are drawn and the proposals are the best of them by wrench residual
+(initializers.rank_by_residual: tuples that already produce the wrench first, in the
+network's order): the network has not learned wrench feasibility well (docs/learning.md),
+the force QP checks it in ~0.5 ms per tuple. candidates=0 gives the network's raw tuples.
 Clouds larger than `max_points` are subsampled (seeded; every region of the set keeps
 points), which also bounds the time per region set. Per-cloud work (subsample, FPS, ball
 query, interpolation weights) is cached for the last cloud, so the region sets of one
@@ -22,6 +26,7 @@ import torch
 
 from unicontact_perception.errors import InvalidInput
 
+from ..initializers import rank_by_residual
 from .model import UniContactNet
 from .robot_features import SCALE, PointCloudAE, robot_tokens
 
@@ -49,9 +54,10 @@ class NetworkInitializer:
     name = "network"
 
     def __init__(self, robot=None, weights: str | Path | None = None, max_points: int = 512,
-                 threads: int | None = 1) -> None:
+                 threads: int | None = 1, candidates: int = 12) -> None:
         self.ae, self.net, self.ckpt = load_weights(weights or WEIGHTS)
         self.max_points = int(max_points)
+        self.candidates = int(candidates)
         self.threads = threads
         self._tokens_cache: dict[str, torch.Tensor] = {}
         self._cloud_key = None
@@ -118,7 +124,7 @@ class NetworkInitializer:
                                     torch.as_tensor(w, dtype=torch.float32)[None], set_mask, tok,
                                     torch.ones(1, len(self.tokens), dtype=torch.bool),
                                     st["geometry"])
-                B = num
+                B = max(num, self.candidates)
                 gen = torch.Generator().manual_seed(seed)
                 picks = self.net.select(h.expand(B, -1, -1), st["xyz"].expand(B, -1, -1),
                                         labels.expand(B, -1), region_set, generator=gen)
@@ -130,4 +136,6 @@ class NetworkInitializer:
             if tuple(idx) not in seen:
                 seen.add(tuple(idx))
                 out.append(idx)
-        return out
+        if self.candidates <= 0:
+            return out[:num]
+        return rank_by_residual(cloud, out, w, num)
