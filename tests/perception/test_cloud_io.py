@@ -211,7 +211,7 @@ def test_smoothed_surface_removes_depth_noise_and_keeps_clean_clouds_and_edges()
     much closer to the true sphere (independent distance | |p| - r |); a clean cloud is
     returned unchanged, and points move only along their own normals."""
     from helpers.clouds import object_cloud
-    from unicontact_perception.object_cloud import ObjectCloud, smoothed_surface
+    from unicontact_perception.object_cloud import ObjectCloud, smoothed_surface, smoothing
 
     rng = np.random.default_rng(0)
     clean = object_cloud("sphere", 2048, rng=1, radius=0.04)
@@ -224,3 +224,7 @@ def test_smoothed_surface_removes_depth_noise_and_keeps_clean_clouds_and_edges()
     move = smoothed_surface(noisy).points - noisy.points
     tangential = move - np.einsum("ij,ij->i", move, noisy.normals)[:, None] * noisy.normals
     assert np.abs(tangential).max() < 1e-12
+    # the noise estimate: the order of the true radial error before smoothing, 0 if clean
+    assert smoothing(clean) == (clean, 0.0)
+    _, noise = smoothing(noisy)
+    assert 0.5 < noise / np.median(before) < 1.5

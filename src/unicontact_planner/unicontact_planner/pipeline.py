@@ -28,7 +28,8 @@ from .initializers import make_initializer
 from .refine import RefineConfig, RegionSurfaces
 from .robots import RobotModel, load_robot
 from .stages import (PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage, bounded_cloud,
-                     feasible_region_sets, further_failure, iter_proposals, refine_stage)
+                     feasible_region_sets, further_failure, iter_proposals, penetration_limit,
+                     refine_stage)
 
 MIN_REGIONS = 4    # coarsest segmentation tried when no region set is feasible
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
@@ -172,7 +173,7 @@ class ContactSynthesizer:
         if K < 1:
             raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
         t = time.perf_counter()
-        cloud = bounded_cloud(cloud, self.config, seed)
+        cloud, noise = bounded_cloud(cloud, self.config, seed)
         timer.add("segmentation", t)
         initializer = self.initializer(init or self.config.init)
         c = self.config
@@ -229,7 +230,8 @@ class ContactSynthesizer:
                                                     f"refinement stopped: {refined.stop_reason}")
                 continue
             ik, failure = self._ik.solve(refined.positions, refined.normals, potential,
-                                         seed + attempts, deadline - time.perf_counter())
+                                         seed + attempts, deadline - time.perf_counter(),
+                                         penetration_limit(noise))
             timer.add("ik", t)
             if failure:
                 furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION", failure)

@@ -1,13 +1,14 @@
 """The pipeline's stages one call at a time: ContactSynthesizer.synthesize (pipeline.py)
 runs its loop over these, and the distributed nodes call them one service at a time.
-  bounded_cloud      the seeded subsample of clouds above max_points
+  bounded_cloud      the seeded subsample of clouds above max_points, smoothed, and its
+                     depth noise (penetration_limit: the acceptance margin it needs)
   ProposalStage      decide_region_sets + initializer.propose over the feasible sets, best
                      margin first, one shared seeded rng (so the first P proposals are the
                      ones the in-process loop draws first, whatever P is)
   refine_stage       refine() with the pipeline's RefineConfig (mu)
   IKStage            solve_contact_ik with PIPELINE_IK, the hand templates as joint seeds
                      and the dense-surface penetration check (VERIFY_SAMPLING /
-                     VERIFY_PENETRATION, after push_out) the pipeline accepts results with
+                     penetration_limit, after push_out) the pipeline accepts results with
   further_failure    which of two failures got further down the pipeline (the status
                      reported when nothing succeeds)
 """
@@ -22,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from unicontact_perception.errors import InvalidInput
-from unicontact_perception.object_cloud import ObjectCloud, smoothed_surface
+from unicontact_perception.object_cloud import ObjectCloud, smoothing
 from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
 from unicontact_perception.segmentation import Regions
 
@@ -38,6 +39,10 @@ from .robots.samples import SamplingConfig, link_samples
 # whole robot surface, sampled ~1.5 mm apart, must be outside the cloud by this much [m].
 VERIFY_SAMPLING = SamplingConfig(link_density=1.0 / 2.5e-6, min_per_body=60, max_per_body=3000)
 VERIFY_PENETRATION = 1.2e-3
+# ... less this many times the cloud's depth noise (object_cloud.smoothing): the smoothed
+# surface is itself that far off the object (a 1.20 mm reading was 2.02 mm on a Kinect-like
+# cloud of 0.58 mm noise; bench/checks.py, the interfaces.md limit is 2 mm).
+NOISE_MARGIN = 1.5
 
 # A result must pass the physical checks of interfaces.md §2 (penetration <= 2 mm), which
 # count the fingertip's own geometry: only the immediate neighbourhood of each contact
@@ -76,11 +81,12 @@ def locked_joints(robot: str, contact_frames, overrides: dict[str, float] | None
     return lockable
 
 
-def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> ObjectCloud:
-    """The cloud the pipeline works on (config: a SynthesisConfig): a seeded uniform
-    subsample when it has more than config.max_points points, with its depth noise
-    smoothed (object_cloud.smoothed_surface, config.smooth_neighbours; 0 = off).
-    InvalidInput above config.reject_points."""
+def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> tuple[ObjectCloud, float]:
+    """(the cloud the pipeline works on, its depth noise [m]) for config (a
+    SynthesisConfig): a seeded uniform subsample when it has more than config.max_points
+    points, with its depth noise smoothed (object_cloud.smoothing,
+    config.smooth_neighbours; 0 = off, noise then 0). InvalidInput above
+    config.reject_points."""
     n = cloud.num_points
     if n > config.reject_points:
         raise InvalidInput(f"object cloud has {n} points; more than {config.reject_points} "
@@ -90,8 +96,14 @@ def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> ObjectCloud:
         cloud = ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
                             frame=cloud.frame, com=cloud.com)
     if config.smooth_neighbours > 1:
-        cloud = smoothed_surface(cloud, config.smooth_neighbours)
-    return cloud
+        return smoothing(cloud, config.smooth_neighbours)
+    return cloud, 0.0
+
+
+def penetration_limit(noise: float) -> float:
+    """Deepest robot point [m] the pipeline accepts inside a cloud of this depth noise [m]
+    (VERIFY_PENETRATION less NOISE_MARGIN x noise, never below 0)."""
+    return max(0.0, VERIFY_PENETRATION - NOISE_MARGIN * float(noise))
 
 
 class ProposalStage:
@@ -172,10 +184,13 @@ class IKStage:
         self._templates = hand_templates(robot) if robot.floating_base else None
 
     def solve(self, positions: np.ndarray, normals: np.ndarray, field: PotentialField,
-              seed: int, time_left: float | None = None):
+              seed: int, time_left: float | None = None,
+              max_penetration: float = VERIFY_PENETRATION):
         """(IKResult, failure message or ''): '' = accepted. seed: the pipeline's
         seed + attempt number; time_left [s]: what remains of the caller's budget (no new
-        IK attempt starts after it; the first always runs)."""
+        IK attempt starts after it; the first always runs); max_penetration [m]: the
+        acceptance limit (penetration_limit of the cloud's noise). The result's
+        max_penetration is the dense surface's depth inside the cloud."""
         seeds = (best_templates(self._templates, positions, normals)
                  if self._templates is not None else [])
         config = self.config
@@ -187,12 +202,14 @@ class IKStage:
         if not ik.success:
             return ik, f"IK failed: {ik.failure_reason}: {ik.message}"
         depth = self._penetration(ik.q, field)
-        if depth > VERIFY_PENETRATION:  # clear the dense surface, contacts held
+        if depth > max_penetration:  # clear the dense surface, contacts held
             pushed = push_out(self.robot, ik, positions, normals, field, self._verify, config)
             if pushed is not None:
                 ik, depth = pushed, self._penetration(pushed.q, field)
-        if depth > VERIFY_PENETRATION:
-            return ik, f"robot {depth * 1e3:.1f} mm inside the object"
+        ik = replace(ik, max_penetration=depth)
+        if depth > max_penetration:
+            return ik, (f"robot {depth * 1e3:.1f} mm inside the object (limit "
+                        f"{max_penetration * 1e3:.1f} mm)")
         return ik, ""
 
     def _penetration(self, q: np.ndarray, field: PotentialField) -> float:

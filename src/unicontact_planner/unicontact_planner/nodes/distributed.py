@@ -37,7 +37,7 @@ from ..robots import load_robot
 from ..ros_conversions import (contact_arrays, fill_segmented_object64, joint_state_dict,
                                pose_arrays, set_joint_state, set_wrench, wrench_array, xyz)
 from .common import RELIABLE
-from ..stages import bounded_cloud, further_failure
+from ..stages import bounded_cloud, further_failure, penetration_limit
 
 STATUS_OF = {v: k for k, v in ERROR_CODES.items()}
 # The refinement's own outcomes; any other code is a failure of the call itself.
@@ -88,7 +88,8 @@ class DistributedSynthesis:
               "optimization": 0.0, "ik": 0.0, "setup": 0.0}  # setup: not charged to the budget
         w, mu, K, seed = task.wrench, task.mu, task.num_contacts, task.seed
         load_robot(robot, list(task.contact_frames) or None)  # UnknownRobot before any call
-        cloud = bounded_cloud(task.cloud, self.config, seed)
+        cloud, noise = bounded_cloud(task.cloud, self.config, seed)
+        depth_limit = penetration_limit(noise)  # the IK node sees the smoothed cloud only
         base = dict(robot=robot, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
 
         def result(success, status, message, stage="", **extra) -> dict:
@@ -138,6 +139,12 @@ class DistributedSynthesis:
                     if ik.error_code != ERROR_CODES["SUCCESS"]:
                         furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION",
                                                      ik.error_message)
+                        continue
+                    if ik.max_penetration > depth_limit:
+                        furthest, message = further_failure(
+                            furthest, message, "NO_IK_SOLUTION",
+                            f"robot {ik.max_penetration * 1e3:.1f} mm inside the object "
+                            f"(limit {depth_limit * 1e3:.1f} mm for its depth noise)")
                         continue
                     return self._success(refined, ik, attempts, result)
                 tried = len(proposals)
