@@ -17,7 +17,8 @@ from unicontact_planner.stages import (NOISE_MARGIN, VERIFY_PENETRATION, IKStage
 def test_limit_shrinks_with_noise_and_never_goes_negative():
     assert penetration_limit(0.0) == VERIFY_PENETRATION
     assert penetration_limit(0.58e-3) == pytest.approx(VERIFY_PENETRATION - NOISE_MARGIN * 0.58e-3)
-    assert penetration_limit(0.58e-3) < 0.4e-3   # the noisy cloud of the bench's false success
+    # the bench's false success: a 1.20 mm reading on a cloud of 0.58 mm noise
+    assert penetration_limit(0.58e-3) < 0.8e-3
     assert penetration_limit(5e-3) == 0.0
 
 

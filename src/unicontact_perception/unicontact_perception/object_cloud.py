@@ -179,7 +179,7 @@ def smoothing(cloud: ObjectCloud, neighbours: int = 16) -> tuple[ObjectCloud, fl
     non-edge points from their fitted planes, 0.0 for a cloud left as it is (clean). What
     smoothing leaves of the noise is of that order (Kinect-like bench clouds: 95 % of the
     smoothed points within 1.2-2.3 x noise of the true surface), so acceptance checks
-    against the smoothed cloud need that much margin."""
+    against the smoothed cloud need a margin of that order."""
     from scipy.spatial import cKDTree
 
     points, normals = cloud.points, cloud.normals

@@ -40,9 +40,10 @@ from .robots.samples import SamplingConfig, link_samples
 VERIFY_SAMPLING = SamplingConfig(link_density=1.0 / 2.5e-6, min_per_body=60, max_per_body=3000)
 VERIFY_PENETRATION = 1.2e-3
 # ... less this many times the cloud's depth noise (object_cloud.smoothing): the smoothed
-# surface is itself that far off the object (a 1.20 mm reading was 2.02 mm on a Kinect-like
-# cloud of 0.58 mm noise; bench/checks.py, the interfaces.md limit is 2 mm).
-NOISE_MARGIN = 1.5
+# surface is itself off the object (a 1.20 mm reading was 2.02 mm deep in the true shape on
+# a Kinect-like cloud of 0.58 mm noise; the interfaces.md limit is 2 mm). 0.75 refuses that
+# case; 1.5 cost 4-5 of 16 single-view bench tasks on the Allegros, 0.75 cost 0-1.
+NOISE_MARGIN = 0.75
 
 # A result must pass the physical checks of interfaces.md §2 (penetration <= 2 mm), which
 # count the fingertip's own geometry: only the immediate neighbourhood of each contact
