@@ -8,6 +8,7 @@ import sys
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from .params import ParameterError
 
@@ -27,6 +28,9 @@ def run_node(node_class, name: str, args=None, threads: int | None = None) -> in
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        if rclpy.ok():  # not the Ctrl-C race (the context shut down under spin, rclpy#398)
+            raise
     except (ParameterError, ParameterException) as exc:
         print(f"{name}: bad parameters: {exc}", file=sys.stderr)
         return 2

@@ -24,6 +24,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
 
 from unicontact_perception.errors import ERROR_CODES, UniContactError, status_of
@@ -157,6 +158,9 @@ def main(node_class, args=None, threads: int = 4) -> int:
         status = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        if rclpy.ok():  # not the Ctrl-C race (the context shut down under spin, rclpy#398)
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -1,0 +1,50 @@
+"""The node main()s end cleanly when Ctrl-C shuts the context down under a spinning
+executor (rclpy raises RCLError "context is not valid" from the wait set then; rclpy#398,
+seen once in the demo), and still raise an RCLError that is not that race."""
+
+from __future__ import annotations
+
+import pytest
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+
+
+class _Probe(Node):
+    def __init__(self) -> None:
+        super().__init__("shutdown_race_probe")
+
+
+def _entry(which: str, monkeypatch):
+    if which == "planner":
+        from unicontact_planner.nodes.common import main
+        return lambda: main(_Probe, args=[])
+    if which == "control":
+        from unicontact_control.nodes.run import run_node
+        return lambda: run_node(_Probe, "probe", args=[], threads=2)
+    import unicontact_perception.nodes.segmentation_node as seg
+    monkeypatch.setattr(seg, "SegmentationNode", _Probe)
+    return lambda: seg.main(args=[])
+
+
+@pytest.mark.parametrize("which", ["planner", "control", "perception"])
+def test_spin_error_after_shutdown_is_a_clean_exit(which, monkeypatch):
+    def spin_until_context_dies(self, *args, **kwargs):
+        rclpy.shutdown()   # what the SIGINT handler does, from under the executor
+        raise _rclpy.RCLError("failed to initialize wait set: the given context is not valid")
+
+    monkeypatch.setattr(MultiThreadedExecutor, "spin", spin_until_context_dies)
+    assert _entry(which, monkeypatch)() == 0
+    assert not rclpy.ok()
+
+
+@pytest.mark.parametrize("which", ["planner", "control", "perception"])
+def test_spin_error_with_a_live_context_propagates(which, monkeypatch):
+    def spin_failing(self, *args, **kwargs):
+        raise _rclpy.RCLError("some other rcl failure")
+
+    monkeypatch.setattr(MultiThreadedExecutor, "spin", spin_failing)
+    with pytest.raises(_rclpy.RCLError, match="other"):
+        _entry(which, monkeypatch)()
+    assert not rclpy.ok()   # shut down on the way out all the same
