@@ -10,16 +10,16 @@ import pytest
 from unicontact_planner.bench.ik import reachable_sphere_case
 from unicontact_planner.ik import PotentialField
 from unicontact_planner.robots import load_robot
-from unicontact_planner.stages import (NOISE_MARGIN, VERIFY_PENETRATION, IKStage,
-                                       penetration_limit)
+from unicontact_planner.stages import (NOISE_MARGIN, NOISY_FLOOR, VERIFY_PENETRATION,
+                                       IKStage, penetration_limit)
 
 
-def test_limit_shrinks_with_noise_and_never_goes_negative():
+def test_limit_shrinks_with_noise_down_to_a_floor():
     assert penetration_limit(0.0) == VERIFY_PENETRATION
-    assert penetration_limit(0.58e-3) == pytest.approx(VERIFY_PENETRATION - NOISE_MARGIN * 0.58e-3)
-    # the bench's false success: a 1.20 mm reading on a cloud of 0.58 mm noise
-    assert penetration_limit(0.58e-3) < 0.8e-3
-    assert penetration_limit(5e-3) == 0.0
+    assert penetration_limit(0.3e-3) == pytest.approx(VERIFY_PENETRATION - NOISE_MARGIN * 0.3e-3)
+    # the bench's false success: a 1.20 mm reading on a cloud of 0.58 mm noise is refused
+    assert penetration_limit(0.58e-3) < 1.2e-3 - 0.3e-3
+    assert penetration_limit(5e-3) == NOISY_FLOOR
 
 
 def test_accepted_results_respect_the_limit_by_the_analytic_distance():

@@ -166,7 +166,10 @@ class HeuristicInitializer:
 
     def _by_residual(self, cloud, regions, region_set, wrench, num_proposals, rng):
         tuples = uniform_tuples(regions, tuple(region_set), self.shortlist, rng)
-        return rank_by_residual(cloud, tuples, wrench, num_proposals, self.refine)
+        scored = [(wrench_residual(cloud.points[idx], cloud.normals[idx], wrench, cloud.com,
+                                   self.refine), b) for b, idx in enumerate(tuples)]
+        scored = sorted(item for item in scored if np.isfinite(item[0]))
+        return [tuples[b].copy() for _, b in scored[:num_proposals]]
 
 
 def make_initializer(name: str, robot=None) -> Initializer:

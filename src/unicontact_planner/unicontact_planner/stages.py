@@ -44,6 +44,8 @@ VERIFY_PENETRATION = 1.2e-3
 # a Kinect-like cloud of 0.58 mm noise; the interfaces.md limit is 2 mm). 0.75 refuses that
 # case; 1.5 cost 4-5 of 16 single-view bench tasks on the Allegros, 0.75 cost 0-1.
 NOISE_MARGIN = 0.75
+NOISY_FLOOR = 0.8e-3   # [m] the limit never drops below this (a 3 cm ball's curvature
+# inflates its noise estimate; 0.8 mm still refuses the case above)
 
 # A result must pass the physical checks of interfaces.md §2 (penetration <= 2 mm), which
 # count the fingertip's own geometry: only the immediate neighbourhood of each contact
@@ -103,8 +105,10 @@ def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> tuple[ObjectCloud, f
 
 def penetration_limit(noise: float) -> float:
     """Deepest robot point [m] the pipeline accepts inside a cloud of this depth noise [m]
-    (VERIFY_PENETRATION less NOISE_MARGIN x noise, never below 0)."""
-    return max(0.0, VERIFY_PENETRATION - NOISE_MARGIN * float(noise))
+    (VERIFY_PENETRATION less NOISE_MARGIN x noise, never below NOISY_FLOOR)."""
+    if noise <= 0.0:
+        return VERIFY_PENETRATION
+    return max(NOISY_FLOOR, VERIFY_PENETRATION - NOISE_MARGIN * float(noise))
 
 
 class ProposalStage:
@@ -205,8 +209,9 @@ class IKStage:
         depth = self._penetration(ik.q, field)
         if depth > max_penetration:  # clear the dense surface, contacts held
             pushed = push_out(self.robot, ik, positions, normals, field, self._verify, config)
-            if pushed is not None:
-                ik, depth = pushed, self._penetration(pushed.q, field)
+            pushed_depth = self._penetration(pushed.q, field) if pushed is not None else np.inf
+            if pushed_depth < depth:  # a push-out can also end deeper; keep the better one
+                ik, depth = pushed, pushed_depth
         ik = replace(ik, max_penetration=depth)
         if depth > max_penetration:
             return ik, (f"robot {depth * 1e3:.1f} mm inside the object (limit "
