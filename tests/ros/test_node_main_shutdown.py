@@ -1,6 +1,7 @@
-"""The node main()s end cleanly when Ctrl-C shuts the context down under a spinning
-executor (rclpy raises RCLError "context is not valid" from the wait set then; rclpy#398,
-seen once in the demo), and still raise an RCLError that is not that race."""
+"""The node main()s (one spin loop: unicontact_perception.nodes.spin) end cleanly when
+Ctrl-C shuts the context down under a spinning executor (rclpy raises RCLError "context
+is not valid" from the wait set then; rclpy#398, seen once in the demo), and still raise
+an RCLError that is not that race."""
 
 from __future__ import annotations
 

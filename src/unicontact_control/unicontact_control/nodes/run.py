@@ -7,8 +7,8 @@ import sys
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+from unicontact_perception.nodes.spin import spin_until_shutdown
 
 from .params import ParameterError
 
@@ -20,17 +20,7 @@ def run_node(node_class, name: str, args=None, threads: int | None = None) -> in
     node = None
     try:
         node = node_class()
-        if threads is None:
-            rclpy.spin(node)
-        else:
-            executor = MultiThreadedExecutor(num_threads=threads)
-            executor.add_node(node)
-            executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _rclpy.RCLError:
-        if rclpy.ok():  # not the Ctrl-C race (the context shut down under spin, rclpy#398)
-            raise
+        spin_until_shutdown(node, threads)
     except (ParameterError, ParameterException) as exc:
         print(f"{name}: bad parameters: {exc}", file=sys.stderr)
         return 2

@@ -33,8 +33,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
@@ -46,6 +44,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from unicontact_perception.errors import (InvalidInput, SensorStale, UniContactError, code_of,
                                           status_of)
 from unicontact_perception.nodes.segmentation_params import declare_parameters
+from unicontact_perception.nodes.spin import spin_until_shutdown
 from unicontact_perception.ros_conversions import fill_markers, fill_segmented_object
 from unicontact_perception.scene import SceneConfig, extract_object
 from unicontact_perception.segmentation import SegmentationConfig, segment
@@ -261,15 +260,8 @@ def main(args=None) -> int:
         print(f"segmentation_node: invalid parameters: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
     try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _rclpy.RCLError:
-        if rclpy.ok():  # not the Ctrl-C race (the context shut down under spin, rclpy#398)
-            raise
+        spin_until_shutdown(node, threads=4)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -7,8 +7,8 @@
   times, extra key-values (staleness) on /diagnostics every `diagnostics_period_s`.
 - `error_answer(response, exc)`: error_code / error_message of any exception
   (UniContactError -> its code, anything else INTERNAL_ERROR: the node stays up).
-- `main(NodeClass)`: rclpy init, MultiThreadedExecutor, KeyboardInterrupt /
-  ExternalShutdownException, try_shutdown (ros2/demos style).
+- `main(NodeClass)`: rclpy init, spin (perception's spin_until_shutdown), try_shutdown
+  (ros2/demos style).
 """
 
 from __future__ import annotations
@@ -23,11 +23,10 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
 
 from unicontact_perception.errors import ERROR_CODES, UniContactError, status_of
+from unicontact_perception.nodes.spin import spin_until_shutdown
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
@@ -150,17 +149,10 @@ def main(node_class, args=None, threads: int = 4) -> int:
     status = 0
     try:
         node = node_class()
-        executor = MultiThreadedExecutor(num_threads=threads)
-        executor.add_node(node)
-        executor.spin()
+        spin_until_shutdown(node, threads)
     except ParameterError as exc:
         print(f"[{node_class.__name__}] bad parameter: {exc}", file=sys.stderr, flush=True)
         status = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _rclpy.RCLError:
-        if rclpy.ok():  # not the Ctrl-C race (the context shut down under spin, rclpy#398)
-            raise
     finally:
         if node is not None:
             node.destroy_node()
