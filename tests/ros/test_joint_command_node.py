@@ -28,7 +28,7 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 from builtin_interfaces.msg import Duration  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import Point, Vector3  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
@@ -124,7 +124,7 @@ class Client:
             self.node.create_subscription(JointTrajectory, topic,
                                           lambda m, t=topic: self._on_traj(t, m), RELIABLE)
         self.node.create_subscription(DiagnosticArray, "/diagnostics",
-                                      lambda m: self.diag.append(m), 10)
+                                      self._on_diag, 10)
         self.pub = {t: self.node.create_publisher(JointTrajectory, t, RELIABLE) for t in TOPICS}
         self.action = ActionClient(self.node, ExecuteContacts, "/unicontact/execute_contacts")
         self.stop = self.node.create_client(Trigger, "/unicontact/stop")
@@ -135,11 +135,24 @@ class Client:
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
 
+    def _on_diag(self, msg):
+        with self.lock:
+            self.diag.append(msg)
+
     def _on_state(self, msg):
         with self.lock:
             self.state = dict(zip(msg.name, msg.position))
             self.state_t = time.monotonic()
             self.history.append(self.state)
+
+    def command_node_has_state(self) -> bool:
+        """The newest joint_command_node /diagnostics has every arm at level OK."""
+        with self.lock:
+            newest = next((d for d in reversed(self.diag) if any(
+                s.name.startswith("joint_command_node") for s in d.status)), None)
+        return newest is not None and all(s.level == DiagnosticStatus.OK
+                                          for s in newest.status
+                                          if s.name.startswith("joint_command_node"))
 
     def _on_traj(self, topic, msg):
         if msg.header.frame_id == OWN:   # what this test commands the driver directly
@@ -235,6 +248,13 @@ def client(graph):
     while not c.state and time.monotonic() < deadline:
         time.sleep(0.05)
     assert c.state, "no /joint_states from sim_arm_driver"
+    # The test client seeing /joint_states does not mean joint_command_node does (DDS
+    # matches each reader separately; seen once: the first goal refused with "no
+    # /joint_states received yet"). Its /diagnostics says when both arms have a state.
+    deadline = time.monotonic() + 15.0
+    while not c.command_node_has_state() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert c.command_node_has_state(), "joint_command_node reports no fresh /joint_states"
     yield c
     c.executor.shutdown(timeout_sec=5.0)
     c.thread.join(timeout=5.0)

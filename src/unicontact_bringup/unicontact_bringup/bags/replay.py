@@ -20,7 +20,11 @@ logged with its error code and playback goes on (the time spent is not played ba
 Recording (`record` = a new bag folder): generic raw subscriptions to `record_topics`
 (types from RECORD_TYPES or discovered in the graph) written as received, plus what the
 player itself got back: /unicontact/replay/object (SegmentedObject), .../solution
-(ContactSet) and .../result (String JSON of TaskOutcome).
+(ContactSet) and .../result (String JSON of TaskOutcome). A topic the player both plays and
+records is drained before the recording closes: the player waits (at most drain_timeout_s)
+until its recorder has received as many messages as it published there, then settle_s more
+for what the graph answers (a fixed settle alone loses the tail of a back-to-back playback
+on a loaded machine: seen 90 of 153).
 """
 
 from __future__ import annotations
@@ -68,6 +72,7 @@ class ReplayOptions:
     synth_timeout_s: float = 900.0      # the first MOVO request builds the model
     execute_timeout_s: float = 120.0
     settle_s: float = 0.5                # after playback, keep recording this long [s]
+    drain_timeout_s: float = 10.0        # most to wait for the recorder to catch up [s]
     wait_for: Sequence[str] = ()         # topics that need a subscriber before playing
     wait_for_timeout_s: float = 10.0
     min_discovery_s: float = 0.5
@@ -137,6 +142,9 @@ class BagPlayer:
             self._pubs[topic] = self.node.create_publisher(
                 cls, out, make_qos(qos_of.get(topic), reliable=True, min_depth=64))
         self._writer, self._lock = None, threading.Lock()
+        self._published: dict[str, int] = {}  # output topic -> messages published
+        self._recorded: dict[str, int] = {}   # topic -> messages recorded
+        self._recorded_topics: set[str] = set()
         if self.opt.record is not None:
             self._writer = BagWriter(self.opt.record)
             self._subscribe_outputs()
@@ -194,6 +202,7 @@ class BagPlayer:
             qos = make_qos({"reliability": "reliable", "durability":
                             "transient_local" if topic == "/unicontact/object" else "volatile",
                             "depth": 1000}, reliable=True)
+            self._recorded_topics.add(topic)
             self._subs.append(self.node.create_subscription(
                 schemas.message_class(types[topic]), topic,
                 lambda data, t=topic: self._record(t, data), qos, raw=True))
@@ -203,10 +212,27 @@ class BagPlayer:
             return
         with self._lock:
             self._writer.write(topic, data, time.time_ns(), type_name=type_name)
+            self._recorded[topic] = self._recorded.get(topic, 0) + 1
+
+    def _undrained(self) -> dict[str, tuple[int, int]]:
+        """{topic: (recorded, published)} for played-and-recorded topics still behind."""
+        with self._lock:
+            return {t: (self._recorded.get(t, 0), n) for t, n in self._published.items()
+                    if t in self._recorded_topics and self._recorded.get(t, 0) < n}
+
+    def _drain(self) -> None:
+        deadline = time.monotonic() + self.opt.drain_timeout_s
+        while self._undrained() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        for topic, (got, sent) in self._undrained().items():
+            self.opt.log(f"[replay] warning: recorded {got} of the {sent} messages played "
+                         f"on {topic} after {self.opt.drain_timeout_s} s")
 
     def _stop(self) -> None:
         import rclpy
 
+        if self._writer is not None:
+            self._drain()
         if self.opt.settle_s > 0:
             time.sleep(self.opt.settle_s)
         self._halt.set()
@@ -257,6 +283,8 @@ class BagPlayer:
                 if delay > 0:
                     time.sleep(delay)
             self._pubs[m.topic].publish(m.data)
+            out = self.opt.remap.get(m.topic, m.topic)
+            self._published[out] = self._published.get(out, 0) + 1
             if m.topic == TASK_TOPIC and self.opt.run_tasks:
                 started = time.monotonic()
                 self._run_task_message(m)
