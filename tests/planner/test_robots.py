@@ -321,6 +321,19 @@ def test_unseen_allegro_without_thumb(tmp_path):
     robot = load_robot(str(path))
     assert sorted(robot.contact_frames) == ["link_11.0_tip", "link_3.0_tip", "link_7.0_tip"]
     assert robot.dof == 12 and robot.floating_base
+    # No sidecar: the rounded tips touch halfway between the hand's centre and out along
+    # the finger (from the tip's parent joint), not with the side facing the centre.
+    q = robot.mid_configuration()
+    tips = {f: robot.frame_placement(q, f).translation for f in robot.contact_frames}
+    centre = np.mean(list(tips.values()), axis=0)
+    for f, s in robot.contact_surfaces.items():
+        normal_w = robot.frame_placement(q, f).rotation @ s.normals[s.tip_index]
+        inward = (centre - tips[f]) / np.linalg.norm(centre - tips[f])
+        parent_joint = robot.frame_placement(q, f.replace("_tip", "")).translation
+        distal = (tips[f] - parent_joint) / np.linalg.norm(tips[f] - parent_joint)
+        halfway = (inward + distal) / np.linalg.norm(inward + distal)
+        assert np.degrees(np.arccos(normal_w @ halfway)) < 15.0
+        assert np.degrees(np.arccos(normal_w @ inward)) > 25.0
 
 
 def test_sidecar_yaml_sets_contact_frames(tmp_path):

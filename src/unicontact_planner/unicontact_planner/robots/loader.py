@@ -18,7 +18,8 @@ from unicontact_perception.errors import RobotModelError, UnknownRobot
 
 from .catalog import RobotSpec, bundled_specs, read_sidecar, spec_from_sidecar
 from .model import ContactSurface, JointInfo, LinkSamples, RobotModel
-from .samples import SamplingConfig, contact_surface_points, dense_cloud, link_samples
+from .samples import (SamplingConfig, contact_surface_points, dense_cloud, distal_direction,
+                      link_samples)
 from .urdf_text import (UrdfTree, default_package_dirs, parse_urdf, resolve_meshes, to_text,
                         urdf_tree)
 
@@ -141,12 +142,19 @@ def detect_contact_frames(tree: UrdfTree, locked: dict[str, float]) -> list[str]
     return out
 
 
+def _unit(v) -> np.ndarray | None:
+    v = np.asarray(v, float)
+    n = np.linalg.norm(v)
+    return v / n if n > 1e-9 else None
+
+
 def _contact_surfaces(model, gmodel, frames: list[str], cfg: SamplingConfig,
                       q_mid: np.ndarray, pad_directions: dict[str, tuple[float, ...]]
                       ) -> dict[str, ContactSurface]:
     """Fingertip surface per contact link. The pad faces `pad_directions[link]` (link frame,
-    from the sidecar) or else the centroid of the contact frames of the same hand (those
-    within `HAND_RADIUS` of it) at the mid-range configuration."""
+    from the sidecar); by default, on a rounded tip, halfway between the centroid of the
+    contact frames of the same hand (those within `HAND_RADIUS` of it, at the mid-range
+    configuration) and the finger's distal direction, on a flat one that centroid."""
     fids = [model.getFrameId(f) for f in frames]
     data = model.createData()
     pin.framesForwardKinematics(model, data, q_mid)
@@ -156,13 +164,17 @@ def _contact_surfaces(model, gmodel, frames: list[str], cfg: SamplingConfig,
     for i, (name, fid) in enumerate(zip(frames, fids)):
         pad = pad_directions.get(name, pad_directions.get("*"))
         same_hand = np.linalg.norm(tips - tips[i], axis=1) < HAND_RADIUS
+        flat_pad = None
         if pad is None and same_hand.sum() > 1:
-            pad = data.oMf[fid].actInv(tips[same_hand].mean(axis=0))
-        if pad is not None and np.linalg.norm(pad) > 1e-9:
-            pad = np.asarray(pad, float) / np.linalg.norm(pad)
-        else:
-            pad = None
-        pts, nrm, tip = contact_surface_points(model, gmodel, fid, pad, cfg, rng)
+            # Default: a rounded fingertip touches halfway between the hand's centre and
+            # its own end (the distal link then stays off the surface; bench numbers in
+            # data/kinova_kg3.yaml); a flat pad (no normal near that) faces the centre.
+            flat_pad = _unit(data.oMf[fid].actInv(tips[same_hand].mean(axis=0)))
+            if flat_pad is not None:
+                pad = _unit(flat_pad + distal_direction(model, gmodel, fid))
+        pad = _unit(pad) if pad is not None else None
+        pts, nrm, tip = contact_surface_points(model, gmodel, fid, pad, cfg, rng,
+                                               flat_pad_direction=flat_pad)
         out[name] = ContactSurface(name, int(fid), pts, nrm, tip)
     return out
 

@@ -110,14 +110,20 @@ def distal_direction(model: pin.Model, gmodel: pin.GeometryModel, frame_id: int
     return np.array([0.0, 0.0, 1.0])
 
 
+PAD_ALIGNMENT = float(np.cos(np.radians(20.0)))  # a rounded tip has normals this close
+
+
 def contact_surface_points(model, gmodel, frame_id: int, pad_direction: np.ndarray | None,
-                           cfg: SamplingConfig, rng: np.random.Generator):
+                           cfg: SamplingConfig, rng: np.random.Generator,
+                           flat_pad_direction: np.ndarray | None = None):
     """(points [M,3], normals [M,3], tip_index) of a fingertip, in the link frame.
 
     The fingertip is the distal part of the link's collision surface. The default point
     (`tip_index`) is the pad centre: of the candidates whose normal is within ~25 deg of
     the best alignment with `pad_direction` (unit, link frame), the one nearest their
-    mean. Without a pad direction it is the most distal point.
+    mean. When no candidate's normal is within PAD_ALIGNMENT of `pad_direction` and a
+    `flat_pad_direction` is given (a flat-faced finger, e.g. a parallel jaw's pad), that
+    direction is used instead. Without a pad direction it is the most distal point.
     """
     d = distal_direction(model, gmodel, frame_id)
     if not _link_bodies(model, gmodel, frame_id):
@@ -130,6 +136,8 @@ def contact_surface_points(model, gmodel, frame_id: int, pad_direction: np.ndarr
     if pad_direction is None:
         return pts, nrm, int(np.argmax(pts @ d))
     score = nrm @ pad_direction
+    if flat_pad_direction is not None and score.max() < PAD_ALIGNMENT:
+        score = nrm @ flat_pad_direction
     pad = np.flatnonzero(score >= score.max() - 0.1)
     centre = pts[pad].mean(axis=0)
     return pts, nrm, int(pad[np.argmin(np.linalg.norm(pts[pad] - centre, axis=1))])

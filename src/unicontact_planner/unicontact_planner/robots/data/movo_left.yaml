@@ -4,3 +4,9 @@ floating_base: false
 contact_frames: [left_gripper_finger1_finger_tip_link, left_gripper_finger2_finger_tip_link, left_gripper_finger3_finger_tip_link]
 locked_joints: {linear_joint: 0.0, pan_joint: 0.0, tilt_joint: 0.0}  # mid_body_joint (mimic) follows
 description: "Kinova MOVO left arm (Jaco2 7-DOF + KG-3, finger2/3 mimic finger1), fixed base at base_link, torso 0 m"
+# The KG-3 tip is a capsule along (-0.56, -0.83, 0) of its frame; finger flexion (+z joint) moves it
+# along (0.83, -0.56, 0). Contact is made halfway between the two, in the flexion plane. Bench,
+# 24 uniform tasks, heuristic init: SR 0.71 (toward the hand centre) / 0.75 (the default
+# blend, robots/loader.py) / 0.71 (30 deg from the end) / 0.875 (45) / 0.83 (60); 0.125 with
+# the opposite (outer) side.
+pad_direction: [0.186, -0.982, 0.0]
