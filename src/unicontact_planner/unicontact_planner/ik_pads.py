@@ -2,10 +2,11 @@
 
 Such a pair touches two contacts with its pads flat only when the contact normals make
 the pads' fixed angle. A Panda pad tilted by the difference digs its edge into the object,
-and stage two cannot untilt it while the contacts are held. Measured on the first 24
-uniform bench tasks (heuristic initializer): 129 of 233 Panda IK calls had contact normals
-more than 25 deg from antiparallel and 3 of those succeeded; 2 of 4 succeeded below 10 deg
-away from the 0-3 deg pairs, whose failures are the palm's.
+and stage two cannot untilt it while the contacts are held. Panda IK calls on the first 24
+uniform bench tasks (heuristic initializer), by how far the contact normals were from
+antiparallel: 0-3 deg 8 of 58 succeeded, 3-10 deg 2 of 4, 10-25 deg 5 of 42, above 25 deg
+3 of 129. The pipeline's limit (stages.PAD_MISMATCH_DEG) on the same tasks: SR 0.67 without
+it, 0.75 at 12 deg, 0.79 at 20 and at 30 deg.
 """
 
 from __future__ import annotations
