@@ -47,7 +47,10 @@ def test_rate_zero_plays_back_to_back_and_loop_repeats(tmp_path):
                record_topics=["/joint_states"])
     t = log_times(out, "/joint_states")
     assert len(t) == 3 * 51
-    assert t[-1] - t[0] < 0.5      # three 0.5 s bags in far less than 1.5 s
+    # Three 0.5 s bags played at their own timing take >= 1.5 s; back to back they take a
+    # few ms plus the recorder's stalls on a loaded machine (above 0.5 s with 8 busy
+    # processes on this 2-core machine).
+    assert t[-1] - t[0] < 1.0
 
 
 def test_remap_and_exclude(tmp_path):
