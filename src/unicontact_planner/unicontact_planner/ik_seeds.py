@@ -27,6 +27,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
 from .ik_kinematics import PointKinematics
+from .robots.surfaces import unit_or_none
 
 # movo_facts.md §1.6, right arm order (pan, lift, arm_half, elbow, ws1, ws2, w3) [rad];
 # the left arm uses the sign-flipped values.
@@ -93,11 +94,6 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray,
     return R, t, float(np.sqrt(res2))
 
 
-def _unit(v: np.ndarray) -> np.ndarray | None:
-    n = float(np.linalg.norm(v))
-    return v / n if n > 1e-9 else None
-
-
 def approach_directions(contacts: np.ndarray, normals: np.ndarray,
                         object_centroid: np.ndarray) -> list[np.ndarray]:
     """Directions u (the fingers point along u, the palm sits at -u) worth seeding."""
@@ -105,8 +101,8 @@ def approach_directions(contacts: np.ndarray, normals: np.ndarray,
     out: list[np.ndarray] = []
     mean_n = normals.mean(axis=0)
     if np.linalg.norm(mean_n) > 0.2:
-        out.append(_unit(mean_n))
-    to_centre = _unit(object_centroid - c)
+        out.append(unit_or_none(mean_n))
+    to_centre = unit_or_none(object_centroid - c)
     spread = float(np.linalg.norm(contacts - c, axis=1).max()) if len(contacts) > 1 else 0.0
     if to_centre is not None and np.linalg.norm(object_centroid - c) > 0.2 * spread:
         out.append(to_centre)

@@ -20,6 +20,7 @@ from .catalog import RobotSpec, bundled_specs, read_sidecar, spec_from_sidecar
 from .model import ContactSurface, JointInfo, LinkSamples, RobotModel
 from .samples import (SamplingConfig, contact_surface_points, dense_cloud, distal_direction,
                       link_samples)
+from .surfaces import unit_or_none
 from .urdf_text import (UrdfTree, default_package_dirs, parse_urdf, resolve_meshes, to_text,
                         urdf_tree)
 
@@ -142,12 +143,6 @@ def detect_contact_frames(tree: UrdfTree, locked: dict[str, float]) -> list[str]
     return out
 
 
-def _unit(v) -> np.ndarray | None:
-    v = np.asarray(v, float)
-    n = np.linalg.norm(v)
-    return v / n if n > 1e-9 else None
-
-
 def _contact_surfaces(model, gmodel, frames: list[str], cfg: SamplingConfig,
                       q_mid: np.ndarray, pad_directions: dict[str, tuple[float, ...]]
                       ) -> dict[str, ContactSurface]:
@@ -169,10 +164,10 @@ def _contact_surfaces(model, gmodel, frames: list[str], cfg: SamplingConfig,
             # Default: a rounded fingertip touches halfway between the hand's centre and
             # its own end (the distal link then stays off the surface; bench numbers in
             # data/kinova_kg3.yaml); a flat pad (no normal near that) faces the centre.
-            flat_pad = _unit(data.oMf[fid].actInv(tips[same_hand].mean(axis=0)))
+            flat_pad = unit_or_none(data.oMf[fid].actInv(tips[same_hand].mean(axis=0)))
             if flat_pad is not None:
-                pad = _unit(flat_pad + distal_direction(model, gmodel, fid))
-        pad = _unit(pad) if pad is not None else None
+                pad = unit_or_none(flat_pad + distal_direction(model, gmodel, fid))
+        pad = unit_or_none(pad) if pad is not None else None
         pts, nrm, tip = contact_surface_points(model, gmodel, fid, pad, cfg, rng,
                                                flat_pad_direction=flat_pad)
         out[name] = ContactSurface(name, int(fid), pts, nrm, tip)

@@ -23,6 +23,13 @@ def _sample_box(half: np.ndarray, n: int, rng: np.random.Generator):
     return pts, nrm
 
 
+def unit_or_none(v) -> np.ndarray | None:
+    """v [3] scaled to unit length, or None when it is (nearly) zero."""
+    v = np.asarray(v, dtype=float)
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-9 else None
+
+
 def _unit_vectors(n: int, rng: np.random.Generator) -> np.ndarray:
     v = rng.normal(size=(n, 3))
     return v / np.linalg.norm(v, axis=1, keepdims=True)
