@@ -144,7 +144,6 @@ class BagPlayer:
         self._writer, self._lock = None, threading.Lock()
         self._published: dict[str, int] = {}  # output topic -> messages published
         self._recorded: dict[str, int] = {}   # topic -> messages recorded
-        self._recorded_topics: set[str] = set()
         if self.opt.record is not None:
             self._writer = BagWriter(self.opt.record)
             self._subscribe_outputs()
@@ -202,7 +201,6 @@ class BagPlayer:
             qos = make_qos({"reliability": "reliable", "durability":
                             "transient_local" if topic == "/unicontact/object" else "volatile",
                             "depth": 1000}, reliable=True)
-            self._recorded_topics.add(topic)
             self._subs.append(self.node.create_subscription(
                 schemas.message_class(types[topic]), topic,
                 lambda data, t=topic: self._record(t, data), qos, raw=True))
@@ -216,9 +214,10 @@ class BagPlayer:
 
     def _undrained(self) -> dict[str, tuple[int, int]]:
         """{topic: (recorded, published)} for played-and-recorded topics still behind."""
+        recording = {sub.topic_name for sub in getattr(self, "_subs", [])}
         with self._lock:
             return {t: (self._recorded.get(t, 0), n) for t, n in self._published.items()
-                    if t in self._recorded_topics and self._recorded.get(t, 0) < n}
+                    if t in recording and self._recorded.get(t, 0) < n}
 
     def _drain(self) -> None:
         deadline = time.monotonic() + self.opt.drain_timeout_s
