@@ -55,14 +55,22 @@ def uniform_tuples(regions: Regions, region_set: tuple[int, ...], count: int,
     return picks
 
 
+def _best_forces(points: np.ndarray, normals: np.ndarray, wrench: np.ndarray,
+                 com: np.ndarray, refine: RefineConfig):
+    """The force QP's solution at these contacts (force_qp.solve_contact_forces), or
+    None when the QP fails."""
+    try:
+        return solve_contact_forces(points, normals, wrench, com, refine)
+    except OptimizationFailed:
+        return None
+
+
 def wrench_residual(points: np.ndarray, normals: np.ndarray, wrench: np.ndarray,
                     com: np.ndarray, refine: RefineConfig) -> float:
     """Weighted wrench residual [N] of the best in-cone forces at these contacts (points
     [K,3] m, inward normals [K,3], wrench [6] about com); inf when the QP fails."""
-    try:
-        return solve_contact_forces(points, normals, wrench, com, refine).residual.weighted
-    except OptimizationFailed:
-        return np.inf
+    sol = _best_forces(points, normals, wrench, com, refine)
+    return np.inf if sol is None else sol.residual.weighted
 
 
 def rank_by_residual(cloud: ObjectCloud, tuples, wrench: np.ndarray, keep: int,
@@ -74,10 +82,8 @@ def rank_by_residual(cloud: ObjectCloud, tuples, wrench: np.ndarray, keep: int,
     refine = replace(refine or RefineConfig(), minimize_force=False)
     scored = []
     for order, idx in enumerate(tuples):
-        try:
-            sol = solve_contact_forces(cloud.points[idx], cloud.normals[idx], wrench, cloud.com,
-                                       refine)
-        except OptimizationFailed:
+        sol = _best_forces(cloud.points[idx], cloud.normals[idx], wrench, cloud.com, refine)
+        if sol is None:
             continue
         scored.append((0.0 if sol.feasible else sol.residual.weighted, order, idx))
     scored.sort(key=lambda item: item[:2])
