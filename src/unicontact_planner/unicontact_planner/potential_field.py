@@ -5,6 +5,17 @@ to l and n_p its inward unit normal (object frame). P > 0 means l lies inside th
 (behind the tangent plane at p), P < 0 outside; near the surface |P| is the distance to the
 surface, so P works as a truncated signed distance. The KD-tree is built once per object.
 
+Closed clouds (the whole surface sampled) also get the validity test of Hoppe et al. 1992
+("Surface reconstruction from unorganized points", §4): P is trusted only where l projects
+onto the tangent plane of p within `lateral_factor` x the local sample spacing of p; farther
+out, l lies beyond where that patch of surface ends (past an edge or a bend) and it reads as
+outside at its distance to p. Without it, a point 42 mm outside a box, beyond an edge, read
+as 2.9 mm inside (its nearest sample was on the face below it). A single view is left
+without the test: there, a point past the visible patch may be inside the hidden side, and
+reading it as inside is the safe error. A cloud is closed when its mean unit normal is
+near zero (the integral of n dA over a closed surface is zero; a view's normals all face the
+camera).
+
 Known limit (of the method): a point that has crossed more than half of a thin wall finds its
 nearest point on the far side and reads as outside.
 """
@@ -17,6 +28,20 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from unicontact_perception.errors import InvalidInput
+
+
+# Hoppe's validity radius: this many times a sample's distance to its 8th neighbour (on
+# the bench's closed clouds, 1.5 cut the points > 2 mm outside read as > 1.2 mm inside from
+# 0.12 % to 0.024 % of a box around the object, and left truly-inside points as they were).
+LATERAL_FACTOR = 1.5
+SPACING_NEIGHBOURS = 8
+CLOSED_MEAN_NORMAL = 0.2   # |mean unit normal| below this: a closed cloud
+
+
+def is_closed_cloud(normals: np.ndarray) -> bool:
+    """Whether unit normals [N,3] look like samples of a whole closed surface: their mean
+    is near zero (a single view's mean unit normal is ~0.5-0.8 long)."""
+    return bool(np.linalg.norm(np.mean(normals, axis=0)) < CLOSED_MEAN_NORMAL)
 
 
 @dataclass(frozen=True)
@@ -39,9 +64,13 @@ class PotentialField:
     points: [N,3] object surface points [m]; normals: [N,3] inward normals (normalised here).
     `reach` [m]: query points farther than this outside the cloud's axis-aligned bounding box
     are not looked up (they cannot be inside nor within `reach` of the surface).
+    closed: whether the cloud samples a whole closed surface (module doc; None: decided by
+    is_closed_cloud); lateral_factor: the validity radius in units of each sample's
+    distance to its SPACING_NEIGHBOURS-th neighbour.
     """
 
-    def __init__(self, points: np.ndarray, normals: np.ndarray, reach: float = 0.02) -> None:
+    def __init__(self, points: np.ndarray, normals: np.ndarray, reach: float = 0.02,
+                 closed: bool | None = None, lateral_factor: float = LATERAL_FACTOR) -> None:
         points = np.asarray(points, dtype=float)
         normals = np.asarray(normals, dtype=float)
         if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
@@ -64,6 +93,11 @@ class PotentialField:
         self.box_lower = points.min(axis=0) - reach
         self.box_upper = points.max(axis=0) + reach
         self.tree = cKDTree(points)
+        self.closed = is_closed_cloud(self.normals) if closed is None else bool(closed)
+        self.valid_radius = None   # [N] m: a closed cloud's lateral validity radius
+        if self.closed and len(points) > SPACING_NEIGHBOURS:
+            spacing = self.tree.query(points, k=SPACING_NEIGHBOURS + 1)[0][:, -1]
+            self.valid_radius = lateral_factor * spacing
 
     def evaluate(self, query: np.ndarray) -> FieldValues:
         """Potential of query points [L,3] (object frame) [m]."""
@@ -75,7 +109,14 @@ class PotentialField:
             near = query[inside_box]
             _, idx = self.tree.query(near)
             n = self.normals[idx]
-            potential[inside_box] = np.einsum("ij,ij->i", n, near - self.points[idx])
+            offset = near - self.points[idx]
+            along = np.einsum("ij,ij->i", n, offset)
+            if self.valid_radius is not None:   # Hoppe's test (module doc)
+                distance = np.linalg.norm(offset, axis=1)
+                lateral_sq = np.maximum(distance ** 2 - along ** 2, 0.0)
+                beyond = lateral_sq > self.valid_radius[idx] ** 2
+                along = np.where(beyond, -distance, along)
+            potential[inside_box] = along
             normals[inside_box] = n
         return FieldValues(potential=potential, normals=normals, evaluated=inside_box)
 
