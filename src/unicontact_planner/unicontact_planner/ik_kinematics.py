@@ -108,6 +108,16 @@ class BoxedLeastSquares:
         return np.clip(self._qp.results.x, lb, ub)
 
 
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrices [L,3,3] of vectors v [L,3]: skew(v) @ u = v x u (a batched
+    matmul; np.cross on [L,3,nv] stacks spent 14 % of a KG-3 synthesis in axis shuffling)."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
+    return S
+
+
 class PointKinematics:
     """World positions / Jacobians of points fixed to robot frames after one `update(q)`."""
 
@@ -133,7 +143,10 @@ class PointKinematics:
         self.pinocchio_passes += 1
 
     def _ensure_poses(self, frame_ids: np.ndarray) -> None:
-        missing = np.unique(frame_ids[~self._have_pose[frame_ids]])
+        absent = ~self._have_pose[frame_ids]
+        if not absent.any():   # the common case, cheaper than an empty np.unique
+            return
+        missing = np.unique(frame_ids[absent])
         for f in missing:
             placement = self.data.oMf[int(f)]
             self._rot[f] = placement.rotation
@@ -141,7 +154,10 @@ class PointKinematics:
         self._have_pose[missing] = True
 
     def _ensure_jacobians(self, frame_ids: np.ndarray) -> None:
-        missing = np.unique(frame_ids[~self._have_jac[frame_ids]])
+        absent = ~self._have_jac[frame_ids]
+        if not absent.any():
+            return
+        missing = np.unique(frame_ids[absent])
         for f in missing:
             self._jac[f] = pin.getFrameJacobian(self.model, self.data, int(f),
                                                 pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
@@ -174,7 +190,7 @@ class PointKinematics:
         arm = np.einsum("lij,lj->li", self._rot[frame_ids], local)  # R r, world-aligned
         J6 = self._jac[frame_ids]
         # v = v_o + w x (R r)  ->  J = J_v - [R r]_x J_w
-        return J6[:, :3, :] - np.cross(arm[:, :, None], J6[:, 3:, :], axis=1)
+        return J6[:, :3, :] - skew(arm) @ J6[:, 3:, :]
 
     def direction_jacobians(self, frame_ids: np.ndarray, local_dirs: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray]:
@@ -183,4 +199,4 @@ class PointKinematics:
         self._ensure_poses(frame_ids)
         self._ensure_jacobians(frame_ids)
         d = np.einsum("lij,lj->li", self._rot[frame_ids], local_dirs)
-        return d, -np.cross(d[:, :, None], self._jac[frame_ids][:, 3:, :], axis=1)
+        return d, -(skew(d) @ self._jac[frame_ids][:, 3:, :])

@@ -98,6 +98,7 @@ class PotentialField:
         if self.closed and len(points) > SPACING_NEIGHBOURS:
             spacing = self.tree.query(points, k=SPACING_NEIGHBOURS + 1)[0][:, -1]
             self.valid_radius = lateral_factor * spacing
+            self._valid_radius_sq = self.valid_radius ** 2
 
     def evaluate(self, query: np.ndarray) -> FieldValues:
         """Potential of query points [L,3] (object frame) [m]."""
@@ -112,10 +113,10 @@ class PotentialField:
             offset = near - self.points[idx]
             along = np.einsum("ij,ij->i", n, offset)
             if self.valid_radius is not None:   # Hoppe's test (module doc)
-                distance = np.linalg.norm(offset, axis=1)
-                lateral_sq = np.maximum(distance ** 2 - along ** 2, 0.0)
-                beyond = lateral_sq > self.valid_radius[idx] ** 2
-                along = np.where(beyond, -distance, along)
+                distance_sq = np.einsum("ij,ij->i", offset, offset)
+                beyond = distance_sq - along ** 2 > self._valid_radius_sq[idx]
+                if beyond.any():
+                    along[beyond] = -np.sqrt(distance_sq[beyond])
             potential[inside_box] = along
             normals[inside_box] = n
         return FieldValues(potential=potential, normals=normals, evaluated=inside_box)
