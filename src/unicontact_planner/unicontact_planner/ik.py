@@ -42,13 +42,17 @@ from .ik_seeds import (Candidate, fixed_candidates, floating_candidates,
                        hungarian_assignment, named_poses)
 from .ik_stage_one import (ContactTask, StageOneResult, blocked_by_limits,
                            realign_contact_points, stage_one)
-from .ik_stage_two import counted_samples, stage_two, thinned
+from .ik_stage_two import SampleSet, counted_samples, stage_two, thinned
 from .potential_field import PotentialField
 
 __all__ = ["IKConfig", "IKResult", "solve_contact_ik", "solve_contact_ik_or_raise", "push_out",
            "PotentialField", "FAILURE_REASONS"]
 
 FAILURE_REASONS = ("unreachable", "joint_limits", "collision", "self_collision")
+# push_out counts only the dense samples within this of the object at its start [m]:
+# ~1/10 of them on an Allegro, so ~10x cheaper; a push-out moves links by millimetres, and
+# the caller re-checks the whole dense surface at the result anyway (stages.IKStage).
+PUSH_OUT_BAND = 0.01
 
 
 @dataclass(frozen=True)
@@ -332,7 +336,7 @@ def _not_attempted(robot, num_contacts: int, seed_q, start: float, message: str)
 def push_out(robot, result: IKResult, contact_points, contact_normals, field: PotentialField,
              link_samples, config: IKConfig | None = None) -> IKResult | None:
     """Stage two again from a solved result, over another (denser) set of link samples
-    (robots.LinkSamples), the contacts held. The result with the new configuration when it
+    (robots.LinkSamples; those within PUSH_OUT_BAND of the object), the contacts held. The result with the new configuration when it
     keeps every contact within reach and passes the self-collision check, else None."""
     config = config or IKConfig()
     frames = list(robot.contact_frames)
@@ -348,8 +352,12 @@ def push_out(robot, result: IKResult, contact_points, contact_normals, field: Po
     kin = PointKinematics(robot.model)
     bounds = tangent_bounds(robot.model, robot.lower, robot.upper, config.joint_step,
                             config.base_translation_step, config.base_rotation_step)
-    two = stage_two(robot, kin, bounds, field, task, counted_samples(link_samples, task, config),
-                    result.q, config)
+    samples = counted_samples(link_samples, task, config)
+    kin.update(result.q, jacobians=False)
+    depth = field.evaluate(kin.positions(samples.frame_ids, samples.points)).potential
+    near = depth > -PUSH_OUT_BAND   # the rest cannot reach the object in a push-out
+    samples = SampleSet(samples.frame_ids[near], samples.points[near], samples.clearance[near])
+    two = stage_two(robot, kin, bounds, field, task, samples, result.q, config)
     if not two.clear or two.reach_error.max() >= config.reach_tolerance:
         return None
     if config.check_self_collision:
