@@ -96,3 +96,36 @@ def test_voxel_thinning_covers_the_surface_evenly():
     gaps, _ = cKDTree(raw[idx]).query(raw)
     spacing = np.sqrt(4 * np.pi / len(idx))
     assert gaps.max() < 1.5 * spacing
+
+
+def _placed_depth(templates, K, cloud, idx, field):
+    """Depth [m] of the best-matching template placed on a tuple (own matching call)."""
+    pts, nrm = cloud.points[idx], cloud.normals[idx]
+    _, m, a = (x[0] for x in matcher(templates, K).match(pts[None], nrm[None]))
+    R, t = place(templates, int(m), a, pts, nrm)
+    return field.penetration(templates.body[int(m)] @ R.T + t)
+
+
+def test_rigid_hand_gets_no_proposal_its_template_cannot_clear(kg3):
+    """The KG-3 (nv - 3K = 0 joints to spare) is never proposed contacts whose placed
+    template lies deeper than max_rigid_depth; without the limit, some such tuples rank
+    among the proposals on the same input (so the limit is what removes them)."""
+    from unicontact_planner.initializers import HeuristicInitializer
+    from unicontact_planner.potential_field import PotentialField
+    from unicontact_planner.bench.objects import make_object
+    cloud = make_object("union", 5).uniform_cloud(2048, seed=0)   # a non-convex union
+    regions = segment(cloud, SegmentationConfig(num_regions=8, seed=0))
+    field = PotentialField(cloud.points, cloud.normals)
+    templates = hand_templates(kg3)
+    limited = HeuristicInitializer(kg3)
+    unlimited = HeuristicInitializer(kg3, max_rigid_depth=np.inf)
+    depths = {"limited": [], "unlimited": []}
+    sets = [(a, b, c) for a in range(8) for b in range(a, 8) for c in range(b, 8)][:40]
+    for name, init in (("limited", limited), ("unlimited", unlimited)):
+        rng = np.random.default_rng(0)
+        for wrench in ([0.0, 0.0, 2.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.05, 0.0, 0.0]):
+            for region_set in sets:
+                for idx in init.propose(cloud, regions, region_set, np.array(wrench), 3, rng):
+                    depths[name].append(_placed_depth(templates, 3, cloud, idx, field))
+    assert depths["limited"] and max(depths["limited"]) <= limited.max_rigid_depth + 1e-12
+    assert max(depths["unlimited"]) > limited.max_rigid_depth

@@ -29,6 +29,13 @@ from .refine import RegionSurfaces
 from .refine_config import RefineConfig
 
 INITIALIZERS = ("heuristic", "random", "network")
+# Floating hands with fewer joints than this to spare once the K contacts are held
+# (nv - 3K: the Panda gripper 1, the KG-3 0, the Allegros >= 10) get no proposal whose
+# placed template lies deeper than max_rigid_depth in the object: on the bench, contacts
+# whose template sat >= 1 cm deep reached a valid IK 1 time in 129 (Panda) and 2 in 40
+# (KG-3), against 10-15 % within 2 mm; an Allegro's stage two pushes its links out
+# instead (4 in 22). Dropping them kept SR and cut the p50 time by 15-17 %.
+MIN_SPARE_JOINTS = 3
 
 
 class Initializer(Protocol):
@@ -107,21 +114,24 @@ class HeuristicInitializer:
     template is rigidly fitted onto it and every contact moves to the point of its region
     nearest to the placed pad, then re-matched. Score = misfit + weighted wrench residual
     of the force QP / `residual_scale` [N] + depth of the placed hand inside the object /
-    `penetration_scale` [m]. Tuples still above `max_misfit` are never proposed.
+    `penetration_scale` [m]. Tuples still above `max_misfit` are never proposed, nor, on
+    a hand with fewer than MIN_SPARE_JOINTS joints to spare, those whose placed template
+    lies deeper than `max_rigid_depth` [m] in the object.
     """
 
     name = "heuristic"
 
     def __init__(self, robot, candidates: int = 192, shortlist: int = 12,
                  residual_scale: float = 0.5, penetration_scale: float = 0.004,
-                 max_misfit: float = 6.0, refine: RefineConfig | None = None) -> None:
+                 max_misfit: float = 6.0, max_rigid_depth: float = 0.010,
+                 refine: RefineConfig | None = None) -> None:
         self.robot = robot
         # A fixed-base arm's reach depends on where it stands, not on a hand shape alone:
         # its proposals are ranked by the wrench residual only (the IK decides reach).
         self.templates = hand_templates(robot) if robot.floating_base else None
         self.candidates, self.shortlist = candidates, shortlist
         self.residual_scale, self.penetration_scale = residual_scale, penetration_scale
-        self.max_misfit = max_misfit
+        self.max_misfit, self.max_rigid_depth = max_misfit, max_rigid_depth
         self.refine = refine or RefineConfig()
         self._cached: tuple | None = None
 
@@ -150,6 +160,10 @@ class HeuristicInitializer:
         cost, template, amap = match.match(cloud.points[tuples], cloud.normals[tuples])
         order = np.argsort(cost, kind="stable")[:self.shortlist]
         field, surfaces = self._geometry(cloud, regions)
+        # A hand with few joints to spare once the contacts are held (nv - 3K) cannot
+        # route its links around the object: a deep placed template predicts a failed IK.
+        spare = self.robot.model.nv - 3 * K
+        max_depth = self.max_rigid_depth if spare < MIN_SPARE_JOINTS else np.inf
         scored, seen = [], set()
         for b in order:
             idx = self._snap(cloud, surfaces, region_set, tuples[b], template[b], amap[b])
@@ -160,10 +174,11 @@ class HeuristicInitializer:
             c, m, a = (x[0] for x in match.match(pts[None], nrm[None]))
             if c > self.max_misfit:
                 continue
-            score = c
-            if self.robot.floating_base:
-                R, t = place(self.templates, m, a, pts, nrm)
-                score += placed_penetration(self.templates, m, R, t, field) / self.penetration_scale
+            R, t = place(self.templates, m, a, pts, nrm)
+            depth = placed_penetration(self.templates, m, R, t, field)
+            if depth > max_depth:
+                continue
+            score = c + depth / self.penetration_scale
             residual = wrench_residual(pts, nrm, wrench, cloud.com, self.refine)
             if np.isfinite(residual):
                 scored.append((score + residual / self.residual_scale, idx))
