@@ -129,3 +129,28 @@ def test_rigid_hand_gets_no_proposal_its_template_cannot_clear(kg3):
                     depths[name].append(_placed_depth(templates, 3, cloud, idx, field))
     assert depths["limited"] and max(depths["limited"]) <= limited.max_rigid_depth + 1e-12
     assert max(depths["unlimited"]) > limited.max_rigid_depth
+
+
+def test_parallel_jaw_gets_no_proposal_its_pads_cannot_touch_flat():
+    """Panda gripper: every proposal's two normals are within max_pad_mismatch of the
+    pads' fixed angle (antiparallel), by an own angle computation; without the limit,
+    proposals beyond it are made on the same input."""
+    from unicontact_planner.bench.objects import make_object
+    from unicontact_planner.initializers import HeuristicInitializer
+    panda = load_robot("panda_hand")
+    cloud = make_object("convex", 16).uniform_cloud(2048, seed=0)
+    regions = segment(cloud, SegmentationConfig(num_regions=8, seed=0))
+    sets = [(a, b) for a in range(8) for b in range(a, 8)]
+    angles = {}
+    for name, init in (("limited", HeuristicInitializer(panda)),
+                       ("unlimited", HeuristicInitializer(panda, max_pad_mismatch=np.inf))):
+        rng = np.random.default_rng(0)
+        angles[name] = []
+        for region_set in sets:
+            for idx in init.propose(cloud, regions, region_set, np.array([0, 0, 2.0, 0, 0, 0]),
+                                    3, rng):
+                n = cloud.normals[idx]
+                cos = n[0] @ n[1] / np.linalg.norm(n[0]) / np.linalg.norm(n[1])
+                angles[name].append(180.0 - np.degrees(np.arccos(np.clip(cos, -1, 1))))
+    assert angles["limited"] and max(angles["limited"]) <= 30.0 + 0.5  # pads ~180 deg apart
+    assert max(angles["unlimited"]) > 30.0 + 0.5
