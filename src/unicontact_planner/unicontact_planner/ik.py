@@ -50,8 +50,8 @@ __all__ = ["IKConfig", "IKResult", "solve_contact_ik", "solve_contact_ik_or_rais
 
 FAILURE_REASONS = ("unreachable", "joint_limits", "collision", "self_collision")
 # push_out counts only the dense samples within this of the object at its start [m]:
-# ~1/10 of them on an Allegro, so ~10x cheaper; a push-out moves links by millimetres, and
-# the caller re-checks the whole dense surface at the result anyway (stages.IKStage).
+# 4-8 % of them on an Allegro (a push-out took 25-130 ms instead of 190-420 ms); it moves
+# links by millimetres, and the caller re-checks the whole dense surface at its result.
 PUSH_OUT_BAND = 0.01
 
 
@@ -336,8 +336,9 @@ def _not_attempted(robot, num_contacts: int, seed_q, start: float, message: str)
 def push_out(robot, result: IKResult, contact_points, contact_normals, field: PotentialField,
              link_samples, config: IKConfig | None = None) -> IKResult | None:
     """Stage two again from a solved result, over another (denser) set of link samples
-    (robots.LinkSamples; those within PUSH_OUT_BAND of the object), the contacts held. The result with the new configuration when it
-    keeps every contact within reach and passes the self-collision check, else None."""
+    (robots.LinkSamples; those within PUSH_OUT_BAND of the object), the contacts held.
+    The result with the new configuration when it keeps every contact within reach and
+    passes the self-collision check, else None."""
     config = config or IKConfig()
     frames = list(robot.contact_frames)
     surfaces = [robot.contact_surfaces[name] for name in result.assignment]
