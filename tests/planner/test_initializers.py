@@ -154,3 +154,21 @@ def test_parallel_jaw_gets_no_proposal_its_pads_cannot_touch_flat():
                 angles[name].append(180.0 - np.degrees(np.arccos(np.clip(cos, -1, 1))))
     assert angles["limited"] and max(angles["limited"]) <= 30.0 + 0.5  # pads ~180 deg apart
     assert max(angles["unlimited"]) > 30.0 + 0.5
+
+
+def test_pipeline_names_the_hand_when_no_proposal_fits_it():
+    """A single view of a box pushed sideways: region sets can produce the wrench, but no
+    pair of visible normals is near antiparallel, so the parallel jaw gets no proposal;
+    the result says the hand, not the wrench, is the problem."""
+    from unicontact_planner.bench.objects import make_object, task_wrench, viewable_partial_cloud
+    from unicontact_planner.pipeline import ContactSynthesizer, SynthesisConfig
+    obj = make_object("box", 1)
+    wrench = task_wrench("push", np.random.default_rng([1, 1]))
+    cloud = viewable_partial_cloud(obj, wrench, 2048, 1)
+    normals = cloud.normals / np.linalg.norm(cloud.normals, axis=1, keepdims=True)
+    assert (normals @ normals.T).min() > np.cos(np.radians(150.0))  # no antiparallel pair
+    result = ContactSynthesizer("panda_hand", SynthesisConfig(num_contacts=2)).synthesize(
+        cloud, wrench, seed=1)
+    assert not result.success and result.attempts == 0
+    assert result.status == "NO_IK_SOLUTION" and result.failed_stage == "initialization"
+    assert "fits the hand" in result.message

@@ -28,8 +28,8 @@ from .initializers import make_initializer
 from .refine import RefineConfig, RegionSurfaces
 from .robots import RobotModel, load_robot
 from .stages import (PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage, bounded_cloud,
-                     feasible_region_sets, further_failure, iter_proposals, penetration_limit,
-                     refine_stage, rough_contact_message)
+                     feasible_region_sets, further_failure, iter_proposals, no_proposal_failure,
+                     penetration_limit, refine_stage, rough_contact_message)
 
 MIN_REGIONS = 4    # coarsest segmentation tried when no region set is feasible
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
@@ -175,7 +175,8 @@ class ContactSynthesizer:
         t = time.perf_counter()
         cloud, noise, rough = bounded_cloud(cloud, self.config, seed)
         timer.add("segmentation", t)
-        initializer = self.initializer(init or self.config.init)
+        init = init or self.config.init
+        initializer = self.initializer(init)
         c = self.config
         seg_cfg = replace(c.segmentation or SegmentationConfig(), num_regions=c.num_regions,
                           seed=seed)
@@ -242,6 +243,10 @@ class ContactSynthesizer:
                 furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION", failure)
                 continue
             return self._success(refined, ik, regions.labels, attempts, timer, base)
+        if attempts == 0:
+            status, message, stage = no_proposal_failure(len(feasible_sets), init)
+            return SynthesisResult(False, status, message, failed_stage=stage, attempts=0,
+                                   timing_ms=timer.totals(), **base)
         return self._failure(furthest, message or "every proposal failed", furthest, attempts,
                              timer, base)
 

@@ -37,7 +37,8 @@ from ..robots import load_robot
 from ..ros_conversions import (contact_arrays, fill_segmented_object64, joint_state_dict,
                                pose_arrays, set_joint_state, set_wrench, wrench_array, xyz)
 from .common import RELIABLE
-from ..stages import bounded_cloud, further_failure, penetration_limit, rough_contact_message
+from ..stages import (bounded_cloud, further_failure, no_proposal_failure, penetration_limit,
+                      rough_contact_message)
 
 STATUS_OF = {v: k for k, v in ERROR_CODES.items()}
 # The refinement's own outcomes; any other code is a failure of the call itself.
@@ -154,6 +155,9 @@ class DistributedSynthesis:
                     return self._success(refined, ik, attempts, result)
                 tried = len(proposals)
                 if len(proposals) < limit:  # every feasible set has been proposed for
+                    if attempts == 0:
+                        status, text, stage = no_proposal_failure(None, task.init)
+                        return result(False, status, text, stage, attempts=0)
                     return self._failure(furthest, message or "every proposal failed", furthest,
                                          attempts, result)
                 limit *= 2
