@@ -180,23 +180,12 @@ def smoothing(cloud: ObjectCloud, neighbours: int = 16) -> tuple[ObjectCloud, fl
     smoothing leaves of the noise is of that order (Kinect-like bench clouds: 95 % of the
     smoothed points within 1.2-2.3 x noise of the true surface), so acceptance checks
     against the smoothed cloud need a margin of that order."""
-    smoothed, noise, _ = smoothing_with_edges(cloud, neighbours)
-    return smoothed, noise
-
-
-def smoothing_with_edges(cloud: ObjectCloud, neighbours: int = 16
-                         ) -> tuple[ObjectCloud, float, np.ndarray]:
-    """smoothing() and the mask [N] of the points it left noisy: edge points of a noisy
-    cloud (all False for a clean one). On the bench's single views, 106 of the 109
-    smoothed points more than 2 mm off the true surface were such edge points (4 % of
-    them; 0.008 % of the smoothed ones), so a contact on one cannot be trusted there."""
     from scipy.spatial import cKDTree
 
     points, normals = cloud.points, cloud.normals
     k = int(neighbours)
-    none = np.zeros(len(points), dtype=bool)
     if len(points) < max(k, 4):
-        return cloud, 0.0, none
+        return cloud, 0.0
     _, idx = cKDTree(points).query(points, k=k)
     centred = points[idx] - points[idx].mean(axis=1, keepdims=True)
     # plane normal = the covariance's smallest eigenvector, oriented like the point normal
@@ -208,11 +197,11 @@ def smoothing_with_edges(cloud: ObjectCloud, neighbours: int = 16
     smooth = np.einsum("nkj,nj->nk", normals[idx], normals).mean(axis=1) >= EDGE_COSINE
     noise = float(np.median(np.abs(offset[smooth]))) if smooth.any() else 0.0
     if noise < CLEAN_OFFSET:
-        return cloud, 0.0, none  # a clean (synthetic, or already filtered) cloud
+        return cloud, 0.0  # a clean (synthetic, or already filtered) cloud
     along = np.where(smooth, offset / np.maximum(np.einsum("ij,ij->i", normals, plane_n), 0.5),
                      0.0)
     return ObjectCloud(points=points - along[:, None] * normals, normals=normals,
-                       frame=cloud.frame, com=cloud.com), noise, ~smooth
+                       frame=cloud.frame, com=cloud.com), noise
 
 
 def load_object_cloud(path: str | Path, *, frame: str = "object", com: np.ndarray | None = None,

@@ -29,7 +29,7 @@ from .refine import RefineConfig, RegionSurfaces
 from .robots import RobotModel, load_robot
 from .stages import (PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage, bounded_cloud,
                      feasible_region_sets, further_failure, iter_proposals, no_proposal_failure,
-                     penetration_limit, refine_stage, rough_contact_message)
+                     penetration_limit, refine_stage)
 
 MIN_REGIONS = 4    # coarsest segmentation tried when no region set is feasible
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
@@ -173,7 +173,7 @@ class ContactSynthesizer:
         if K < 1:
             raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
         t = time.perf_counter()
-        cloud, noise, rough = bounded_cloud(cloud, self.config, seed)
+        cloud, noise = bounded_cloud(cloud, self.config, seed)
         timer.add("segmentation", t)
         init = init or self.config.init
         initializer = self.initializer(init)
@@ -229,11 +229,6 @@ class ContactSynthesizer:
             if not refined.success:
                 furthest, message = further_failure(furthest, message, refined.status,
                                                     f"refinement stopped: {refined.stop_reason}")
-                continue
-            rough_message = rough_contact_message(refined.contact_indices, rough)
-            if rough_message:
-                furthest, message = further_failure(furthest, message, "OPTIMIZATION_FAILED",
-                                                    rough_message)
                 continue
             ik, failure = self._ik.solve(refined.positions, refined.normals, potential,
                                          seed + attempts, deadline - time.perf_counter(),

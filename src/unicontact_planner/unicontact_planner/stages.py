@@ -1,8 +1,7 @@
 """The pipeline's stages one call at a time: ContactSynthesizer.synthesize (pipeline.py)
 runs its loop over these, and the distributed nodes call them one service at a time.
-  bounded_cloud      the seeded subsample of clouds above max_points, smoothed, its
-                     depth noise (penetration_limit: the acceptance margin it needs) and
-                     its rough points (rough_contact_message: no contact there)
+  bounded_cloud      the seeded subsample of clouds above max_points, smoothed, and its
+                     depth noise (penetration_limit: the acceptance margin it needs)
   ProposalStage      decide_region_sets + initializer.propose over the feasible sets, best
                      margin first, one shared seeded rng (so the first P proposals are the
                      ones the in-process loop draws first, whatever P is)
@@ -24,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from unicontact_perception.errors import InvalidInput
-from unicontact_perception.object_cloud import ObjectCloud, smoothing_with_edges
+from unicontact_perception.object_cloud import ObjectCloud, smoothing
 from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
 from unicontact_perception.segmentation import Regions
 
@@ -97,14 +96,12 @@ def locked_joints(robot: str, contact_frames, overrides: dict[str, float] | None
     return lockable
 
 
-def bounded_cloud(cloud: ObjectCloud, config, seed: int
-                  ) -> tuple[ObjectCloud, float, np.ndarray]:
-    """(the cloud the pipeline works on, its depth noise [m], its rough points [N] bool)
-    for config (a SynthesisConfig): a seeded uniform subsample when it has more than
-    config.max_points points, with its depth noise smoothed
-    (object_cloud.smoothing_with_edges, config.smooth_neighbours; 0 = off, noise then 0);
-    rough: the points smoothing left noisy, where no contact is accepted
-    (rough_contact_message). InvalidInput above config.reject_points."""
+def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> tuple[ObjectCloud, float]:
+    """(the cloud the pipeline works on, its depth noise [m]) for config (a
+    SynthesisConfig): a seeded uniform subsample when it has more than config.max_points
+    points, with its depth noise smoothed (object_cloud.smoothing,
+    config.smooth_neighbours; 0 = off, noise then 0). InvalidInput above
+    config.reject_points."""
     n = cloud.num_points
     if n > config.reject_points:
         raise InvalidInput(f"object cloud has {n} points; more than {config.reject_points} "
@@ -114,18 +111,8 @@ def bounded_cloud(cloud: ObjectCloud, config, seed: int
         cloud = ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
                             frame=cloud.frame, com=cloud.com)
     if config.smooth_neighbours > 1:
-        return smoothing_with_edges(cloud, config.smooth_neighbours)
-    return cloud, 0.0, np.zeros(cloud.num_points, dtype=bool)
-
-
-def rough_contact_message(indices, rough: np.ndarray) -> str:
-    """Why contacts at these cloud indices are refused ('' when none is on a rough point:
-    an edge of a noisy cloud, off the true surface by up to the raw noise)."""
-    on_rough = [int(i) for i in np.asarray(indices, dtype=np.int64) if rough[int(i)]]
-    if not on_rough:
-        return ""
-    return (f"contact on point(s) {on_rough} at an edge of a noisy cloud (left unsmoothed: "
-            "its position is uncertain by the raw depth noise)")
+        return smoothing(cloud, config.smooth_neighbours)
+    return cloud, 0.0
 
 
 def penetration_limit(noise: float) -> float:

@@ -37,8 +37,7 @@ from ..robots import load_robot
 from ..ros_conversions import (contact_arrays, fill_segmented_object64, joint_state_dict,
                                pose_arrays, set_joint_state, set_wrench, wrench_array, xyz)
 from .common import RELIABLE
-from ..stages import (bounded_cloud, further_failure, no_proposal_failure, penetration_limit,
-                      rough_contact_message)
+from ..stages import bounded_cloud, further_failure, no_proposal_failure, penetration_limit
 
 STATUS_OF = {v: k for k, v in ERROR_CODES.items()}
 # The refinement's own outcomes; any other code is a failure of the call itself.
@@ -89,7 +88,7 @@ class DistributedSynthesis:
               "optimization": 0.0, "ik": 0.0, "setup": 0.0}  # setup: not charged to the budget
         w, mu, K, seed = task.wrench, task.mu, task.num_contacts, task.seed
         load_robot(robot, list(task.contact_frames) or None)  # UnknownRobot before any call
-        cloud, noise, rough = bounded_cloud(task.cloud, self.config, seed)
+        cloud, noise = bounded_cloud(task.cloud, self.config, seed)
         depth_limit = penetration_limit(noise)  # the IK node sees the smoothed cloud only
         base = dict(robot=robot, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
 
@@ -134,11 +133,6 @@ class DistributedSynthesis:
                         furthest, message = further_failure(furthest, message,
                                                      STATUS_OF[refined.error_code],
                                                      refined.error_message)
-                        continue
-                    rough_message = rough_contact_message(refined.point_indices, rough)
-                    if rough_message:
-                        furthest, message = further_failure(furthest, message,
-                                                            "OPTIMIZATION_FAILED", rough_message)
                         continue
                     ik = self._ik(obj, refined.contacts, robot, task.contact_frames, seed_state,
                                   seed + attempts, ms)
