@@ -177,10 +177,10 @@ class HeuristicInitializer:
                 continue
             seen.add(tuple(idx.tolist()))
             pts, nrm = cloud.points[idx], cloud.normals[idx]
+            if pad_mismatch(self.robot, nrm) > self.max_pad_mismatch:   # cheapest first
+                continue
             c, m, a = (x[0] for x in match.match(pts[None], nrm[None]))
             if c > self.max_misfit:
-                continue
-            if pad_mismatch(self.robot, nrm) > self.max_pad_mismatch:
                 continue
             R, t = place(self.templates, m, a, pts, nrm)
             depth = placed_penetration(self.templates, m, R, t, field)

@@ -94,11 +94,10 @@ class PotentialField:
         self.box_upper = points.max(axis=0) + reach
         self.tree = cKDTree(points)
         self.closed = is_closed_cloud(self.normals) if closed is None else bool(closed)
-        self.valid_radius = None   # [N] m: a closed cloud's lateral validity radius
+        self._valid_radius_sq = None   # [N] m^2: a closed cloud's squared validity radius
         if self.closed and len(points) > SPACING_NEIGHBOURS:
             spacing = self.tree.query(points, k=SPACING_NEIGHBOURS + 1)[0][:, -1]
-            self.valid_radius = lateral_factor * spacing
-            self._valid_radius_sq = self.valid_radius ** 2
+            self._valid_radius_sq = (lateral_factor * spacing) ** 2
 
     def evaluate(self, query: np.ndarray) -> FieldValues:
         """Potential of query points [L,3] (object frame) [m]."""
@@ -112,7 +111,7 @@ class PotentialField:
             n = self.normals[idx]
             offset = near - self.points[idx]
             along = np.einsum("ij,ij->i", n, offset)
-            if self.valid_radius is not None:   # Hoppe's test (module doc)
+            if self._valid_radius_sq is not None:   # Hoppe's test (module doc)
                 distance_sq = np.einsum("ij,ij->i", offset, offset)
                 beyond = distance_sq - along ** 2 > self._valid_radius_sq[idx]
                 if beyond.any():
