@@ -19,10 +19,11 @@ PALM_RADIUS = 0.035     # [m] finger bases sit on this circle
 
 def primitive_hand_urdf(num_fingers: int = 3, phalanges: int = 2, mimic_distal: bool = False,
                         mimic_multiplier: float = 0.8, mimic_offset: float = 0.1,
-                        mesh_filename: str | None = None, name: str = "test_hand") -> str:
+                        mesh_filename: str | None = None, name: str = "test_hand",
+                        joint_limits: tuple[float, float] = (-0.3, 1.4)) -> str:
     """URDF text. `mimic_distal`: joint k>0 of each finger mimics joint 0 of that finger
     (value = multiplier * leader + offset). `mesh_filename`: the palm uses this mesh instead
-    of a box (e.g. a missing file, to test errors)."""
+    of a box (e.g. a missing file, to test errors). joint_limits: every joint's [rad]."""
     palm_geom = (f'<mesh filename="{mesh_filename}"/>' if mesh_filename
                  else '<box size="0.09 0.09 0.02"/>')
     parts = [f'<robot name="{name}">',
@@ -48,7 +49,8 @@ def primitive_hand_urdf(num_fingers: int = 3, phalanges: int = 2, mimic_distal: 
             parts.append(
                 f'<joint name="finger{i}_joint{k}" type="revolute"><parent link="{parent}"/>'
                 f'<child link="{link}"/><origin {origin}/><axis xyz="0 -1 0"/>'
-                f'<limit lower="-0.3" upper="1.4" effort="1" velocity="2"/>{mimic}</joint>')
+                f'<limit lower="{joint_limits[0]}" upper="{joint_limits[1]}" effort="1" '
+                f'velocity="2"/>{mimic}</joint>')
             parent = link
         parts.append(f'<link name="finger{i}_tip"><collision><geometry><sphere '
                      f'radius="{TIP_RADIUS}"/></geometry></collision></link>')

@@ -131,44 +131,62 @@ def test_rigid_hand_gets_no_proposal_its_template_cannot_clear(kg3):
     assert max(depths["unlimited"]) > limited.max_rigid_depth
 
 
-def test_parallel_jaw_gets_no_proposal_its_pads_cannot_touch_flat():
-    """Panda gripper: every proposal's two normals are within max_pad_mismatch of the
-    pads' fixed angle (antiparallel), by an own angle computation; without the limit,
-    proposals beyond it are made on the same input."""
-    from unicontact_planner.bench.objects import make_object
-    from unicontact_planner.initializers import HeuristicInitializer
-    panda = load_robot("panda_hand")
-    cloud = make_object("convex", 16).uniform_cloud(2048, seed=0)
-    regions = segment(cloud, SegmentationConfig(num_regions=8, seed=0))
-    sets = [(a, b) for a in range(8) for b in range(a, 8)]
-    angles = {}
-    for name, init in (("limited", HeuristicInitializer(panda)),
-                       ("unlimited", HeuristicInitializer(panda, max_pad_mismatch=np.inf))):
-        rng = np.random.default_rng(0)
-        angles[name] = []
-        for region_set in sets:
-            for idx in init.propose(cloud, regions, region_set, np.array([0, 0, 2.0, 0, 0, 0]),
-                                    3, rng):
-                n = cloud.normals[idx]
-                cos = n[0] @ n[1] / np.linalg.norm(n[0]) / np.linalg.norm(n[1])
-                angles[name].append(180.0 - np.degrees(np.arccos(np.clip(cos, -1, 1))))
-    assert angles["limited"] and max(angles["limited"]) <= 30.0 + 0.5  # pads ~180 deg apart
-    assert max(angles["unlimited"]) > 30.0 + 0.5
+def test_parallel_jaw_pair_is_matched_on_distance_alone(kg3):
+    """The Panda's pads keep one angle in every template (own angle computation), the
+    KG-3's do not; so a Panda pair is matched on its distance alone (tilting a normal
+    changes nothing, and the cost is the own distance-only formula), a KG-3 triple on all
+    its features (tilting a normal costs)."""
+    from unicontact_planner.hand_templates import DISTANCE_SCALE, rigid_frame_pairs
+
+    def angle_range(templates, f, g):
+        cos = np.sum(templates.pad_normals[:, f] * templates.pad_normals[:, g], axis=1)
+        return np.ptp(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+
+    panda = hand_templates(load_robot("panda_hand"))
+    assert angle_range(panda, 0, 1) < 1.0 and rigid_frame_pairs(panda.pad_normals) == {
+        frozenset((0, 1))}
+    kg3_templates = hand_templates(kg3)
+    assert min(angle_range(kg3_templates, f, g) for f, g in ((0, 1), (0, 2), (1, 2))) > 1.0
+    assert rigid_frame_pairs(kg3_templates.pad_normals) == set()
+
+    points = np.array([[0.02, 0.0, 0.0], [-0.02, 0.0, 0.0]])
+    tilt = np.radians(40.0)
+    flat = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    tilted = np.array([[-1.0, 0.0, 0.0], [np.cos(tilt), np.sin(tilt), 0.0]])
+    costs = [matcher(panda, 2).match(points[None], n[None])[0][0] for n in (flat, tilted)]
+    widths = np.linalg.norm(panda.pads[:, 0] - panda.pads[:, 1], axis=1)
+    own = np.min(((0.04 - widths) / DISTANCE_SCALE) ** 2)
+    assert costs[0] == pytest.approx(own, abs=1e-9) and costs[1] == pytest.approx(own, abs=1e-9)
+
+    m = 7
+    pts, nrm = kg3_templates.pads[m], kg3_templates.pad_normals[m]
+    turned = nrm.copy()
+    turned[0] = Rotation.from_rotvec([0.0, 0.0, tilt]).apply(nrm[0])
+    before, after = (matcher(kg3_templates, 3).match(pts[None], n[None])[0][0]
+                     for n in (nrm, turned))
+    assert before < 1e-9 and after > 0.05   # no template faces the turned normal
 
 
-def test_pipeline_names_the_hand_when_no_proposal_fits_it():
-    """A single view of a box pushed sideways: region sets can produce the wrench, but no
-    pair of visible normals is near antiparallel, so the parallel jaw gets no proposal;
-    the result says the hand, not the wrench, is the problem."""
-    from unicontact_planner.bench.objects import make_object, task_wrench, viewable_partial_cloud
+def test_pipeline_names_the_hand_when_no_proposal_fits_it(tmp_path):
+    """A hand whose fingers splay outward cannot bring its fingertips within the width of a
+    2.4 cm ball (own check over its templates): the ball can be lifted, but the heuristic
+    proposes nothing, and the result says the hand, not the wrench, is the problem."""
+    from helpers.clouds import sphere_cloud
+    from helpers.urdf_factory import write_primitive_hand_urdf
+
+    from unicontact_perception.object_cloud import ObjectCloud
     from unicontact_planner.pipeline import ContactSynthesizer, SynthesisConfig
-    obj = make_object("box", 1)
-    wrench = task_wrench("push", np.random.default_rng([1, 1]))
-    cloud = viewable_partial_cloud(obj, wrench, 2048, 1)
-    normals = cloud.normals / np.linalg.norm(cloud.normals, axis=1, keepdims=True)
-    assert (normals @ normals.T).min() > np.cos(np.radians(150.0))  # no antiparallel pair
-    result = ContactSynthesizer("panda_hand", SynthesisConfig(num_contacts=2)).synthesize(
-        cloud, wrench, seed=1)
+    urdf = write_primitive_hand_urdf(tmp_path / "stiff_hand.urdf", 3, joint_limits=(-0.3, -0.25))
+    hand = load_robot(str(urdf))
+    pads = hand_templates(hand).pads
+    closest = min(np.linalg.norm(pads[:, a] - pads[:, b], axis=1).min()
+                  for a in range(3) for b in range(a + 1, 3))
+    radius = 0.012
+    assert closest > 2 * radius + 0.03   # every pair misses by > 3 cm: misfit > 9 per pair
+    points, normals = sphere_cloud(2048, radius=radius, center=(0, 0, 0), rng=0)
+    cloud = ObjectCloud.create(points, normals, frame="object", com=np.zeros(3))
+    result = ContactSynthesizer(hand, SynthesisConfig(num_contacts=3)).synthesize(
+        cloud, np.array([0.0, 0.0, 0.5, 0.0, 0.0, 0.0]), seed=1)
     assert not result.success and result.attempts == 0
     assert result.status == "NO_IK_SOLUTION" and result.failed_stage == "initialization"
     assert "fits the hand" in result.message

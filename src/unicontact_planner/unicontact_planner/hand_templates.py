@@ -15,6 +15,10 @@ for contacts p_i with inward normals n_i (pads face the object, so a pad's outwa
 should equal the contact's inward normal), per pair i<j
     d_ij = |p_j - p_i| [m],   c_ij = n_i . n_j,
 and per ordered pair a_ij = n_i . (p_j - p_i) / d_ij (the pad at i faces towards j).
+A pair of contact frames whose pad normals keep one angle in every template (within
+RIGID_SPREAD: a parallel jaw's two pads) is matched on d alone: its flat pads cannot meet
+normals off that angle, so the IK touches them with a pad edge (ik_stage_one.realign),
+and c, a say nothing about whether it can.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ DOT_SCALE = 0.35        # normal-normal and normal-chord cosine mismatch that co
 MAX_TEMPLATES = 256
 BODY_EXCLUSION = 0.015  # [m]
 BODY_SAMPLES = 600      # link samples kept per template for the collision score
+RIGID_SPREAD = np.radians(1.0)  # [rad] pad-normal angle range of a rigid frame pair
 
 
 @dataclass(frozen=True)
@@ -67,6 +72,32 @@ def pair_features(points: np.ndarray, normals: np.ndarray):
     return d, c, a
 
 
+def rigid_frame_pairs(pad_normals: np.ndarray) -> set[frozenset]:
+    """{frozenset({f, g})} of contact-frame indices whose pad normals [M, F, 3] keep one
+    angle (within RIGID_SPREAD) over the M templates."""
+    F = pad_normals.shape[1]
+    rigid = set()
+    for f, g in itertools.combinations(range(F), 2):
+        cos = np.clip(np.einsum("mk,mk->m", pad_normals[:, f], pad_normals[:, g]), -1.0, 1.0)
+        if np.ptp(np.arccos(cos)) <= RIGID_SPREAD:
+            rigid.add(frozenset((f, g)))
+    return rigid
+
+
+def _feature_weights(maps: np.ndarray, rigid: set[frozenset]) -> np.ndarray:
+    """[A, D] 1/0 weight of each scaled pair feature per assignment: the normal features
+    (c, a) of a pair assigned to a rigid frame pair count 0."""
+    K = maps.shape[1]
+    pairs = list(itertools.combinations(range(K), 2))
+    P = len(pairs)
+    weights = np.ones((len(maps), 4 * P))
+    for row, amap in enumerate(maps):
+        for k, (i, j) in enumerate(pairs):
+            if frozenset((int(amap[i]), int(amap[j]))) in rigid:
+                weights[row, [P + k, 2 * P + k, 3 * P + k]] = 0.0
+    return weights
+
+
 def assignments(num_contacts: int, num_frames: int) -> np.ndarray:
     """[A, K] every injective map contact -> contact frame."""
     return np.array(list(itertools.permutations(range(num_frames), num_contacts)), dtype=int)
@@ -81,8 +112,9 @@ def _feature_vectors(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
 class TemplateMatcher:
     """Nearest (template, assignment) for K-contact tuples, by one matrix product.
 
-    cost(b, m, a) = |x_b - y_ma|^2 / P with x, y the scaled pair features; about 1 per cm
-    of pair-distance error (or 0.35 of cosine error) per pair."""
+    cost(b, m, a) = sum_k w_ak (x_bk - y_mak)^2 / P with x, y the scaled pair features and
+    w the weights of _feature_weights; about 1 per cm of pair-distance error (or 0.35 of
+    cosine error) per pair."""
 
     def __init__(self, templates: HandTemplates, num_contacts: int) -> None:
         self.templates = templates
@@ -90,7 +122,10 @@ class TemplateMatcher:
         self.num_pairs = num_contacts * (num_contacts - 1) // 2
         y = _feature_vectors(templates.pads[:, self.maps], templates.pad_normals[:, self.maps])
         self._y = y.reshape(-1, y.shape[-1])                                # [M*A, D]
-        self._y2 = np.einsum("ij,ij->i", self._y, self._y)
+        weights = _feature_weights(self.maps, rigid_frame_pairs(templates.pad_normals))
+        self._w = np.tile(weights, (templates.count, 1))                    # [M*A, D]
+        self._wy = self._w * self._y
+        self._wy2 = np.einsum("ij,ij->i", self._wy, self._y)
 
     def match(self, points: np.ndarray, normals: np.ndarray):
         """For tuples points/normals [B, K, 3]: cost [B], template [B], assignment [B, K]
@@ -99,7 +134,7 @@ class TemplateMatcher:
         if self.num_pairs == 0:
             return np.zeros(B), np.zeros(B, dtype=int), np.tile(self.maps[0], (B, 1))
         x = _feature_vectors(points, normals)                               # [B, D]
-        d2 = np.einsum("ij,ij->i", x, x)[:, None] + self._y2[None] - 2.0 * x @ self._y.T
+        d2 = (x * x) @ self._w.T + self._wy2[None] - 2.0 * x @ self._wy.T
         best = np.argmin(d2, axis=1)
         cost = np.maximum(d2[np.arange(B), best], 0.0) / self.num_pairs
         template, amap = np.divmod(best, len(self.maps))
@@ -109,7 +144,8 @@ class TemplateMatcher:
         """[M] squared feature distance of one tuple (points/normals [K, 3]) to each
         template, at that template's best assignment."""
         x = _feature_vectors(points, normals)
-        return ((self._y - x) ** 2).sum(axis=1).reshape(self.templates.count, -1).min(axis=1)
+        cost = (self._w * (self._y - x) ** 2).sum(axis=1)
+        return cost.reshape(self.templates.count, -1).min(axis=1)
 
 
 def place(templates: HandTemplates, template: int, amap: np.ndarray, points: np.ndarray,

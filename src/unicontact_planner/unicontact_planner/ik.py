@@ -20,9 +20,7 @@ a floating hand's ranking also counts how deep the placed hand sits in the objec
      (with config.self_collision_rows, overlapping robot bodies are separated too);
   final self-collision check with coal (robot.self_collisions).
 The first candidate passing all three is returned; otherwise the failure that got furthest
-(unreachable < joint_limits < collision < self_collision). Before any of it, two contacts on
-a rigid pad pair whose normals miss the pads' angle by more than config.pad_mismatch_limit
-are refused as unreachable (ik_pads.py).
+(unreachable < joint_limits < collision < self_collision).
 """
 
 from __future__ import annotations
@@ -37,7 +35,6 @@ from unicontact_perception.errors import InvalidInput, NoIKSolution
 
 from .ik_config import IKConfig
 from .ik_kinematics import BoxedLeastSquares, PointKinematics, tangent_bounds
-from .ik_pads import pad_mismatch
 from .ik_seeds import (Candidate, fixed_candidates, floating_candidates,
                        hungarian_assignment, named_poses)
 from .ik_stage_one import (ContactTask, StageOneResult, blocked_by_limits,
@@ -216,11 +213,6 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
     if seed_q is not None and np.asarray(seed_q).shape != (robot.model.nq,):
         raise InvalidInput(f"seed_q must have shape ({robot.model.nq},)",
                            shape=np.asarray(seed_q).shape)
-    mismatch = pad_mismatch(robot, normals)
-    if mismatch > config.pad_mismatch_limit:
-        return _not_attempted(robot, len(contacts), seed_q, start, (
-            f"the pads' fixed angle misses the contact normals by {np.degrees(mismatch):.1f}"
-            f" deg (limit {np.degrees(config.pad_mismatch_limit):.1f} deg)"))
     kin = PointKinematics(robot.model)
     solver = BoxedLeastSquares(robot.model.nv)
     bounds = tangent_bounds(robot.model, robot.lower, robot.upper, config.joint_step,
@@ -313,24 +305,6 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
         time_ms=(time.perf_counter() - start) * 1e3, failure_reason=reason,
         attempts=attempts, self_collisions=tuple(pairs), stage_one_q=q_one,
         message=messages[reason])
-
-
-def _not_attempted(robot, num_contacts: int, seed_q, start: float, message: str) -> IKResult:
-    """An "unreachable" failure decided before stage one (no configuration was tried:
-    q is the seed or the mid-range configuration, reach errors and depth are NaN)."""
-    q = np.asarray(seed_q, dtype=float) if seed_q is not None else robot.mid_configuration()
-    position, orientation = robot.base_pose(q)
-    frames = list(robot.contact_frames)[:num_contacts]
-    surfaces = [robot.contact_surfaces[f] for f in frames]
-    return IKResult(
-        success=False, q=q, base_position=np.asarray(position, dtype=float),
-        base_orientation_xyzw=np.asarray(orientation, dtype=float),
-        joint_positions=robot.joint_positions(q), assignment=tuple(frames),
-        link_points=np.array([s.points[s.tip_index] for s in surfaces]),
-        reach_error=np.full(num_contacts, np.nan), max_penetration=float("nan"),
-        iterations=(0, 0), time_ms=(time.perf_counter() - start) * 1e3,
-        failure_reason="unreachable", attempts=0, self_collisions=(), stage_one_q=q,
-        message=message)
 
 
 def push_out(robot, result: IKResult, contact_points, contact_normals, field: PotentialField,

@@ -62,15 +62,12 @@ class IKConfig:
     random_seeds: int = 2                  # extra random joint seeds (fixed-base arms)
     rank_by_penetration: bool = False      # floating hands: placed-hand depth in the ranking
     check_self_collision: bool = True
-    # Two contacts on a rigid pad pair (ik_pads.py: a parallel jaw) whose normals miss the
-    # pads' fixed angle by more than this are refused before stage one [rad] (inf: never).
-    pad_mismatch_limit: float = float("inf")
     time_budget_s: float = 2.0
 
     def __post_init__(self) -> None:
         positive = ("reach_tolerance", "stage_one_tolerance", "damping", "max_reach_step",
                     "joint_step", "base_translation_step", "base_rotation_step",
-                    "activation_band", "field_damping", "time_budget_s", "pad_mismatch_limit")
+                    "activation_band", "field_damping", "time_budget_s")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise InvalidInput(f"IKConfig.{name} must be > 0, got {getattr(self, name)}",

@@ -132,20 +132,30 @@ def _avoidance_rows(kin: PointKinematics, field, samples, config: IKConfig):
 
 
 def realign_contact_points(kin: PointKinematics, task: ContactTask, q: np.ndarray,
-                           surfaces: list, min_gain: float = 0.003) -> ContactTask | None:
-    """Task with each contact point moved to the surface sample of its link whose outward
-    normal at q best matches the inward contact normal (the pad point that is tangent to
-    the object there); None when no point gains more than `min_gain` in cosine."""
+                           surfaces: list, min_gain: float = 0.003,
+                           flat_tolerance: float = 1.0 - np.cos(np.radians(3.0)),
+                           min_support_gain: float = 5e-4) -> ContactTask | None:
+    """Task with each contact point moved to the point of its link that touches the object
+    first at q: among the link's surface samples whose outward normal matches the inward
+    contact normal best (within `flat_tolerance` in cosine: the samples of a flat pad tie),
+    the one furthest along that normal (a pad tilted against the surface touches with its
+    edge, not its centre). None when no point gains more than `min_gain` in cosine or
+    `min_support_gain` [m] in depth along the normal."""
     kin.update(q)
     rotations = kin.rotations(task.frame_ids)
     points, normals = task.link_points.copy(), task.link_normals.copy()
     changed = False
     for i, surface in enumerate(surfaces):
-        world = surface.normals @ rotations[i].T          # [M,3]
-        score = world @ task.target_normals[i]
-        current = float((rotations[i] @ task.link_normals[i]) @ task.target_normals[i])
-        best = int(np.argmax(score))
-        if score[best] > current + min_gain:
+        n_target = task.target_normals[i]
+        score = (surface.normals @ rotations[i].T) @ n_target          # [M]
+        support = (surface.points @ rotations[i].T) @ n_target          # [M] [m]
+        current_score = float((rotations[i] @ task.link_normals[i]) @ n_target)
+        current_support = float((rotations[i] @ task.link_points[i]) @ n_target)
+        flat = np.flatnonzero(score >= score.max() - flat_tolerance)
+        best = int(flat[np.argmax(support[flat])])
+        if (score[best] > current_score + min_gain
+                or (score[best] >= current_score - flat_tolerance
+                    and support[best] > current_support + min_support_gain)):
             points[i], normals[i] = surface.points[best], surface.normals[best]
             changed = True
     if not changed:

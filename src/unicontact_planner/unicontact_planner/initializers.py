@@ -24,7 +24,6 @@ from unicontact_perception.segmentation import Regions
 
 from .force_qp import solve_contact_forces
 from .hand_templates import hand_templates, matcher, place, placed_penetration
-from .ik_pads import pad_mismatch
 from .potential_field import PotentialField
 from .refine import RegionSurfaces
 from .refine_config import RefineConfig
@@ -117,10 +116,8 @@ class HeuristicInitializer:
     of the force QP / `residual_scale` [N] + depth of the placed hand inside the object /
     `penetration_scale` [m]. Tuples still above `max_misfit` are never proposed, nor, on
     a hand with fewer than MIN_SPARE_JOINTS joints to spare, those whose placed template
-    lies deeper than `max_rigid_depth` [m] in the object, nor, on a parallel jaw, those
-    whose normals miss its pads' fixed angle by more than `max_pad_mismatch` [rad]
-    (ik_pads; the IK refuses 20 deg, and the refinement rarely turns normals by 10: of
-    512 Panda refinements from proposals beyond 30 deg, 3 ended within 20 deg).
+    lies deeper than `max_rigid_depth` [m] in the object. (Normals a parallel jaw's pads
+    cannot face flat are proposed: the IK touches them with a pad edge.)
     """
 
     name = "heuristic"
@@ -128,7 +125,6 @@ class HeuristicInitializer:
     def __init__(self, robot, candidates: int = 192, shortlist: int = 12,
                  residual_scale: float = 0.5, penetration_scale: float = 0.004,
                  max_misfit: float = 6.0, max_rigid_depth: float = 0.010,
-                 max_pad_mismatch: float = np.radians(30.0),
                  refine: RefineConfig | None = None) -> None:
         self.robot = robot
         # A fixed-base arm's reach depends on where it stands, not on a hand shape alone:
@@ -137,7 +133,6 @@ class HeuristicInitializer:
         self.candidates, self.shortlist = candidates, shortlist
         self.residual_scale, self.penetration_scale = residual_scale, penetration_scale
         self.max_misfit, self.max_rigid_depth = max_misfit, max_rigid_depth
-        self.max_pad_mismatch = max_pad_mismatch
         self.refine = refine or RefineConfig()
         self._cached: tuple | None = None
 
@@ -177,8 +172,6 @@ class HeuristicInitializer:
                 continue
             seen.add(tuple(idx.tolist()))
             pts, nrm = cloud.points[idx], cloud.normals[idx]
-            if pad_mismatch(self.robot, nrm) > self.max_pad_mismatch:   # cheapest first
-                continue
             c, m, a = (x[0] for x in match.match(pts[None], nrm[None]))
             if c > self.max_misfit:
                 continue

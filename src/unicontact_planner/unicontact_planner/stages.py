@@ -51,12 +51,10 @@ NOISY_FLOOR = 0.8e-3   # [m] the limit never drops below this (a 3 cm ball's cur
 # count the fingertip's own geometry: only the immediate neighbourhood of each contact
 # point is excused. A proposal whose IK fails is not worth many restarts: the next
 # proposal is usually cheaper than the 5th-best seed of this one.
-# Contact normals this far [deg] from a parallel jaw's pad angle are not tried (ik_pads.py).
-PAD_MISMATCH_DEG = 20.0
 PIPELINE_IK = IKConfig(contact_exclusion_radius=0.003, penetration_tolerance=1.0e-3,
                        avoidance_weight=1.0, rank_by_penetration=True,
                        self_collision_rows=True,
-                       max_attempts=4, pad_mismatch_limit=float(np.radians(PAD_MISMATCH_DEG)))
+                       max_attempts=4)
 
 # Which failure got furthest decides the status when nothing succeeds.
 FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
