@@ -228,3 +228,29 @@ def test_smoothed_surface_removes_depth_noise_and_keeps_clean_clouds_and_edges()
     assert smoothing(clean) == (clean, 0.0)
     _, noise = smoothing(noisy)
     assert 0.5 < noise / np.median(before) < 1.5
+
+
+def test_edge_points_are_smoothed_onto_their_own_face():
+    """Two noisy perpendicular faces meeting at a crease (x = 0 face and z = 0 face of a
+    box corner region): the points near the crease, whose neighbours' normals disagree,
+    are fitted to their own face's points only, so their noise is averaged out like the
+    others' (independent reference: the distance to their own face's plane)."""
+    from unicontact_perception.object_cloud import ObjectCloud, smoothing
+
+    rng = np.random.default_rng(2)
+    n = 1500
+    u, v = rng.uniform(0.0, 0.04, n), rng.uniform(-0.03, 0.03, n)
+    face_x = np.stack([np.zeros(n), v, u], axis=1)     # plane x = 0, inward normal +x
+    face_z = np.stack([u, v, np.zeros(n)], axis=1)     # plane z = 0, inward normal +z
+    points = np.concatenate([face_x, face_z])
+    normals = np.concatenate([np.tile([1.0, 0, 0], (n, 1)), np.tile([0, 0, 1.0], (n, 1))])
+    noise = rng.normal(scale=1.2e-3, size=2 * n)
+    noisy = ObjectCloud.create(points + noise[:, None] * normals, normals, com=np.zeros(3))
+    smoothed, _ = smoothing(noisy)
+    own_plane = np.where(np.arange(2 * n) < n, 0, 2)   # coordinate that is 0 on its face
+    before = np.abs(noisy.points[np.arange(2 * n), own_plane])
+    after = np.abs(smoothed.points[np.arange(2 * n), own_plane])
+    crease_distance = np.concatenate([u, u])                # along its face [m]
+    near_crease = (crease_distance < 0.004) & (np.abs(points[:, 1]) < 0.025)  # not the rim
+    assert near_crease.sum() > 100
+    assert np.percentile(after[near_crease], 95) < 0.5 * np.percentile(before[near_crease], 95)

@@ -161,6 +161,7 @@ def estimate_inward_normals(points: np.ndarray, *, viewpoint: np.ndarray | None 
 
 EDGE_COSINE = 0.95     # mean normal agreement with the neighbours below which a point stays
 CLEAN_OFFSET = 4e-4    # [m] median plane offset below which the cloud counts as noise-free
+EDGE_MIN_SIDE = 6      # an edge point is fitted to at least this many same-side neighbours
 
 
 def smoothed_surface(cloud: ObjectCloud, neighbours: int = 16) -> ObjectCloud:
@@ -169,7 +170,8 @@ def smoothed_surface(cloud: ObjectCloud, neighbours: int = 16) -> ObjectCloud:
     averaged out, so contacts chosen on the cloud lie on the object's surface, not on a
     noise sample off it. A flat patch is unchanged; a curved one moves inward by about
     r^2 / (2 R) (r: neighbourhood radius, R: radius of curvature; ~0.3 mm for 4 mm / 3 cm).
-    Normals are kept; points at edges (EDGE_COSINE) stay; a cloud whose median offset is
+    Normals are kept; a point at an edge (EDGE_COSINE) is fitted to its neighbours on its
+    own side only (EDGE_MIN_SIDE); a cloud whose median offset is
     below CLEAN_OFFSET, or of fewer than `neighbours` points, is returned as it is."""
     return smoothing(cloud, neighbours)[0]
 
@@ -186,19 +188,33 @@ def smoothing(cloud: ObjectCloud, neighbours: int = 16) -> tuple[ObjectCloud, fl
     k = int(neighbours)
     if len(points) < max(k, 4):
         return cloud, 0.0
-    _, idx = cKDTree(points).query(points, k=k)
-    centred = points[idx] - points[idx].mean(axis=1, keepdims=True)
+    # Edge points draw on twice as many neighbours: half of them are on the far side.
+    _, idx = cKDTree(points).query(points, k=min(2 * k, len(points)))
+    agreement = np.einsum("nkj,nj->nk", normals[idx], normals)       # [N, 2k] cosines
+    # Edges and corners are not planes: a point whose k neighbours' normals disagree is
+    # moved onto the plane through its own side's neighbours (those whose normals agree
+    # with its own) normal to its own normal, and stays where it is when fewer than
+    # EDGE_MIN_SIDE of them do.
+    smooth = agreement[:, :k].mean(axis=1) >= EDGE_COSINE
+    nearest_k = np.arange(idx.shape[1]) < k
+    weights = np.where(smooth[:, None], nearest_k[None].astype(float),
+                       (agreement >= EDGE_COSINE).astype(float))
+    fitted = weights.sum(axis=1) >= EDGE_MIN_SIDE
+    centroid = np.einsum("nk,nki->ni", weights, points[idx]) / np.maximum(
+        weights.sum(axis=1), 1.0)[:, None]
+    centred = points[idx] - centroid[:, None]
     # plane normal = the covariance's smallest eigenvector, oriented like the point normal
-    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))
+    _, vecs = np.linalg.eigh(np.einsum("nk,nki,nkj->nij", weights, centred, centred))
     plane_n = vecs[:, :, 0]
     plane_n *= np.sign(np.einsum("ij,ij->i", plane_n, normals))[:, None]
-    offset = np.einsum("ij,ij->i", points - points[idx].mean(axis=1), plane_n)
-    # Edges and corners are not planes: points whose neighbours' normals disagree stay.
-    smooth = np.einsum("nkj,nj->nk", normals[idx], normals).mean(axis=1) >= EDGE_COSINE
+    # An edge point's own side is a half-disc, thinner in-plane than the noise is deep:
+    # its covariance does not give the plane, so the point's own normal does.
+    plane_n = np.where(smooth[:, None], plane_n, normals)
+    offset = np.einsum("ij,ij->i", points - centroid, plane_n)
     noise = float(np.median(np.abs(offset[smooth]))) if smooth.any() else 0.0
     if noise < CLEAN_OFFSET:
         return cloud, 0.0  # a clean (synthetic, or already filtered) cloud
-    along = np.where(smooth, offset / np.maximum(np.einsum("ij,ij->i", normals, plane_n), 0.5),
+    along = np.where(fitted, offset / np.maximum(np.einsum("ij,ij->i", normals, plane_n), 0.5),
                      0.0)
     return ObjectCloud(points=points - along[:, None] * normals, normals=normals,
                        frame=cloud.frame, com=cloud.com), noise
