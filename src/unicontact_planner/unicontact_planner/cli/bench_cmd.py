@@ -23,6 +23,7 @@ BENCHES = {
     "refine": "unicontact_planner.bench.refine",
     "ik": "unicontact_planner.bench.ik",
     "table1": "unicontact_planner.bench.table1",
+    "meshes": "unicontact_planner.bench.meshes",
     "ros": "unicontact_planner.bench.ros_roundtrip",
 }
 
