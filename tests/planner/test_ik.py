@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers.clouds import box_cloud, sphere_cloud
+from helpers.ik_results import contact_positions, counted_mask
 
 from unicontact_perception.errors import InvalidInput, NoIKSolution
 from unicontact_planner.bench.ik import reachable_sphere_case
@@ -19,24 +20,6 @@ from unicontact_planner.robots import load_robot
 
 HANDS = ["allegro", "panda_hand", "kinova_kg3", "m_allegro"]
 CASES = 20
-
-
-def counted_mask(robot, result, config: IKConfig) -> np.ndarray:
-    """Link samples the contract counts: all but those of a contact link within
-    contact_exclusion_radius of its contact point (they touch the object by design)."""
-    samples = robot.link_samples
-    keep = np.ones(len(samples.points), dtype=bool)
-    for link, point in zip(result.assignment, result.link_points):
-        fid = robot.contact_surfaces[link].frame_id
-        keep &= ~((samples.frame_ids == fid)
-                  & (np.linalg.norm(samples.points - point, axis=1)
-                     < config.contact_exclusion_radius))
-    return keep
-
-
-def contact_positions(robot, q, result) -> np.ndarray:
-    fids = np.array([robot.contact_surfaces[link].frame_id for link in result.assignment])
-    return robot.point_positions(q, fids, result.link_points)
 
 
 def box_signed_distance(points, centre, size) -> np.ndarray:

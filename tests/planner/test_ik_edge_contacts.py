@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers.clouds import sphere_cloud
+from helpers.ik_results import contact_positions, counted_mask
 
 from unicontact_planner.ik import solve_contact_ik
 from unicontact_planner.robots import load_robot
@@ -39,19 +40,14 @@ def test_tilted_pads_touch_with_their_edge_and_stay_out(tilt_deg):
     result = solve_contact_ik(robot, contacts, inward, points, normals, config=PIPELINE_IK,
                               rng=np.random.default_rng(0))
     assert result.success, result.message
-    fids = np.array([robot.contact_surfaces[link].frame_id for link in result.assignment])
-    tips = robot.point_positions(result.q, fids, result.link_points)
+    tips = contact_positions(robot, result.q, result)
     assert np.linalg.norm(tips - contacts, axis=1).max() < 1e-3
     # Every robot sample outside the contacts' immediate neighbourhood is outside the
     # true sphere (1 mm tolerance, as the pipeline's IK acceptance).
     samples = robot.link_samples
-    world = robot.point_positions(result.q, samples.frame_ids, samples.points)
-    near_contact = np.zeros(len(world), dtype=bool)
-    for fid, point in zip(fids, result.link_points):
-        near_contact |= ((samples.frame_ids == fid)
-                         & (np.linalg.norm(samples.points - point, axis=1)
-                            < PIPELINE_IK.contact_exclusion_radius))
-    depth = RADIUS - np.linalg.norm(world[~near_contact], axis=1)
+    keep = counted_mask(robot, result, PIPELINE_IK)
+    world = robot.point_positions(result.q, samples.frame_ids[keep], samples.points[keep])
+    depth = RADIUS - np.linalg.norm(world, axis=1)
     assert depth.max() <= 1e-3
     # The contacts are at the pads' edges, not their centres: the pad centre of a pad
     # tilted by tilt/2 would sit ~ half a pad inside the tangent plane.

@@ -188,36 +188,43 @@ def smoothing(cloud: ObjectCloud, neighbours: int = 16) -> tuple[ObjectCloud, fl
     k = int(neighbours)
     if len(points) < max(k, 4):
         return cloud, 0.0
-    # Edge points draw on twice as many neighbours: half of them are on the far side.
-    _, idx = cKDTree(points).query(points, k=min(2 * k, len(points)))
-    agreement = np.einsum("nkj,nj->nk", normals[idx], normals)       # [N, 2k] cosines
-    # Edges and corners are not planes: a point whose k neighbours' normals disagree is
-    # moved onto the plane through its own side's neighbours (those whose normals agree
-    # with its own) normal to its own normal, and stays where it is when fewer than
-    # EDGE_MIN_SIDE of them do.
-    smooth = agreement[:, :k].mean(axis=1) >= EDGE_COSINE
-    nearest_k = np.arange(idx.shape[1]) < k
-    weights = np.where(smooth[:, None], nearest_k[None].astype(float),
-                       (agreement >= EDGE_COSINE).astype(float))
-    fitted = weights.sum(axis=1) >= EDGE_MIN_SIDE
-    centroid = np.einsum("nk,nki->ni", weights, points[idx]) / np.maximum(
-        weights.sum(axis=1), 1.0)[:, None]
-    centred = points[idx] - centroid[:, None]
+    tree = cKDTree(points)
+    _, idx = tree.query(points, k=k)
+    centred = points[idx] - points[idx].mean(axis=1, keepdims=True)
     # plane normal = the covariance's smallest eigenvector, oriented like the point normal
-    _, vecs = np.linalg.eigh(np.einsum("nk,nki,nkj->nij", weights, centred, centred))
+    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))
     plane_n = vecs[:, :, 0]
     plane_n *= np.sign(np.einsum("ij,ij->i", plane_n, normals))[:, None]
-    # An edge point's own side is a half-disc, thinner in-plane than the noise is deep:
-    # its covariance does not give the plane, so the point's own normal does.
-    plane_n = np.where(smooth[:, None], plane_n, normals)
-    offset = np.einsum("ij,ij->i", points - centroid, plane_n)
+    offset = np.einsum("ij,ij->i", points - points[idx].mean(axis=1), plane_n)
+    # Edges and corners are not planes: points whose neighbours' normals disagree are
+    # fitted to their own side only (_own_side_offsets).
+    smooth = np.einsum("nkj,nj->nk", normals[idx], normals).mean(axis=1) >= EDGE_COSINE
     noise = float(np.median(np.abs(offset[smooth]))) if smooth.any() else 0.0
     if noise < CLEAN_OFFSET:
         return cloud, 0.0  # a clean (synthetic, or already filtered) cloud
-    along = np.where(fitted, offset / np.maximum(np.einsum("ij,ij->i", normals, plane_n), 0.5),
+    along = np.where(smooth, offset / np.maximum(np.einsum("ij,ij->i", normals, plane_n), 0.5),
                      0.0)
+    edges = np.flatnonzero(~smooth)
+    if edges.size:
+        along[edges] = _own_side_offsets(points, normals, tree, edges, 2 * k)
     return ObjectCloud(points=points - along[:, None] * normals, normals=normals,
                        frame=cloud.frame, com=cloud.com), noise
+
+
+def _own_side_offsets(points: np.ndarray, normals: np.ndarray, tree, edges: np.ndarray,
+                      k: int) -> np.ndarray:
+    """Offsets [E] [m] of the edge points `edges` along their own unit normals from the
+    centroid of their own side: those of their k nearest points whose normals agree with
+    theirs (EDGE_COSINE; k is twice the plane fit's, as half lie on the far side); 0 where
+    fewer than EDGE_MIN_SIDE agree. The own side is a half-disc, thinner in-plane than the
+    noise is deep, so its covariance would not give the plane: the point's normal does."""
+    _, idx = tree.query(points[edges], k=min(k, len(points)))
+    own_side = np.einsum("nkj,nj->nk", normals[idx], normals[edges]) >= EDGE_COSINE
+    count = own_side.sum(axis=1)
+    centroid = (np.einsum("nk,nki->ni", own_side.astype(float), points[idx])
+                / np.maximum(count, 1)[:, None])
+    offset = np.einsum("ij,ij->i", points[edges] - centroid, normals[edges])
+    return np.where(count >= EDGE_MIN_SIDE, offset, 0.0)
 
 
 def load_object_cloud(path: str | Path, *, frame: str = "object", com: np.ndarray | None = None,

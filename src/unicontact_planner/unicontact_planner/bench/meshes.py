@@ -25,13 +25,14 @@ import argparse
 import json
 from pathlib import Path
 
+from .table1 import CONTACTS_PER_HAND, DEFAULT_HANDS
+
 MESHES = ("torus", "cone", "tetrahedron", "octahedron", "icosahedron")
-CONTACTS = {"panda_hand": 2, "kinova_kg3": 3, "allegro": 3, "m_allegro": 3}
 NUM_POINTS = 2048
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--hands", default=",".join(CONTACTS),
+    parser.add_argument("--hands", default=",".join(DEFAULT_HANDS),
                         help="comma-separated robots (default %(default)s)")
     parser.add_argument("--out-dir", default="bench_out/meshes",
                         help="clouds, tasks, results, Markdown and JSON go here "
@@ -56,7 +57,6 @@ def make_mesh(name: str, rng):
     a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
     volume = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0     # signed tetrahedra
     mesh.translate(-((a + b + c) / 4.0 * volume[:, None]).sum(0) / volume.sum())
-    mesh.compute_triangle_normals()
     return mesh
 
 
@@ -64,16 +64,11 @@ def sample_surface(mesh, n: int, rng):
     """n area-uniform points [n,3] on the mesh and their inward unit normals [n,3]."""
     import numpy as np
 
-    v, f = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    cross = np.cross(b - a, c - a)
-    area = 0.5 * np.linalg.norm(cross, axis=1)
-    tri = rng.choice(len(f), size=n, p=area / area.sum())
-    r1, r2 = rng.random(n), rng.random(n)
-    s = np.sqrt(r1)
-    points = ((1 - s)[:, None] * a[tri] + (s * (1 - r2))[:, None] * b[tri]
-              + (s * r2)[:, None] * c[tri])
-    return points, -np.asarray(mesh.triangle_normals)[tri]
+    from ..robots.surfaces import sample_triangles
+
+    points, outward = sample_triangles(np.asarray(mesh.vertices), np.asarray(mesh.triangles),
+                                       n, rng)
+    return points, -outward
 
 
 def mesh_signed_distance(mesh):
@@ -111,7 +106,7 @@ def make_tasks(out: Path, hands: list[str], seed: int) -> tuple[list[dict], dict
                     tasks.append({"id": f"{name}/{task_name}/{hand}/{columns}",
                                   "cloud": str(out / f"{name}_{columns}.npy"),
                                   "wrench": [float(x) for x in wrench], "robot": hand,
-                                  "contacts": CONTACTS.get(hand, 3), "seed": seed})
+                                  "contacts": CONTACTS_PER_HAND.get(hand, 3), "seed": seed})
     return tasks, meshes
 
 

@@ -66,8 +66,10 @@ def _sample_cylinder(r: float, half_len: float, n: int, rng: np.random.Generator
     return pts, nrm
 
 
-def _sample_triangles(vertices: np.ndarray, tris: np.ndarray, n: int,
-                      rng: np.random.Generator):
+def sample_triangles(vertices: np.ndarray, tris: np.ndarray, n: int,
+                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """`n` area-uniform points [n,3] on a triangle mesh (vertices [V,3] [m], triangles
+    [T,3]) and the unit normals [n,3] of their triangles, by the triangles' winding."""
     a, b, c = vertices[tris[:, 0]], vertices[tris[:, 1]], vertices[tris[:, 2]]
     cross = np.cross(b - a, c - a)
     area = 0.5 * np.linalg.norm(cross, axis=1)
@@ -104,7 +106,7 @@ def sample_shape(shape, n: int, rng: np.random.Generator) -> tuple[np.ndarray, n
     if isinstance(shape, coal.Cylinder):
         return _sample_cylinder(float(shape.radius), float(shape.halfLength), n, rng)
     if isinstance(shape, coal.BVHModelBase):
-        return _sample_triangles(*mesh_arrays(shape), n, rng)
+        return sample_triangles(*mesh_arrays(shape), n, rng)
     raise RobotModelError(f"unsupported collision shape {type(shape).__name__}",
                           shape=type(shape).__name__)
 
