@@ -63,7 +63,7 @@ FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
 def no_proposal_failure(num_sets: int | None, init: str) -> tuple[str, str, str]:
     """(status, message, failed stage) when the initializer proposed nothing for any of
     the (num_sets, None: unknown number of) wrench-feasible region sets: the wrench is
-    possible, this hand is not (the heuristic's misfit, pad-angle and depth limits)."""
+    possible, this hand is not (the heuristic's misfit and depth limits)."""
     sets = "the feasible region sets" if num_sets is None else \
         f"the {num_sets} feasible region set(s)"
     return ("NO_IK_SOLUTION", f"the {init or 'default'} initializer proposed no contacts in "
