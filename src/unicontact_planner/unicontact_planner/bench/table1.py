@@ -76,6 +76,7 @@ def run_hand(hand: str, tasks, init: str, time_budget: float | None = None) -> d
         from dataclasses import replace
         config = replace(config, time_budget_s=float(time_budget))
     synth = ContactSynthesizer(robot, config)
+    synth.initializer(init)   # built (a network's weights loaded) before any task is timed
     records = []
     for task in tasks:
         result = synth.synthesize(task.cloud, task.wrench, seed=task.seed)

@@ -3,9 +3,9 @@
     unicontact eval --data data/learning [--unseen-data data/learning_m_allegro]
                     [--weights W] [--ablation ABLATION_CKPT] [--timing] [--json OUT]
 Prints the robot autoencoder's held-out Chamfer (from the weights), hit rate / matched
-distance / wrench-feasible fraction on validation objects (and the unseen hand), for the
-network, the ablation (whole cloud, no region sets; paper Q5) and the uniform baseline,
-and the inference time per region set.
+distance / wrench-feasible fraction on validation objects (grasp set and pipeline tasks
+separately; and the unseen hand), for the network, the ablation (whole cloud, no region
+sets; paper Q5) and the uniform baseline, and the inference time per region set.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def run(args) -> int:
     from ..learning.evaluate import held_out_metrics, inference_timing
     from ..learning.initializer import WEIGHTS, load_weights
     from ..learning.robot_features import robot_tokens
-    from ..learning.train import split_examples
+    from ..learning.train import split_by_source, split_examples
     from ..robots import load_robot
 
     ae, net, ckpt = load_weights(args.weights or WEIGHTS)
@@ -49,8 +49,10 @@ def run(args) -> int:
     data = load_dataset(args.data)
     _, val = split_examples(data, ckpt["train_config"]["val_objects"],
                             ckpt["train_config"]["seed"])
-    val = val[np.random.default_rng(0).permutation(len(val))[:args.num]]
-    out["validation_objects"] = held_out_metrics(models, data, val, tokens)
+    for source, idx in split_by_source(data, val).items():
+        idx = idx[np.random.default_rng(0).permutation(len(idx))[:args.num]]
+        key = "validation_objects" if source == "grasps" else "validation_pipeline_tasks"
+        out[key] = held_out_metrics(models, data, idx, tokens)
     if args.make_unseen:
         generate(args.make_unseen, args.num, 1, DatasetConfig(hands=("m_allegro",), seed=99),
                  allow_held_out=True)

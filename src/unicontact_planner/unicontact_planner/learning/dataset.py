@@ -1,16 +1,19 @@
 """The training set (paper §4): sharded .npz files of procedural grasps, resumable.
 
-One shard = `objects_per_shard` objects, each with its cloud and segmentation and the
-grasps sampled on it (grasps.py) by one training hand. Shard file `shard_XXXXX.npz`
-(written to a temporary name, then renamed: a shard either exists complete or not at all,
-so an interrupted run resumes by skipping existing shards). Arrays (O objects, E examples,
+Two sources, one format. "grasps": one shard = `objects_per_shard` objects, each with its
+cloud and segmentation and the grasps sampled on it (grasps.py) by one training hand,
+file `shard_XXXXX.npz`. "pipeline": bench-style tasks the pipeline solved
+(pipeline_examples.py), file `pipeline_XXXXX.npz`. Shards are written to a temporary
+name, then renamed: a shard either exists complete or not at all, so an interrupted run
+resumes by skipping existing shards. Arrays (O objects, E examples,
 N points, KMAX = 4 contacts, QMAX = 32 configuration entries; float32 unless noted):
     points [O,N,3] m, normals [O,N,3] inward, labels [O,N] int16 (S regions), object_kind
     [O] str, object_size [O] m,
     object [E] int32 (row of the object), hand [E] str, K [E] int8,
     palm_pose [E,7] (x y z qx qy qz qw, object frame), joints [E,QMAX] (pinocchio q,
     zero padded; q[:7] = palm pose), nq [E], contact_index [E,KMAX] int32 (-1 padded),
-    contact_points [E,KMAX,3] m (cloud points), fingertips [E,KMAX,3] m (FK pad centres),
+    contact_points [E,KMAX,3] m (cloud points), fingertips [E,KMAX,3] m (FK pad centres;
+    pipeline examples: the solution's contact points),
     fingers [E,KMAX] int8 (index into robot.contact_frames), forces [E,KMAX,3] N (world),
     wrench [E,6] (sum of forces and torques about the com = origin) [N; N m].
 The unseen hand (m_allegro) is refused.
@@ -54,12 +57,70 @@ def check_hands(hands, allow_held_out: bool = False) -> tuple[str, ...]:
     return hands
 
 
-def shard_path(out_dir: Path, shard: int) -> Path:
-    return Path(out_dir) / f"shard_{shard:05d}.npz"
+SOURCES = {"grasps": "shard", "pipeline": "pipeline"}  # data source -> shard file prefix
+
+
+def shard_path(out_dir: Path, shard: int, source: str = "grasps") -> Path:
+    return Path(out_dir) / f"{SOURCES[source]}_{shard:05d}.npz"
+
+
+class ShardWriter:
+    """Collects objects (cloud, segmentation) and their grasps (grasps.Grasp), then writes
+    one shard atomically with the arrays of the module docstring."""
+
+    def __init__(self, config: DatasetConfig) -> None:
+        self.config = config
+        self.objs: dict[str, list] = {k: [] for k in ("points", "normals", "labels",
+                                                      "object_kind", "object_size")}
+        self.ex: dict[str, list] = {k: [] for k in (
+            "object", "hand", "K", "palm_pose", "joints", "nq", "contact_index",
+            "contact_points", "fingertips", "fingers", "forces", "wrench")}
+
+    def add(self, points, normals, labels, kind: str, size: float, hand: str, grasps) -> None:
+        """One object [N] points with its grasps (all on `hand`); nothing without grasps."""
+        if not grasps:
+            return
+        row = len(self.objs["points"])
+        for key, value in (("points", points), ("normals", normals),
+                           ("labels", np.asarray(labels).astype(np.int16)),
+                           ("object_kind", kind), ("object_size", size)):
+            self.objs[key].append(value)
+        for g in grasps:
+            K = len(g.contact_indices)
+            pad = lambda a, fill=0.0: np.concatenate(  # noqa: E731
+                [a, np.full((KMAX - K, *a.shape[1:]), fill, dtype=a.dtype)])
+            joints = np.zeros(QMAX)
+            joints[:len(g.q)] = g.q
+            for key, value in (
+                    ("object", row), ("hand", hand), ("K", K), ("palm_pose", g.q[:7]),
+                    ("joints", joints), ("nq", len(g.q)),
+                    ("contact_index", pad(np.asarray(g.contact_indices, np.int32), -1)),
+                    ("contact_points", pad(np.asarray(points)[g.contact_indices])),
+                    ("fingertips", pad(g.tips)),
+                    ("fingers", pad(np.asarray(g.fingers, np.int8), -1)),
+                    ("forces", pad(g.forces)), ("wrench", g.wrench)):
+                self.ex[key].append(value)
+
+    def save(self, path: Path) -> int:
+        """Write the shard (an empty one keeps its place for resume); its example count."""
+        arrays = {}
+        for key, values in {**self.objs, **self.ex}.items():
+            arr = np.asarray(values)
+            if arr.dtype == np.float64:
+                arr = arr.astype(np.float32)
+            if key in ("object_kind", "hand"):
+                arr = np.asarray(values, dtype="U16")
+            arrays[key] = arr
+        if not self.ex["K"]:
+            arrays = _empty(self.config)
+        tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+        return len(self.ex["K"])
 
 
 def generate_shard(out_dir: str, shard: int, config: DatasetConfig) -> int:
-    """Write one shard (skipped if it exists); returns its number of examples."""
+    """Write one shard of hierarchical grasps (skipped if it exists); its example count."""
     from unicontact_perception.segmentation import SegmentationConfig, segment
 
     from ..robots import load_robot
@@ -70,11 +131,7 @@ def generate_shard(out_dir: str, shard: int, config: DatasetConfig) -> int:
     if path.exists():
         return int(np.load(path)["K"].shape[0])
     rng = np.random.default_rng([config.seed, shard])
-    objs: dict[str, list] = {k: [] for k in ("points", "normals", "labels", "object_kind",
-                                             "object_size")}
-    ex: dict[str, list] = {k: [] for k in ("object", "hand", "K", "palm_pose", "joints", "nq",
-                                           "contact_index", "contact_points", "fingertips",
-                                           "fingers", "forces", "wrench")}
+    writer = ShardWriter(config)
     for o in range(config.objects_per_shard):
         hand_name = config.hands[(shard * config.objects_per_shard + o) % len(config.hands)]
         robot = load_robot(hand_name)
@@ -86,45 +143,8 @@ def generate_shard(out_dir: str, shard: int, config: DatasetConfig) -> int:
                                                     seed=int(rng.integers(2**31))))
         grasps = sample_grasps(HandSampler(robot), cloud.points, cloud.normals,
                                CONTACT_COUNTS[hand_name], rng)
-        if not grasps:
-            continue
-        row = len(objs["points"])
-        for key, value in (("points", cloud.points), ("normals", cloud.normals),
-                           ("labels", regions.labels.astype(np.int16)),
-                           ("object_kind", kind), ("object_size", size)):
-            objs[key].append(value)
-        for g in grasps:
-            K = len(g.contact_indices)
-            pad = lambda a, fill=0.0: np.concatenate(  # noqa: E731
-                [a, np.full((KMAX - K, *a.shape[1:]), fill, dtype=a.dtype)])
-            joints = np.zeros(QMAX)
-            joints[:len(g.q)] = g.q
-            ex["object"].append(row)
-            ex["hand"].append(hand_name)
-            ex["K"].append(K)
-            ex["palm_pose"].append(g.q[:7])
-            ex["joints"].append(joints)
-            ex["nq"].append(len(g.q))
-            ex["contact_index"].append(pad(g.contact_indices.astype(np.int32), -1))
-            ex["contact_points"].append(pad(cloud.points[g.contact_indices]))
-            ex["fingertips"].append(pad(g.tips))
-            ex["fingers"].append(pad(g.fingers.astype(np.int8), -1))
-            ex["forces"].append(pad(g.forces))
-            ex["wrench"].append(g.wrench)
-    arrays = {}
-    for key, values in {**objs, **ex}.items():
-        arr = np.asarray(values)
-        if arr.dtype == np.float64:
-            arr = arr.astype(np.float32)
-        if key in ("object_kind", "hand"):
-            arr = np.asarray(values, dtype="U16")
-        arrays[key] = arr
-    if not ex["K"]:  # keep the shard (resume skips it) with empty arrays of the right rank
-        arrays = _empty(config)
-    tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
-    return len(ex["K"])
+        writer.add(cloud.points, cloud.normals, regions.labels, kind, size, hand_name, grasps)
+    return writer.save(path)
 
 
 def _empty(config: DatasetConfig) -> dict:
@@ -141,38 +161,51 @@ def _empty(config: DatasetConfig) -> dict:
                 wrench=np.zeros((0, 6), f))
 
 
+def _shard_function(source: str):
+    if source == "grasps":
+        return generate_shard
+    if source == "pipeline":
+        from .pipeline_examples import generate_pipeline_shard
+        return generate_pipeline_shard
+    raise InvalidInput(f"unknown data source '{source}' (use {tuple(SOURCES)})", source=source)
+
+
 def _worker(args) -> tuple[int, int]:
-    out_dir, shard, config = args
-    return shard, generate_shard(out_dir, shard, config)
+    out_dir, shard, config, source = args
+    return shard, _shard_function(source)(out_dir, shard, config)
 
 
 def generate(out_dir: str, num_examples: int, workers: int = 1,
              config: DatasetConfig = DatasetConfig(), max_seconds: float | None = None,
-             progress: bool = True, allow_held_out: bool = False) -> dict:
-    """Shards 0, 1, ... until >= num_examples examples exist (or max_seconds has passed,
-    finishing the shards in flight). Existing shards count and are kept (resume)."""
+             progress: bool = True, allow_held_out: bool = False,
+             source: str = "grasps") -> dict:
+    """Shards 0, 1, ... of `source` (SOURCES: "grasps" = hierarchical grasp sampling,
+    "pipeline" = pipeline_examples.py) until >= num_examples examples of it exist (or
+    max_seconds has passed, finishing the shards in flight). Existing shards count and
+    are kept (resume)."""
     import time
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     from tqdm import tqdm
 
     check_hands(config.hands, allow_held_out)
+    _shard_function(source)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     total, shard, counts = 0, 0, {}
-    while shard_path(out, shard).exists():  # resume: count what is there
-        counts[shard] = int(np.load(shard_path(out, shard))["K"].shape[0])
+    while shard_path(out, shard, source).exists():  # resume: count what is there
+        counts[shard] = int(np.load(shard_path(out, shard, source))["K"].shape[0])
         total += counts[shard]
         shard += 1
     bar = tqdm(total=num_examples, initial=min(total, num_examples), unit="ex",
-               disable=not progress, desc="dataset")
+               disable=not progress, desc=f"dataset ({source})")
     with ProcessPoolExecutor(max_workers=max(1, int(workers))) as pool:
         pending = set()
         while True:
             timed_out = max_seconds is not None and time.perf_counter() - start > max_seconds
-            while not timed_out and total + 0 < num_examples and len(pending) < max(1, workers):
-                pending.add(pool.submit(_worker, (str(out), shard, config)))
+            while not timed_out and total < num_examples and len(pending) < max(1, workers):
+                pending.add(pool.submit(_worker, (str(out), shard, config, source)))
                 shard += 1
             if not pending:
                 break
@@ -189,15 +222,24 @@ def generate(out_dir: str, num_examples: int, workers: int = 1,
                     total += n
                 break
     bar.close()
-    return {"examples": total, "shards": len(counts), "seconds": time.perf_counter() - start}
+    return {"source": source, "examples": total, "shards": len(counts),
+            "seconds": time.perf_counter() - start}
 
 
 def load_dataset(data_dir: str) -> dict:
-    """All shards of a directory concatenated; example `object` rows re-indexed."""
-    files = sorted(Path(data_dir).glob("shard_*.npz"))
+    """Every shard of a directory (both sources) concatenated; example `object` rows
+    re-indexed. Adds `pipeline` [E] bool: the example comes from pipeline_examples.py
+    (its wrench is the task's, not a function of sampled forces)."""
+    files = [(f, source == "pipeline") for source, prefix in SOURCES.items()
+             for f in sorted(Path(data_dir).glob(f"{prefix}_*.npz"))]
     if not files:
-        raise InvalidInput(f"no shard_*.npz files in {data_dir}", data=str(data_dir))
-    parts = [dict(np.load(f)) for f in files]
+        raise InvalidInput(f"no shard files ({', '.join(p + '_*.npz' for p in SOURCES.values())})"
+                           f" in {data_dir}", data=str(data_dir))
+    parts = []
+    for f, from_pipeline in files:
+        part = dict(np.load(f))
+        part["pipeline"] = np.full(len(part["K"]), from_pipeline)
+        parts.append(part)
     out, offset = {}, 0
     for p in parts:
         p["object"] = p["object"] + offset

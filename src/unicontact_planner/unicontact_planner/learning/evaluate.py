@@ -45,7 +45,8 @@ def predict(net, tokens, points, normals, labels, region_set, wrench, max_points
                        torch.as_tensor(wrench, dtype=torch.float32)[None],
                        torch.isin(lab, torch.as_tensor(region_set)), tokens[None],
                        torch.ones(1, len(tokens), dtype=torch.bool))
-        return keep[net.select(h, xyz, lab, region_set).numpy()[0]]
+        return keep[net.select(h, xyz, lab, region_set, normals=torch.as_tensor(
+            normals, dtype=torch.float32)[None]).numpy()[0]]
 
 
 def held_out_metrics(models: dict, data: dict, examples: np.ndarray, tokens: dict,

@@ -126,8 +126,9 @@ class NetworkInitializer:
                                     st["geometry"])
                 B = max(num, self.candidates)
                 gen = torch.Generator().manual_seed(seed)
-                picks = self.net.select(h.expand(B, -1, -1), st["xyz"].expand(B, -1, -1),
-                                        labels.expand(B, -1), region_set, generator=gen)
+                picks = self.net.select(h, st["xyz"].expand(B, -1, -1),
+                                        labels.expand(B, -1), region_set, generator=gen,
+                                        normals=st["normals"].expand(B, -1, -1))
         finally:
             torch.set_num_threads(old_threads)
         out, seen = [], set()

@@ -8,7 +8,9 @@ Decoder: multi-head cross attention, object point features as queries, the robot
 feature tokens (robot_features.py, one per feature configuration, padded + masked) as keys
 and values. Selection, one contact per step k (the k-th region of the set): a score per
 point from [its feature, a context of the points already chosen (mean feature, count),
-its distance to the nearest chosen point, its in-region bit]; points outside region k
+its distance to the nearest chosen point, its in-region bit, and with `pair_features` its
+rigid-motion invariants relative to each of the first PAIR_SLOTS chosen points: distance,
+normal cosine, offset along that point's normal]; points outside region k
 (and points already chosen) are masked out, so the selected point is always in its
 region. Training: teacher forcing with the dataset's contacts; loss = cross entropy
 against a soft target (a Gaussian of SIGMA around the true contact, restricted to the
@@ -28,6 +30,8 @@ POINT_IN = 13
 SIGMA = 0.05          # soft-target width [network units] = 5 mm
 FAR = 2.0             # distance feature when nothing is chosen yet [network units]
 TORQUE_LENGTH = 0.1   # [m]: torque / TORQUE_LENGTH is comparable with force
+PAIR_SLOTS = 3        # chosen points with explicit pair features (the dataset's KMAX - 1)
+PAIR_FEATURES = 4     # per slot: distance, normal cosine, offset along its normal, present
 
 
 def wrench_direction(wrench: torch.Tensor) -> torch.Tensor:
@@ -38,10 +42,12 @@ def wrench_direction(wrench: torch.Tensor) -> torch.Tensor:
 
 class UniContactNet(nn.Module):
     def __init__(self, dim: int = 64, heads: int = 4, use_regions: bool = True,
-                 latent: int = LATENT) -> None:
+                 latent: int = LATENT, pair_features: bool = False) -> None:
         super().__init__()
         self.use_regions = use_regions
-        self.config = dict(dim=dim, heads=heads, use_regions=use_regions, latent=latent)
+        self.pair_features = pair_features
+        self.config = dict(dim=dim, heads=heads, use_regions=use_regions, latent=latent,
+                           pair_features=pair_features)
         self.sa1 = SetAbstraction(128, 0.25, 16, POINT_IN, [32, 32, 64])
         self.sa2 = SetAbstraction(32, 0.6, 16, 64, [64, 64, 128])
         self.sa3 = SetAbstraction(None, 1.0, 0, 128, [128, 256])
@@ -50,7 +56,8 @@ class UniContactNet(nn.Module):
         self.tokens = nn.Linear(latent, dim)
         self.attend = CrossAttention(dim, heads)
         self.context = mlp([dim + 1, dim])
-        self.score = nn.Sequential(mlp([2 * dim + 2, 64, 32]), nn.Linear(32, 1))
+        pairs = PAIR_SLOTS * PAIR_FEATURES if pair_features else 0
+        self.score = nn.Sequential(mlp([2 * dim + 2 + pairs, 64, 32]), nn.Linear(32, 1))
 
     # ----- encoder ------------------------------------------------------------------
     def geometry(self, xyz: torch.Tensor) -> dict:
@@ -79,11 +86,24 @@ class UniContactNet(nn.Module):
         return self.attend(h0, self.tokens(robot_tokens), token_mask)
 
     # ----- selection ----------------------------------------------------------------
-    def step_logits(self, h, xyz, region_mask, chosen, dmin=None):
+    def point_scores(self, h: torch.Tensor) -> torch.Tensor:
+        """The point-feature part of the score MLP's first layer, with its bias: [..,N,64].
+        It does not depend on the step, so `select` computes it once per region set."""
+        first = self.score[0][0]
+        return nn.functional.linear(h, first.weight[:, :h.shape[-1]], first.bias)
+
+    def step_logits(self, h, xyz, region_mask, chosen, dmin=None, point_part=None,
+                    pairs=None, columns=None):
         """Scores [B,N] for the next contact; region_mask [B,N] bool (allowed points),
         chosen [B,N] bool (already selected), dmin [B,N] distance to the nearest chosen
-        point (`update_distance`; None = computed here). Disallowed points get -inf; a
-        row whose region is exhausted may repeat a chosen point of the region."""
+        point (`update_distance`; None = computed here), point_part = point_scores(h)
+        (None = computed here), pairs [B,N,PAIR_SLOTS*PAIR_FEATURES] (`update_pairs`; None =
+        nothing chosen; used with pair_features), columns [M] (None = all): the only
+        points scored, the others get -inf (select passes the points some row may take,
+        so the MLP skips the rest of the cloud). h may be [1,N,D] for a batch that shares
+        it. Disallowed points get -inf; a row whose region is exhausted may repeat a chosen
+        point of the region. The score MLP sees [h, context, dmin, in-region(, pairs)]; its
+        first layer is applied per block (the same sum as on the concatenation)."""
         count = chosen.sum(1, keepdim=True).to(h.dtype)
         mean = (h * chosen[..., None]).sum(1) / count.clamp_min(1.0)
         ctx = self.context(torch.cat([mean, count], -1))
@@ -92,9 +112,25 @@ class UniContactNet(nn.Module):
             d = torch.cdist(xyz, xyz)
             dmin = torch.where(chosen[:, None, :], d, big[:, None, :]).min(-1).values
         dmin = dmin.clamp(max=FAR)
-        x = torch.cat([h, ctx[:, None].expand_as(h), dmin[..., None],
-                       region_mask[..., None].to(h.dtype)], -1)
-        logits = self.score(x).squeeze(-1)
+        D = h.shape[-1]
+        weight = self.score[0][0].weight
+        if point_part is None:
+            point_part = self.point_scores(h)
+
+        def at(t):
+            return t if columns is None else t[:, columns]
+
+        x = (at(point_part) + (ctx @ weight[:, D:2 * D].T)[:, None]
+             + at(dmin)[..., None] * weight[:, 2 * D]
+             + at(region_mask)[..., None].to(h.dtype) * weight[:, 2 * D + 1])
+        if self.pair_features and pairs is not None:
+            x = x + at(pairs) @ weight[:, 2 * D + 2:].T
+        scores = self.score[1](self.score[0][1:](x)).squeeze(-1)
+        if columns is None:
+            logits = scores
+        else:
+            logits = scores.new_full(region_mask.shape, float("-inf"))
+            logits[:, columns] = scores
         allowed = region_mask & ~chosen
         allowed = torch.where(allowed.any(1, keepdim=True), allowed, region_mask)
         return logits.masked_fill(~allowed, float("-inf"))
@@ -107,14 +143,44 @@ class UniContactNet(nn.Module):
         new = torch.minimum(dmin, d)
         return new if valid is None else torch.where(valid[:, None], new, dmin)
 
-    def loss(self, h, xyz, labels, regions_seq, targets):
+    def _check_normals(self, normals) -> None:
+        if self.pair_features and normals is None:
+            raise ValueError("this UniContactNet has pair features: pass the points' normals")
+
+    @staticmethod
+    def update_pairs(pairs, xyz, normals, idx, slot: int, valid=None):
+        """pairs [B,N,PAIR_SLOTS*PAIR_FEATURES] (None = zeros) with slot `slot` set to every
+        point's features relative to chosen point idx [B] (rows where valid): distance
+        (network units, at most FAR), cosine of the two inward normals, offset along the
+        chosen point's normal (within +-FAR), 1. These are the rigid-motion invariants a
+        hand template is matched on (hand_templates.py). Slots past PAIR_SLOTS are dropped."""
+        B, N, _ = xyz.shape
+        if pairs is None:
+            pairs = xyz.new_zeros(B, N, PAIR_SLOTS * PAIR_FEATURES)
+        if slot >= PAIR_SLOTS:
+            return pairs
+        rows = torch.arange(B, device=xyz.device)
+        rel = xyz - xyz[rows, idx][:, None]
+        n_c = normals[rows, idx][:, None]
+        feats = torch.stack([rel.norm(dim=-1).clamp(max=FAR), (normals * n_c).sum(-1),
+                             (rel * n_c).sum(-1).clamp(-FAR, FAR),
+                             torch.ones_like(rel[..., 0])], -1)
+        if valid is not None:
+            feats = feats * valid[:, None, None].to(feats.dtype)
+        start = slot * PAIR_FEATURES
+        return torch.cat([pairs[..., :start], feats, pairs[..., start + PAIR_FEATURES:]], -1)
+
+    def loss(self, h, xyz, labels, regions_seq, targets, normals=None):
         """Teacher-forced soft cross entropy. labels [B,N] region per point, regions_seq
-        [B,K] region of each step (-1 = padding), targets [B,K] point index (-1 pad)."""
+        [B,K] region of each step (-1 = padding), targets [B,K] point index (-1 pad);
+        normals [B,N,3] (needed with pair_features)."""
+        self._check_normals(normals)
         B, N = labels.shape
         chosen = torch.zeros(B, N, dtype=torch.bool, device=h.device)
         rows = torch.arange(B, device=h.device)
         total, steps = h.new_zeros(()), 0
         dmin = torch.full_like(xyz[..., 0], FAR)
+        pairs = None
         for k in range(regions_seq.shape[1]):
             valid = targets[:, k] >= 0
             if not valid.any():
@@ -124,7 +190,7 @@ class UniContactNet(nn.Module):
             else:
                 region_mask = torch.ones_like(labels, dtype=torch.bool)
             region_mask = region_mask | ~valid[:, None]
-            logits = self.step_logits(h, xyz, region_mask, chosen, dmin)
+            logits = self.step_logits(h, xyz, region_mask, chosen, dmin, pairs=pairs)
             t = targets[:, k].clamp_min(0)
             dist2 = ((xyz - xyz[rows, t][:, None]) ** 2).sum(-1)
             soft = torch.exp(-dist2 / (2 * SIGMA ** 2)).masked_fill(~torch.isfinite(logits), 0.0)
@@ -137,21 +203,29 @@ class UniContactNet(nn.Module):
             chosen = chosen.clone()
             chosen[rows[valid], t[valid]] = True
             dmin = self.update_distance(dmin, xyz, t, valid)
+            if self.pair_features:
+                pairs = self.update_pairs(pairs, xyz, normals, t, k, valid)
         return total / max(steps, 1)
 
     @torch.no_grad()
-    def select(self, h, xyz, labels, region_set, generator=None, greedy_first: bool = True):
+    def select(self, h, xyz, labels, region_set, generator=None, greedy_first: bool = True,
+               normals=None):
         """Sequential selection for a batch of proposals. region_set: list of K region ids
-        (shared by the batch). Row 0 greedy (if greedy_first), others sampled (Gumbel-max
-        with `generator`). Returns indices [B,K]."""
+        (shared by the batch); h [B,N,D] or [1,N,D] (one encoding shared by the batch);
+        normals [B,N,3] (needed with pair_features). Row 0 greedy (if greedy_first),
+        others sampled (Gumbel-max with `generator`). Returns indices [B,K]."""
+        self._check_normals(normals)
         B, N = labels.shape
         chosen = torch.zeros(B, N, dtype=torch.bool, device=h.device)
         rows = torch.arange(B, device=h.device)
         picks = []
         dmin = torch.full_like(xyz[..., 0], FAR)
-        for r in region_set:
+        point_part = self.point_scores(h)
+        pairs = None
+        for k, r in enumerate(region_set):
             mask = (labels == int(r)) if self.use_regions else torch.ones_like(labels, dtype=torch.bool)
-            logits = self.step_logits(h, xyz, mask, chosen, dmin)
+            columns = torch.nonzero(mask.any(0)).squeeze(1)   # points some row may take
+            logits = self.step_logits(h, xyz, mask, chosen, dmin, point_part, pairs, columns)
             if B > 1 or not greedy_first:
                 u = torch.rand(logits.shape, generator=generator, dtype=logits.dtype)
                 gumbel = -torch.log(-torch.log(u.clamp(1e-12, 1 - 1e-12)))
@@ -163,6 +237,8 @@ class UniContactNet(nn.Module):
             chosen = chosen.clone()
             chosen[rows, idx] = True
             dmin = self.update_distance(dmin, xyz, idx)
+            if self.pair_features:
+                pairs = self.update_pairs(pairs, xyz, normals, idx, k)
         return torch.stack(picks, 1)
 
 

@@ -7,8 +7,11 @@ continues from the checkpoint at `out` (the AE is not retrained).
 Batches (augmentation keeps a small set useful): a random 512-point subset of the cloud
 that keeps the contacts, a random rotation of the object with
 its wrench (the robot tokens are in the palm frame, so the label is unchanged), the
-contacts in random order (the region set order), and half the time new forces drawn in
-the same friction cones (a new wrench the same contacts produce).
+contacts in random order (the region set order), and, for grasp-set examples, half the
+time new forces drawn in the same friction cones (a new wrench the same contacts
+produce); a pipeline example keeps its task's wrench (pipeline_examples.py). With both
+sources present, `pipeline_fraction` of every batch is pipeline examples (the smaller set
+is not drowned by the larger one); validation reports each source.
 """
 
 from __future__ import annotations
@@ -45,6 +48,8 @@ class TrainConfig:
     ae_clouds_per_hand: int = 300
     max_minutes: float | None = None
     checkpoint_every: int = 250
+    pipeline_fraction: float = 0.5  # share of each batch from pipeline examples (if any)
+    pair_features: bool = True     # the selection sees pair features of the chosen points
     threads: int | None = None
     ae_from: str | None = None     # take the autoencoder from this checkpoint (no AE training)
 
@@ -79,7 +84,7 @@ class Batches:
             if augment:
                 order = rng.permutation(K)
                 cidx, forces = cidx[order], forces[order]
-                if rng.random() < 0.5:
+                if rng.random() < 0.5 and not d["pipeline"][e]:  # a task's wrench stays
                     forces = sample_forces(n[cidx], self.cfg, rng)
                     w = net_wrench(p[cidx], forces)
                 R = Rotation.random(random_state=rng).as_matrix()
@@ -135,7 +140,8 @@ def validate(model, batches: Batches, idx: np.ndarray, batch: int = 32) -> dict:
     for s in range(0, len(idx), batch):
         inp, tgt = batches.make(idx[s:s + batch], rng, False, model)
         h = model.encode(**inp)
-        losses.append(float(model.loss(h, inp["xyz"], **tgt)) * len(idx[s:s + batch]))
+        losses.append(float(model.loss(h, inp["xyz"], normals=inp["normals"], **tgt))
+                      * len(idx[s:s + batch]))
         rows = torch.arange(len(h))
         r0 = tgt["regions_seq"][:, 0:1]
         mask = tgt["labels"] == r0 if model.use_regions else torch.ones_like(tgt["labels"], dtype=torch.bool)
@@ -147,6 +153,36 @@ def validate(model, batches: Batches, idx: np.ndarray, batch: int = 32) -> dict:
         n += len(h)
     model.train()
     return {"val_loss": sum(losses) / max(n, 1), "val_hit_1cm": hits / max(n, 1)}
+
+
+def split_by_source(data: dict, idx: np.ndarray) -> dict[str, np.ndarray]:
+    """Example indices of each data source present ("grasps", "pipeline")."""
+    from_pipeline = data["pipeline"][idx]
+    parts = {"grasps": idx[~from_pipeline], "pipeline": idx[from_pipeline]}
+    return {source: part for source, part in parts.items() if len(part)}
+
+
+def draw_batch(sources: dict[str, np.ndarray], config: TrainConfig,
+               rng: np.random.Generator) -> np.ndarray:
+    """config.batch example indices: round(pipeline_fraction * batch) pipeline examples when
+    both sources exist (the smaller set is not drowned by the larger), else from the one."""
+    if len(sources) == 1:
+        (only,) = sources.values()
+        return only[rng.integers(len(only), size=config.batch)]
+    n_pipe = int(round(config.pipeline_fraction * config.batch))
+    return np.concatenate([
+        sources["pipeline"][rng.integers(len(sources["pipeline"]), size=n_pipe)],
+        sources["grasps"][rng.integers(len(sources["grasps"]), size=config.batch - n_pipe)]])
+
+
+def validate_sources(model, batches: Batches, val_sets: dict[str, np.ndarray]) -> dict:
+    """validate() on each source's validation examples: keys val_loss, val_hit_1cm (grasps,
+    or the only source) and pipeline_val_loss, pipeline_val_hit_1cm."""
+    out = {}
+    for source, idx in val_sets.items():
+        prefix = "pipeline_" if source == "pipeline" and len(val_sets) > 1 else ""
+        out.update({prefix + k: v for k, v in validate(model, batches, idx).items()})
+    return out
 
 
 def train(data_dir: str, out: str, config: TrainConfig = TrainConfig(), resume: bool = False,
@@ -180,7 +216,8 @@ def train(data_dir: str, out: str, config: TrainConfig = TrainConfig(), resume: 
     hands = sorted(set(str(h) for h in data["hand"]))
     tokens = hand_tokens(ae, hands)
     train_idx, val_idx = split_examples(data, config.val_objects, config.seed)
-    model = UniContactNet(dim=config.dim, use_regions=config.use_regions)
+    model = UniContactNet(dim=config.dim, use_regions=config.use_regions,
+                          pair_features=config.pair_features)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=1e-4)
     warm = max(1, min(200, config.steps // 20))
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / warm) * (
@@ -194,7 +231,9 @@ def train(data_dir: str, out: str, config: TrainConfig = TrainConfig(), resume: 
         rng = np.random.default_rng([config.seed, step])
     model.to(device).train()
     batches = Batches(data, tokens, train_idx, config.points)
-    val_sub = val_idx[np.random.default_rng(1).permutation(len(val_idx))[:256]]
+    val_sets = {source: part[np.random.default_rng(1).permutation(len(part))[:256]]
+                for source, part in split_by_source(data, val_idx).items()}
+    sources = split_by_source(data, train_idx)
 
     def state(final: bool) -> dict:
         s = {"ae": ae.state_dict(), "net": model.state_dict(), "net_config": model.config,
@@ -211,10 +250,11 @@ def train(data_dir: str, out: str, config: TrainConfig = TrainConfig(), resume: 
         if config.max_minutes is not None and time.perf_counter() - start > 60 * config.max_minutes:
             stopped_early = True
             break
-        idx = train_idx[rng.integers(len(train_idx), size=config.batch)]
+        idx = draw_batch(sources, config, rng)
         inp, tgt = batches.make(idx, rng, True, model)
         inp = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in inp.items()}
-        loss = model.loss(model.encode(**inp), inp["xyz"], **{k: v.to(device) for k, v in tgt.items()})
+        loss = model.loss(model.encode(**inp), inp["xyz"], normals=inp["normals"],
+                          **{k: v.to(device) for k, v in tgt.items()})
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -224,12 +264,12 @@ def train(data_dir: str, out: str, config: TrainConfig = TrainConfig(), resume: 
         bar.update(1)
         bar.set_postfix(loss=f"{loss.item():.3f}")
         if step % config.checkpoint_every == 0 or step == config.steps:
-            history.append({"step": step, "train_loss": float(loss),
-                            **validate(model, batches, val_sub)})
+            history.append({"step": step, "train_loss": loss.item(),
+                            **validate_sources(model, batches, val_sets)})
             _save(out_path, state(False))
     bar.close()
     if not history or history[-1]["step"] != step:
-        history.append({"step": step, **validate(model, batches, val_sub)})
+        history.append({"step": step, **validate_sources(model, batches, val_sets)})
     _save(out_path, state(False))
     return {"steps": step, "stopped_early": stopped_early, "examples": int(len(data["K"])),
             "train_examples": int(len(train_idx)), "val_examples": int(len(val_idx)),
