@@ -45,10 +45,10 @@ def stored_cloud(points: np.ndarray, normals: np.ndarray, contacts: np.ndarray, 
     nearest_unique = np.unique(nearest)
     rest = np.setdiff1d(np.arange(len(points)), nearest_unique)
     fill = rng.choice(rest, n - len(nearest_unique), replace=len(rest) < n - len(nearest_unique))
-    keep = np.concatenate([nearest_unique, fill])
-    keep = keep[rng.permutation(n)]
-    first = {int(v): i for i, v in reversed(list(enumerate(keep)))}
-    return points[keep], normals[keep], np.array([first[int(v)] for v in nearest])
+    order = rng.permutation(n)
+    keep = np.concatenate([nearest_unique, fill])[order]
+    position = np.argsort(order)   # where each entry went (a kept contact point is unique)
+    return points[keep], normals[keep], position[np.searchsorted(nearest_unique, nearest)]
 
 
 def solved_example(robot, synth, task, K: int, config: DatasetConfig,
