@@ -323,3 +323,70 @@ def test_two_contact_lift_needs_and_gets_the_continuous_polish():
     offset = result.positions - base
     assert np.max(np.linalg.norm(offset, axis=1)) <= config.polish_radius + 1e-12
     assert np.max(np.abs(np.einsum("ij,ij->i", offset, n[result.contact_indices]))) < 1e-12
+
+
+def two_plates(half: float = 0.02, spacing: float = 0.004):
+    """The x = +-half faces of a cube as a grid cloud (a partial view: no other face),
+    inward normals, one region per plate."""
+    ticks = np.arange(-half, half + 1e-9, spacing)
+    y, z = (g.ravel() for g in np.meshgrid(ticks, ticks))
+    points, normals = [], []
+    for side in (1.0, -1.0):
+        points.append(np.column_stack([np.full_like(y, side * half), y, z]))
+        normals.append(np.tile([-side, 0.0, 0.0], (len(y), 1)))
+    labels = np.repeat([0, 1], len(y)).astype(np.int64)
+    return np.vstack(points), np.vstack(normals), labels
+
+
+def test_tangent_hull_is_where_the_cloud_is():
+    """A plate corner's hull admits the moves into the plate and none off it (checked in
+    world coordinates against the plate's extent); an interior point keeps any 2 mm move."""
+    from unicontact_planner.refine import _inside_hull
+
+    p, n, labels = two_plates()
+    surfaces = RegionSurfaces(p, n, labels)
+    plate = np.flatnonzero(labels == 0)
+    corner = plate[np.argmin(p[plate, 1] + p[plate, 2])]      # (y, z) = (-half, -half)
+    centre = plate[np.argmin(np.linalg.norm(p[plate, 1:], axis=1))]
+    rng = np.random.default_rng(0)
+    for index in (corner, centre):
+        frame = tangent_basis(n[index][None])[0]
+        A, b = surfaces.tangent_hull(int(index), frame)
+        for angle in rng.uniform(0, 2 * np.pi, 64):
+            move = 0.002 * np.array([np.cos(angle), np.sin(angle)])
+            kept = _inside_hull(move, A, b)
+            world = p[index] + frame[:, :2] @ kept
+            assert np.all(np.abs(world[1:]) <= 0.02 + 1e-12)       # never off the plate
+            inward = frame[:, :2] @ move
+            if index == centre or (inward[1] > 0 and inward[2] > 0):
+                np.testing.assert_allclose(kept, move, atol=1e-12)  # inside: untouched
+
+
+def test_polish_stops_at_the_edge_of_the_sampled_surface():
+    """Lift by two contacts on the plates with a roll torque that needs their chord 5 mm
+    beyond the plates' edge (torque_x = f * y_chord): the refinement pushes both contacts
+    to the edge and the polish, which would slide them on into the air, stops there. Each
+    returned contact lies on its plate (the true surface), and the residual is that of
+    the best chord on the plates: an independent reference QP gives the same residual
+    there and a larger one a grid step inside."""
+    half, f = 0.02, 10.0
+    p, n, labels = two_plates(half)
+    wrench = np.array([0.0, 0.0, f, f * (half + 0.005), 0.0, 0.0])
+    per_plate = int(np.sum(labels == 0))
+    start = [int(np.argmin(np.linalg.norm(p[labels == k][:, 1:], axis=1))) + k * per_plate
+             for k in (0, 1)]
+    config = RefineConfig()
+    result = refine(p, n, labels, np.array(start), wrench, np.zeros(3), config)
+    assert not result.success and result.stop_reason == "step_too_small"
+    assert np.allclose(np.abs(result.positions[:, 0]), half, atol=1e-12)
+    assert np.max(np.abs(result.positions[:, 1:])) <= half + 1e-12   # on the plates
+    assert np.allclose(result.positions[:, 1], half, atol=1e-6)      # at their edge
+    weights = config.weights(characteristic_length(p, np.zeros(3), config))
+
+    def reference(positions):
+        Gm = ref.grasp_matrix(positions, tangent_basis(result.normals), np.zeros(3))
+        return ref.residual_qp(Gm, wrench, weights, config.mu, 8, config.eta, config.f_max)[0]
+
+    assert result.residual_after.weighted == pytest.approx(reference(result.positions), abs=1e-6)
+    inside = result.positions - [0.0, 0.004, 0.0]
+    assert reference(inside) > result.residual_after.weighted + 1e-3

@@ -27,7 +27,9 @@ Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i)
 5. At convergence the forces are those of the minimum-force problem (force_qp).
 6. Polish (config.polish_radius > 0) when 3-4 stop with "step_too_small" or
    "max_iterations": the same step QP with continuous tangent moves (normal and frame
-   held), each contact at most polish_radius from its cloud point; accept on decrease. The
+   held), each contact at most polish_radius from its cloud point and inside the convex
+   hull of that point's nearest cloud neighbours projected on its tangent plane (so it
+   never slides past an edge or the boundary of a partial cloud); accept on decrease. The
    returned positions are then off the sampled points by less than that (contact_indices
    stay the points they slide from).
 """
@@ -38,7 +40,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from unicontact_perception.errors import InvalidInput
 from unicontact_perception.wrench import (inscribed_polygon_halfspaces, tangent_basis,
@@ -112,6 +114,8 @@ class RegionSurfaces:
         self.normals = normals / length[:, None]
         self._regions: dict[int, tuple[cKDTree, np.ndarray]] = {}
         self._shapes: dict[tuple, np.ndarray] = {}
+        self._hulls: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._tree: cKDTree | None = None   # the whole cloud (tangent_hull)
 
     def _region(self, label: int) -> tuple[cKDTree, np.ndarray]:
         if label not in self._regions:
@@ -143,6 +147,30 @@ class RegionSurfaces:
                 S = 0.5 * (St + St.T)
         self._shapes[key] = S
         return S
+
+    def tangent_hull(self, index: int, frame: np.ndarray, k: int = 16
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Half-planes (A [m, 2], b [m], A u <= b) of the convex hull of point `index` and
+        its k nearest cloud neighbours (any region: labels are not the surface's edges),
+        in tangent coordinates u [m] of `frame` at that point: where the sampled surface
+        is, around it. b = 0 on sides through the point itself (a point on the cloud's
+        boundary or a sharp edge); no room at all when the neighbours span no area."""
+        key = (int(index), tuple(np.round(frame[:, 0], 12)))
+        if key in self._hulls:
+            return self._hulls[key]
+        if self._tree is None:
+            self._tree = cKDTree(self.points)
+        hull = (np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), np.zeros(4))
+        if len(self.points) >= 3:
+            _, near = self._tree.query(self.points[index], k=min(k + 1, len(self.points)))
+            U = (self.points[near] - self.points[index]) @ frame[:, :2]
+            try:
+                facets = ConvexHull(np.vstack([np.zeros(2), U])).equations  # a.u + c <= 0
+                hull = (facets[:, :2], np.maximum(-facets[:, 2], 0.0))
+            except QhullError:   # collinear neighbours
+                pass
+        self._hulls[key] = hull
+        return hull
 
     def spacing(self, label: int, index: int) -> float:
         """Distance [m] from point `index` to its nearest other point of its region."""
@@ -280,8 +308,9 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
 
     positions = surfaces.points[idx].copy()
     if stop in ("step_too_small", "max_iterations") and config.polish_radius > 0:
-        positions, sol, polished = _polish(positions, surfaces.normals[idx], frames, sol, w,
-                                           com, weights, solver, stepper, config)
+        hulls = [surfaces.tangent_hull(int(i), R) for i, R in zip(idx, frames)]
+        positions, sol, polished = _polish(positions, surfaces.normals[idx], frames, hulls, sol,
+                                           w, com, weights, solver, stepper, config)
         iterations += polished
         if sol.feasible:
             stop = "converged"
@@ -296,11 +325,13 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
         success=stop == "converged", wrench_margin=sol.wrench_margin)
 
 
-def _polish(base: np.ndarray, normals: np.ndarray, frames: np.ndarray, sol: ForceSolution,
-            w: np.ndarray, com: np.ndarray, weights: np.ndarray, solver: ContactForceSolver,
-            stepper: _PositionStep, config: RefineConfig):
-    """Continuous tangent-plane moves of at most polish_radius from `base` [K, 3] [m]
-    (module docstring, step 6). Returns positions, their force solution, steps taken."""
+def _polish(base: np.ndarray, normals: np.ndarray, frames: np.ndarray, hulls: list,
+            sol: ForceSolution, w: np.ndarray, com: np.ndarray, weights: np.ndarray,
+            solver: ContactForceSolver, stepper: _PositionStep, config: RefineConfig):
+    """Continuous tangent-plane moves of at most polish_radius from `base` [K, 3] [m],
+    each inside its point's tangent_hull (hulls: (A, b) per contact), so no contact
+    slides past the edge of the sampled surface (module docstring, step 6). Returns
+    positions, their force solution, steps taken."""
     radius = config.polish_radius
     offset = np.zeros((len(base), 2))
     positions, s, steps = base, radius, 0
@@ -316,6 +347,7 @@ def _polish(base: np.ndarray, normals: np.ndarray, frames: np.ndarray, sol: Forc
         trial_offset = offset + dp
         norms = np.linalg.norm(trial_offset, axis=1, keepdims=True)
         trial_offset *= np.minimum(1.0, radius / np.maximum(norms, 1e-15))
+        trial_offset = np.array([_inside_hull(o, A, b) for o, (A, b) in zip(trial_offset, hulls)])
         trial_positions = base + np.einsum("kij,kj->ki", frames[:, :, :2], trial_offset)
         trial = solver.solve(wrench_basis(trial_positions, normals, com, frames=frames),
                              frames, w, weights)
@@ -324,6 +356,14 @@ def _polish(base: np.ndarray, normals: np.ndarray, frames: np.ndarray, sol: Forc
         else:
             s *= 0.5
     return positions, sol, steps
+
+
+def _inside_hull(offset: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """`offset` [2] shortened (towards 0, which is inside) onto the hull A u <= b."""
+    reach = A @ offset
+    out = reach > 1e-15
+    scale = min(1.0, float(np.min(b[out] / reach[out]))) if out.any() else 1.0
+    return offset * scale
 
 
 def _project(surfaces: RegionSurfaces, regions: np.ndarray, targets: np.ndarray) -> np.ndarray:
