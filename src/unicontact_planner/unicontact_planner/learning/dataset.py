@@ -189,7 +189,7 @@ def generate(out_dir: str, num_examples: int, workers: int = 1,
     from tqdm import tqdm
 
     check_hands(config.hands, allow_held_out)
-    _shard_function(source)
+    _shard_function(source)   # an unknown source: InvalidInput before any process starts
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
