@@ -8,6 +8,9 @@ module, call their services from a client node in the test process.
 
 `synthesis_request(cloud, wrench, robot, K, ...)` builds a SynthesizeContacts request from
 an ObjectCloud (float32 x y z normal_* cloud, as a task planner would send it).
+`Diagnostics(client)` keeps the newest /diagnostics key-values of every node and waits on
+predicates over them (e.g. until a node's preloaded model is ready): tests wait on events,
+never on time.
 """
 
 from __future__ import annotations
@@ -85,3 +88,51 @@ def synthesis_request(cloud, wrench, robot: str, num_contacts: int, **kwargs):
 
     return fill_synthesis_request(SynthesizeContacts.Request(), cloud, wrench, robot,
                                   num_contacts, **kwargs)
+
+
+class Diagnostics:
+    """The newest /diagnostics values per status name (node), with arrival times."""
+
+    def __init__(self, client: RosClient) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self._lock = threading.Condition()
+        self.latest: dict[str, tuple[float, dict[str, str], int]] = {}
+        self._sub = client.node.create_subscription(DiagnosticArray, "/diagnostics",
+                                                    self._on_msg, 50)
+        self._node = client.node
+
+    def _on_msg(self, msg) -> None:
+        with self._lock:
+            for status in msg.status:
+                self.latest[status.name] = (time.monotonic(),
+                                            {kv.key: kv.value for kv in status.values},
+                                            int.from_bytes(status.level, "little")
+                                            if isinstance(status.level, bytes) else int(status.level))
+            self._lock.notify_all()
+
+    def node_values(self, suffix: str, since: float = 0.0) -> dict[str, str] | None:
+        """Values of the status whose name ends with `suffix` (e.g. " /ik_node"), if one
+        arrived after `since` (time.monotonic())."""
+        with self._lock:
+            for name, (t, values, _level) in self.latest.items():
+                if name.endswith(suffix) and t >= since:
+                    return values
+        return None
+
+    def wait_for(self, suffix: str, predicate, timeout: float, since: float = 0.0) -> dict:
+        """Block until the status ending with `suffix` satisfies predicate(values)."""
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            while True:
+                for name, (t, values, _level) in self.latest.items():
+                    if name.endswith(suffix) and t >= since and predicate(values):
+                        return values
+                left = deadline - time.monotonic()
+                assert left > 0, (f"no /diagnostics from *{suffix} satisfying the predicate "
+                                  f"within {timeout} s; newest: "
+                                  f"{ {n: v for n, (_, v, _l) in self.latest.items()} }")
+                self._lock.wait(min(left, 1.0))
+
+    def close(self) -> None:
+        self._node.destroy_subscription(self._sub)

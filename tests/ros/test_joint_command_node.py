@@ -9,6 +9,9 @@ of the points), the final state against the last commanded point, the squeeze of
 against J^T f / K with finite-difference Jacobians. Stop, cancel, pre-empt, stale state,
 tracking error, out-of-limit, moving-arm start and bad inputs give their error codes and
 the node keeps answering; bad params files make the nodes exit non-zero at start-up.
+Scene (issue #23): with a table top or clutter where the approach starts (placed by
+forward kinematics of the fingertips), the goal is refused with SCENE_COLLISION and
+nothing is published; with the table far below, it executes.
 """
 
 from __future__ import annotations
@@ -552,3 +555,74 @@ def test_bad_params_files_fail_at_start_up(graph, tmp_path):
             assert code != 0, (override, proc.log_text())
             assert "param" in proc.log_text().lower() and list(override)[0].split(".")[0] in \
                 proc.log_text(), proc.log_text()
+
+
+def _scene_msg(plane=None, outline=(), clutter=None):
+    from unicontact_msgs.msg import SegmentedObject
+
+    from unicontact_perception.cloud_io import xyz_to_cloud
+    from unicontact_perception.ros_conversions import fill_point_cloud2
+
+    msg = SegmentedObject()
+    msg.header.frame_id = "base_link"
+    msg.header.stamp = rclpy.clock.Clock().now().to_msg()
+    if plane is not None:
+        msg.support_plane = [float(v) for v in plane]
+    msg.support_outline = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in outline]
+    if clutter is not None:
+        fill_point_cloud2(msg.obstacles, xyz_to_cloud(np.asarray(clutter, np.float32),
+                                                      frame_id="base_link"))
+    return msg
+
+
+def _scene_seq(client):
+    with client.lock:
+        for d in reversed(client.diag):
+            for status in d.status:
+                if status.name.startswith("joint_command_node"):
+                    values = {kv.key: kv.value for kv in status.values}
+                    if "scene_seq" in values:
+                        return int(values["scene_seq"])
+    return -1
+
+
+def _publish_scene(client, publisher, msg):
+    before = _scene_seq(client)
+    publisher.publish(msg)
+    deadline = time.monotonic() + 20.0
+    while _scene_seq(client) <= before:   # the node has taken it (its /diagnostics say so)
+        assert time.monotonic() < deadline, "joint_command_node did not report the scene"
+        time.sleep(0.05)
+
+
+def test_motions_through_the_scene_are_refused(client, sets):
+    from rclpy.qos import DurabilityPolicy
+    from unicontact_msgs.msg import SegmentedObject
+
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    publisher = client.node.create_publisher(SegmentedObject, "/unicontact/object", latched)
+    msg, robot, _ = sets["right"]
+    arm, fingers = names("right")
+    home = robot.configuration_from(dict(zip(arm + fingers[:1], client.q("right")[:8])))
+    tips = np.array([robot.frame_placement(home, link).translation
+                     for link in robot.contact_frames])
+    square = lambda z, c=tips.mean(axis=0)[:2], r=0.4: [  # noqa: E731
+        (c[0] - r, c[1] - r, z), (c[0] + r, c[1] - r, z), (c[0] + r, c[1] + r, z),
+        (c[0] - r, c[1] + r, z)]
+    try:
+        z = tips[:, 2].max() + 0.01  # the fingertips start 1 cm under the table top
+        _publish_scene(client, publisher, _scene_msg([0, 0, 1, -z], square(z)))
+        res = _refused(client, msg, "right", ErrorCode.SCENE_COLLISION)
+        assert "approach" in res.error_message and "support" in res.error_message
+        clutter = tips[0] + np.random.default_rng(0).normal(scale=0.005, size=(50, 3))
+        _publish_scene(client, publisher, _scene_msg(clutter=clutter))
+        res = _refused(client, msg, "right", ErrorCode.SCENE_COLLISION)
+        assert "clutter" in res.error_message
+        low = 0.1  # a table far below the arm: nothing in the way
+        _publish_scene(client, publisher, _scene_msg([0, 0, 1, -low], square(low, r=1.0)))
+        result = client.result(client.send(msg, "right", speed=1.0, hold=0.1), 40.0)
+        assert result.error_code == ErrorCode.SUCCESS, result.error_message
+    finally:
+        _publish_scene(client, publisher, _scene_msg())  # no scene for what follows
+        client.node.destroy_publisher(publisher)

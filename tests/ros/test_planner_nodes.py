@@ -9,6 +9,15 @@ inference_node, refinement_node, ik_node, started once for the module by NodeGra
   unavailable initializer, wrong frame, stale MOVO joint states, out-of-range indices): the right error code and a
   message, every process stays up and answers the next good request.
 - A bad params file makes a node exit with status 2 and say which parameter.
+- Issue #23, absurd requests, load and faults: K = 255, a 6 M-point cloud and a 500 MB
+  data field (SynthesizeContacts, both modes), K = 255 and S = 10000 (ProposeContacts)
+  are refused with INVALID_INPUT naming the limit within 2 s (round trip) and the nodes
+  stay up; 10 concurrent clients are all answered (and all succeed: generous budgets); a
+  node whose queue is full answers BUSY with a retry hint and keeps publishing
+  /diagnostics; a request's answer comes by its timeout + 1 s; ik_node stopped and then
+  killed mid-call gives an error naming the IK stage within timeout + 1 s, and the
+  next request after its restart succeeds. Readiness (preloaded models) is awaited on
+  /diagnostics, never on time.
 """
 
 from __future__ import annotations
@@ -19,7 +28,8 @@ import pytest
 pytest.importorskip("rclpy")
 
 from helpers.physical_checks import check_result  # noqa: E402
-from helpers.ros_graph import PLANNER_YAML, RosClient, start_graph, synthesis_request  # noqa: E402
+from helpers.ros_graph import (PLANNER_YAML, Diagnostics, RosClient, start_graph,  # noqa: E402
+                               synthesis_request)
 from unicontact_msgs.msg import SegmentedObject  # noqa: E402
 from unicontact_msgs.srv import (ProposeContacts, RefineContacts, SolveContactIK,  # noqa: E402
                                  SynthesizeContacts)
@@ -37,21 +47,32 @@ DISTRIBUTED, IN_PROCESS = "/unicontact/synthesize_contacts", "/in_process/synthe
 PROPOSE, REFINE, IK = ("/unicontact/propose_contacts", "/unicontact/refine_contacts",
                        "/unicontact/solve_contact_ik")
 RADIUS, HAND, LIFT = 0.04, "kinova_kg3", [0.0, 0.0, 0.2 * 9.80665, 0.0, 0.0, 0.0]
+BUSY_SRV = "/busy/synthesize_contacts"
+READY_S = 900.0  # [s] most to wait for preloaded models (minutes on 2 loaded cores)
 
 
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
     preload = {"preload_robots": HAND}
     g = start_graph(tmp_path_factory.mktemp("planner_graph"), [
-        # mode: distributed; the first IK call waits for ik_node's preload (tens of seconds)
-        (P, "synthesis_node", dict(params_files=[PLANNER_YAML], params={"ik_timeout_s": 170.0})),
+        # mode: distributed; per-call timeouts are capped by each request's timeout_sec
+        (P, "synthesis_node", dict(params_files=[PLANNER_YAML],
+                                   params={"ik_timeout_s": 170.0, "diagnostics_period_s": 0.1})),
         (P, "synthesis_node", dict(params_files=[PLANNER_YAML], namespace="in_process",
-                                   params={"mode": "in_process", **preload},
+                                   params={"mode": "in_process", "workers": 2,
+                                           "queue_size": 12, **preload},
                                    remaps={DISTRIBUTED: IN_PROCESS})),
+        # one worker, one queue slot, stage services that never appear: requests wait
+        (P, "synthesis_node", dict(params_files=[PLANNER_YAML], namespace="busy",
+                                   params={"workers": 1, "queue_size": 1,
+                                           "propose_service": "/busy/no_such_service",
+                                           "service_wait_s": 8.0,
+                                           "diagnostics_period_s": 0.1},
+                                   remaps={DISTRIBUTED: BUSY_SRV})),
         (P, "inference_node", dict(params_files=[PLANNER_YAML], params=preload)),
         (P, "refinement_node", dict(params_files=[PLANNER_YAML])),
         (P, "ik_node", dict(params_files=[PLANNER_YAML], params=preload)),
-    ], services=[DISTRIBUTED, IN_PROCESS, PROPOSE, REFINE, IK])
+    ], services=[DISTRIBUTED, IN_PROCESS, BUSY_SRV, PROPOSE, REFINE, IK])
     yield g
     codes = g.stop()
     assert all(code == 0 for code in codes.values()), codes  # clean SIGINT shutdown
@@ -62,6 +83,26 @@ def client(graph):
     c = RosClient()
     yield c
     c.close()
+
+
+@pytest.fixture(scope="module")
+def diagnostics(client):
+    d = Diagnostics(client)
+    yield d
+    d.close()
+
+
+def _ik_ready(values):
+    return int(values.get("robot_models", "0")) >= 1
+
+
+@pytest.fixture(scope="module")
+def ready(diagnostics):
+    """The preloaded models are built (each node says so on /diagnostics)."""
+    diagnostics.wait_for(" /ik_node", _ik_ready, READY_S)
+    diagnostics.wait_for(" /in_process/synthesis_node",
+                         lambda v: HAND in v.get("models_ready", "").split(","), READY_S)
+    return True
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +118,7 @@ def _sphere_sdf(points):
 
 
 @pytest.fixture(scope="module")
-def answers(client, sphere):
+def answers(client, sphere, ready):
     """Both modes, same request (generous budget: the comparison must not hinge on time)."""
     out = {}
     for service in (DISTRIBUTED, IN_PROCESS):
@@ -116,7 +157,7 @@ def test_distributed_and_in_process_agree(answers):
 
 
 @pytest.mark.parametrize("service", [DISTRIBUTED, IN_PROCESS])
-def test_bad_requests_get_codes_and_the_node_answers_the_next_one(client, sphere, service):
+def test_bad_requests_get_codes_and_the_node_answers_the_next_one(client, sphere, service, ready):
     def call(req):
         return client.call(SynthesizeContacts, service, req, timeout=60.0)
 
@@ -148,7 +189,7 @@ def _segmented(sphere):
     return fill_segmented_object64(SegmentedObject(), sphere, regions), regions
 
 
-def test_stage_services_reject_bad_input_and_stay_up(graph, client, sphere):
+def test_stage_services_reject_bad_input_and_stay_up(graph, client, sphere, ready):
     obj, regions = _segmented(sphere)
 
     def propose(**kw):
@@ -230,3 +271,202 @@ def test_bad_params_file_exits_with_a_clear_message(tmp_path):
         assert synth.wait(timeout=60) == 2 and refine_node.wait(timeout=60) == 2
     assert "mode" in synth.log_text() and "sideways" in synth.log_text()
     assert "diagnostics_period_s" in refine_node.log_text()
+
+
+# ----- issue #23: absurd requests, load, deadlines, faults ------------------------------
+REFUSE_S = 2.0  # [s] an absurd request is refused within this (round trip)
+
+
+def _big_cloud(num_points: int):
+    """A float32 x y z cloud of num_points points (no normals), as a PointCloud2."""
+    from sensor_msgs.msg import PointCloud2, PointField
+
+    msg = PointCloud2(height=1, width=num_points, is_bigendian=False, point_step=12,
+                      row_step=12 * num_points, is_dense=True)
+    msg.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+                  for i, n in enumerate("xyz")]
+    msg.data = np.random.default_rng(0).uniform(-0.05, 0.05, 3 * num_points).astype(
+        np.float32).tobytes()
+    msg.header.frame_id = "object"
+    return msg
+
+
+def _timed(client, srv, service, req, timeout=60.0):
+    import time
+
+    start = time.monotonic()
+    response = client.call(srv, service, req, timeout=timeout)
+    return response, time.monotonic() - start
+
+
+@pytest.mark.parametrize("service", [DISTRIBUTED, IN_PROCESS])
+def test_absurd_requests_are_refused_at_once_naming_the_limit(graph, client, sphere, service,
+                                                              ready):
+    k255 = synthesis_request(sphere, LIFT, HAND, 255)
+    six_million = synthesis_request(sphere, LIFT, HAND, 3)
+    six_million.cloud = _big_cloud(6_000_000)
+    half_gb = synthesis_request(sphere, LIFT, HAND, 3)
+    half_gb.cloud.data = bytes(500 * 2 ** 20)   # 500 MB data field, 2048 points declared
+    times = {}
+    for name, req, limit in (("K=255", k255, "MAX_CONTACTS"),
+                             ("6 M points", six_million, "MAX_CLOUD_POINTS"),
+                             ("500 MB data", half_gb, "MAX_CLOUD_BYTES")):
+        response, seconds = _timed(client, SynthesizeContacts, service, req)
+        times[name] = seconds
+        assert response.error_code == C["INVALID_INPUT"], (name, response.error_message)
+        assert limit in response.error_message and response.failed_stage == "input", name
+        assert seconds < REFUSE_S, f"{name} refused after {seconds:.2f} s"
+        del req
+    graph.check_alive()
+    good = client.call(SynthesizeContacts, service,
+                       synthesis_request(sphere, LIFT, HAND, 3, seed=0, timeout_sec=120.0),
+                       timeout=300.0)
+    assert good.error_code == C["SUCCESS"], good.error_message
+    print(f"\n{service}: refused in " + ", ".join(f"{k} {v:.2f} s" for k, v in times.items()))
+
+
+def test_stage_services_refuse_absurd_k_and_s(graph, client, sphere):
+    obj, regions = _segmented(sphere)
+    req = ProposeContacts.Request(object=obj, robot=HAND, num_contacts=255, seed=0, init="random")
+    req.target_wrench.force.z = LIFT[2]
+    response, seconds = _timed(client, ProposeContacts, PROPOSE, req)
+    assert response.error_code == C["INVALID_INPUT"] and "MAX_CONTACTS" in response.error_message
+    assert seconds < REFUSE_S
+    # S = 10000 regions: every point its own label (the cloud has 2048 points, so the
+    # object says 10000 regions of which most are empty)
+    many = _segmented(sphere)[0]
+    from unicontact_msgs.msg import ContactRegion
+    many.regions = [ContactRegion(id=i) for i in range(10000)]
+    many.labels = [i % 10000 for i in range(len(many.labels))]
+    req = ProposeContacts.Request(object=many, robot=HAND, num_contacts=3, seed=0, init="random")
+    req.target_wrench.force.z = LIFT[2]
+    response, seconds = _timed(client, ProposeContacts, PROPOSE, req)
+    assert response.error_code == C["INVALID_INPUT"] and "MAX_REGIONS" in response.error_message
+    assert seconds < REFUSE_S
+    refine = RefineContacts.Request(object=obj, point_indices=list(range(255)))
+    response, seconds = _timed(client, RefineContacts, REFINE, refine)
+    assert response.error_code == C["INVALID_INPUT"] and "MAX_CONTACTS" in response.error_message
+    assert seconds < REFUSE_S
+    graph.check_alive()
+
+
+def test_ten_concurrent_clients_are_all_answered(graph, client, sphere, ready):
+    import threading
+
+    clients = [client.node.create_client(SynthesizeContacts, IN_PROCESS) for _ in range(10)]
+    for c in clients:
+        assert c.wait_for_service(timeout_sec=30.0)
+    answers, done = {}, threading.Event()
+    lock = threading.Lock()
+
+    def on_done(i, future):
+        with lock:
+            answers[i] = future.result()
+            if len(answers) == len(clients):
+                done.set()
+
+    for i, c in enumerate(clients):
+        req = synthesis_request(sphere, LIFT, HAND, 3, seed=i, timeout_sec=600.0)
+        c.call_async(req).add_done_callback(lambda f, i=i: on_done(i, f))
+    assert done.wait(1200.0), f"answered: {sorted(answers)}"
+    for i, response in answers.items():
+        assert response.error_code == C["SUCCESS"], (i, response.error_message)
+        F = np.array([[c.force.x, c.force.y, c.force.z] for c in response.solution.contacts])
+        np.testing.assert_allclose(F.sum(0), LIFT[:3], atol=1e-3)  # the wrench asked for
+    for c in clients:
+        client.node.destroy_client(c)
+    graph.check_alive()
+
+
+def test_a_full_queue_answers_busy_and_health_keeps_coming(graph, client, sphere, diagnostics):
+    import threading
+    import time
+
+    clients = [client.node.create_client(SynthesizeContacts, BUSY_SRV) for _ in range(4)]
+    for c in clients:
+        assert c.wait_for_service(timeout_sec=30.0)
+    answers, lock, all_done = {}, threading.Lock(), threading.Event()
+
+    def on_done(i, future):
+        with lock:
+            answers[i] = future.result()
+            if len(answers) == len(clients):
+                all_done.set()
+
+    since = time.monotonic()
+    for i, c in enumerate(clients):  # each waits for a stage service that never appears
+        req = synthesis_request(sphere, LIFT, HAND, 3, seed=i, timeout_sec=60.0)
+        c.call_async(req).add_done_callback(lambda f, i=i: on_done(i, f))
+    # Health while busy: /diagnostics of that node shows its queue full, WARN level
+    values = diagnostics.wait_for("/busy/synthesis_node",
+                                  lambda v: v.get("pool_in_pool") == "2", 60.0, since=since)
+    assert values["pool_workers"] == "1" and values["pool_queue_size"] == "1"
+    assert all_done.wait(120.0)
+    codes = sorted(r.error_code for r in answers.values())
+    busy = [r for r in answers.values() if r.error_code == C["BUSY"]]
+    assert len(busy) == 2, codes
+    for r in busy:
+        assert "retry in about" in r.error_message and r.failed_stage == "queue"
+    served = [r for r in answers.values() if r.error_code != C["BUSY"]]
+    assert all(r.error_code == C["SERVICE_UNAVAILABLE"] and r.failed_stage == "initialization"
+               for r in served), [(r.error_code, r.error_message) for r in served]
+    for c in clients:
+        client.node.destroy_client(c)
+
+
+def test_the_answer_comes_by_the_timeout(client, sphere, ready):
+    # in_process: a budget too short for the pipeline -> TIMED_OUT naming a stage
+    req = synthesis_request(sphere, LIFT, HAND, 3, seed=0, timeout_sec=0.05)
+    response, seconds = _timed(client, SynthesizeContacts, IN_PROCESS, req)
+    assert response.error_code == C["TIMED_OUT"], response.error_message
+    assert response.failed_stage and seconds < 0.05 + 1.0, seconds
+    # distributed, a stage service that never comes: the wait ends with the budget
+    req = synthesis_request(sphere, LIFT, HAND, 3, seed=0, timeout_sec=2.0)
+    response, seconds = _timed(client, SynthesizeContacts, BUSY_SRV, req)
+    assert response.error_code == C["TIMED_OUT"], response.error_message
+    assert response.failed_stage == "initialization" and seconds < 2.0 + 1.0, seconds
+
+
+def test_ik_node_dying_mid_call_is_an_ik_error_and_its_restart_serves_again(
+        graph, client, sphere, diagnostics, ready):
+    import signal
+    import threading
+    import time
+
+    ik = graph["ik_node"]
+    budget = 20.0
+    ik.process.send_signal(signal.SIGSTOP)   # hangs: the IK call will not be answered
+    try:
+        req = synthesis_request(sphere, LIFT, HAND, 3, seed=0, timeout_sec=budget)
+        done, box = threading.Event(), {}
+        start = time.monotonic()
+        c = client.client(SynthesizeContacts, DISTRIBUTED)
+        assert c.wait_for_service(timeout_sec=30.0)
+        future = c.call_async(req)
+        future.add_done_callback(lambda f: (box.update(t=time.monotonic()), done.set()))
+        # mid-call: synthesis_node's /diagnostics shows a request in its IK stage
+        diagnostics.wait_for(" /synthesis_node",
+                             lambda v: "ik" in v.get("active_stages", "").split(","),
+                             budget, since=start)
+        ik.process.kill()                    # ... and now it dies
+        assert done.wait(budget + 30.0)
+    finally:
+        if ik.alive:
+            ik.process.send_signal(signal.SIGCONT)
+    response = future.result()
+    elapsed = box["t"] - start
+    assert response.error_code in (C["TIMED_OUT"], C["SERVICE_UNAVAILABLE"]), \
+        response.error_message
+    assert response.failed_stage == "ik", (response.failed_stage, response.error_message)
+    assert elapsed < budget + 1.0, f"answered after {elapsed:.2f} s (budget {budget} s)"
+    # restart: once it has its model again, the next request succeeds
+    restarted = time.monotonic()
+    graph.restart("ik_node")
+    diagnostics.wait_for(" /ik_node", _ik_ready, READY_S, since=restarted)
+    again = client.call(SynthesizeContacts, DISTRIBUTED,
+                        synthesis_request(sphere, LIFT, HAND, 3, seed=0, timeout_sec=120.0),
+                        timeout=300.0)
+    assert again.error_code == C["SUCCESS"], again.error_message
+    graph.check_alive()
+    print(f"\nik_node killed mid-call: {response.error_message!r} after {elapsed:.2f} s; "
+          "after its restart: SUCCESS")

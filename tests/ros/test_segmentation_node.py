@@ -6,6 +6,10 @@ published as an organised x y z rgb PointCloud2; the published object is checked
 the box that was rendered (every point on its surface, the visible faces covered, inward
 normals), the regions against an independent recomputation from the labels. Bad requests
 must give their error codes and leave the node answering; a 30 Hz burst must not queue.
+Issue #23: S = 10000 regions is refused at once (INVALID_INPUT naming MAX_REGIONS) and
+the node answers the next request; the object carries its scene (support plane of the
+rendered table, an outline around the box, a distractor box as clutter, never the
+object's own points) for the joint-command node's approach / retreat check.
 """
 
 from __future__ import annotations
@@ -418,3 +422,48 @@ def test_conversions_round_trip_and_markers():
         start, end = (np.array([q.x, q.y, q.z]) for q in arrow.points)
         np.testing.assert_allclose(end, regions.centroids[r], atol=1e-9)
         np.testing.assert_allclose((end - start) / 0.04, regions.normals[r], atol=1e-9)
+
+
+def test_absurd_region_count_is_refused_at_once(graph, small_scene):
+    good = kinect_cloud(small_scene.points, 3.0)
+    start = time.monotonic()
+    response = graph.call(SegmentObject.Request(cloud=good, num_regions=10000))
+    seconds = time.monotonic() - start
+    assert response.error_code == ErrorCode.INVALID_INPUT, response.error_message
+    assert "MAX_REGIONS" in response.error_message and seconds < 2.0, seconds
+    response = graph.call(SegmentObject.Request(cloud=good))
+    assert response.error_code == ErrorCode.SUCCESS, response.error_message
+
+
+def test_object_carries_its_scene(graph):
+    scene = kinect_tabletop_scene(camera_pose=CAMERA, intrinsics=scaled_intrinsics(2),
+                                  extra_box=((0.08, 0.08, 0.15), (0.85, 0.15)))
+    response = graph.call(SegmentObject.Request(cloud=kinect_cloud(scene.points, 4.0),
+                                                use_target_point=True,
+                                                target_point=_point(scene.box_center)))
+    assert response.error_code == ErrorCode.SUCCESS, response.error_message
+    obj = response.object
+    plane = np.asarray(obj.support_plane)
+    assert plane.shape == (4,) and abs(np.linalg.norm(plane[:3]) - 1) < 1e-9
+    assert plane[2] > 0.99 and abs(-plane[3] / plane[2] - scene.table_height) < 0.005
+    outline = np.array([[p.x, p.y, p.z] for p in obj.support_outline])
+    assert len(outline) >= 3
+    np.testing.assert_allclose(outline @ plane[:3] + plane[3], 0.0, atol=1e-9)
+    lo, hi = outline[:, :2].min(axis=0), outline[:, :2].max(axis=0)
+    assert np.all(lo < scene.box_center[:2]) and np.all(hi > scene.box_center[:2])
+    from unicontact_perception.cloud_io import cloud_to_xyz
+
+    clutter = cloud_to_xyz(obj.obstacles, organised=False)
+    assert obj.obstacles.header.frame_id == obj.header.frame_id == "base_link"
+    assert clutter.shape[0] > 20   # the distractor box ...
+    d = box_distance(clutter, np.array([0.85, 0.15, scene.table_height + 0.075]),
+                     np.array([0.08, 0.08, 0.15]))
+    assert np.max(d) < 0.01
+    obj_points = cloud_to_xyz(obj.cloud, organised=False)
+    assert np.min(np.linalg.norm(clutter[:, None] - obj_points[None], axis=2)) > 0.02
+
+
+def _point(xyz):
+    from geometry_msgs.msg import Point
+
+    return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))

@@ -21,6 +21,11 @@ joint_command_node:
     max_hold_time_sec: 30.0
     approach_distance: 0.05         # approach offset out along the contact normals [m]
     retreat_distance: 0.08          # retreat offset [m]
+    scene_topic: /unicontact/object # SegmentedObject: support plane, outline, clutter
+    scene_clearance: 0.005          # approach / retreat keep this far from them [m]
+    scene_max_age_sec: 60.0         # an older scene is not used [s]
+    table_thickness: 0.04           # the support's box under its plane [m]
+    require_scene: false            # true: refuse goals while no fresh scene is known
     arm_stiffness: 150.0            # joint stiffness K of the arm joints [N m/rad]
     finger_stiffness: 2.0           # K of the coupled finger DOF (finger1 drives all 3)
     max_squeeze_offset: 0.3         # larger K^-1 J^T f offsets are refused [rad]

@@ -24,6 +24,8 @@ available here; on the robot use the thin files in launch/).
   they raise GraphError early, with the log tail, if a node process exits meanwhile.
 - `stop(timeout)`: SIGINT to every node, then SIGTERM, then SIGKILL, each after `timeout`
   seconds; returns {name: returncode}. Also run at interpreter exit.
+- `restart(name)`: start a node again with the command it was started with (after it
+  died or was killed: fault tests); the old process is killed first if still running.
 """
 
 from __future__ import annotations
@@ -98,6 +100,7 @@ class ManagedNode:
     log_path: Path
     process: subprocess.Popen
     _log: object = field(repr=False, default=None)
+    env: dict | None = field(repr=False, default=None)
 
     @property
     def alive(self) -> bool:
@@ -165,10 +168,30 @@ class NodeGraph:
         log = log_path.open("w")
         log.write("$ " + " ".join(command) + "\n")
         log.flush()
+        node_env = {**self.env, **(env or {})}
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL, env={**self.env, **(env or {})},
+                                   stdin=subprocess.DEVNULL, env=node_env,
                                    start_new_session=True)  # our signals only, not the tty's
-        node = ManagedNode(label, command, log_path, process, log)
+        node = ManagedNode(label, command, log_path, process, log, node_env)
+        self.nodes[label] = node
+        return node
+
+    def restart(self, label: str) -> ManagedNode:
+        """Start node `label` again (same command, log appended); returns the new one."""
+        old = self.nodes[label]
+        if old.alive:
+            old.process.kill()
+            old.process.wait(timeout=10.0)
+        if old._log is not None and not old._log.closed:
+            old._log.close()
+        log = old.log_path.open("a")
+        log.write(f"\n--- restarted (previous exit {old.returncode}) ---\n$ "
+                  + " ".join(old.command) + "\n")
+        log.flush()
+        process = subprocess.Popen(old.command, stdout=log, stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL, env=old.env or self.env,
+                                   start_new_session=True)
+        node = ManagedNode(label, old.command, old.log_path, process, log, old.env)
         self.nodes[label] = node
         return node
 

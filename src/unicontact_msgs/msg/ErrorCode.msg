@@ -18,6 +18,8 @@ int32 STOPPED = -14
 int32 OBJECT_NOT_FOUND = -15
 int32 WRONG_FRAME = -16
 int32 SERVICE_UNAVAILABLE = -17
+int32 BUSY = -18              # the request queue is full; retry later (message: when)
+int32 SCENE_COLLISION = -19   # a planned approach / retreat passes through the scene
 int32 INTERNAL_ERROR = -99
 
 int32 val

@@ -4,3 +4,8 @@ sensor_msgs/PointCloud2 cloud       # fields x y z normal_x normal_y normal_z (i
 int32[] labels                      # region id per point, same order as cloud
 ContactRegion[] regions
 geometry_msgs/Point center_of_mass  # [m], header frame
+# The scene around the object (optional; empty when unknown). joint_command_node refuses
+# approach / retreat motions that pass through it.
+float64[] support_plane             # (a, b, c, d): a x + b y + c z + d = 0 [m], header frame, unit normal up
+geometry_msgs/Point[] support_outline  # convex hull of the support's points, on the plane, header frame
+sensor_msgs/PointCloud2 obstacles   # fields x y z: scene points above the support that are not the object (clutter), header frame

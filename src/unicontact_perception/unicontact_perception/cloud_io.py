@@ -7,7 +7,9 @@ message straight in; `CloudMessage` / `PointField` are the plain equivalents use
 tests and by `build_cloud`. Decoding follows sensor_msgs_py: one numpy structured dtype
 with explicit offsets and itemsize = point_step (so padding and any field order are
 handled), byte order from is_bigendian, rows sliced to width * point_step when row_step
-adds row padding. Everything is validated at this boundary and raises InvalidInput.
+adds row padding. Everything is validated at this boundary and raises InvalidInput,
+the sizes first (limits.py: MAX_CLOUD_POINTS declared points, MAX_CLOUD_BYTES of data),
+before anything is copied.
 
 Object clouds, normals and file readers live in `object_cloud.py` and are re-exported here.
 """
@@ -21,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InvalidInput
+from .limits import MAX_CLOUD_BYTES, MAX_CLOUD_POINTS, check_cloud_size
 
 # sensor_msgs/PointField datatype constants.
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
@@ -103,14 +106,22 @@ def cloud_dtype(fields: Sequence[Any], point_step: int, is_bigendian: bool) -> n
                      "itemsize": point_step})
 
 
-def read_fields(msg: Any, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+def read_fields(msg: Any, names: Sequence[str] | None = None, *,
+                max_points: int = MAX_CLOUD_POINTS,
+                max_bytes: int = MAX_CLOUD_BYTES) -> dict[str, np.ndarray]:
     """Decode fields as native-endian arrays of shape [height, width] (+ [count] if > 1).
 
     An unorganised cloud has height 1. Raises InvalidInput on inconsistent sizes, missing
-    fields or data shorter than height * row_step.
+    fields, data shorter than height * row_step, more than max_points declared points or
+    more than max_bytes of data (limits.check_cloud_size, checked before any copy).
     """
     height, width = _as_int(msg, "height"), _as_int(msg, "width")
     point_step, row_step = _as_int(msg, "point_step"), _as_int(msg, "row_step")
+    try:
+        data_bytes = len(msg.data)
+    except (AttributeError, TypeError) as exc:
+        raise InvalidInput("cloud message has no sized 'data'", field="data") from exc
+    check_cloud_size(height, width, data_bytes, max_points, max_bytes)
     dtype = cloud_dtype(list(msg.fields), point_step, bool(msg.is_bigendian))
     wanted = list(dtype.names) if names is None else list(names)
     missing = [n for n in wanted if n not in dtype.names]

@@ -31,6 +31,8 @@ ERROR_CODES: dict[str, int] = {
     "OBJECT_NOT_FOUND": -15,
     "WRONG_FRAME": -16,
     "SERVICE_UNAVAILABLE": -17,
+    "BUSY": -18,
+    "SCENE_COLLISION": -19,
     "INTERNAL_ERROR": -99,
 }
 
@@ -90,7 +92,21 @@ class NoIKSolution(UniContactError):
 
 
 class Timeout(UniContactError):
+    """A deadline passed (deadline.py); `details['stage']` names the stage that noticed."""
+
     status = "TIMED_OUT"
+
+
+class Busy(UniContactError):
+    """The request queue is full; the message says when to retry."""
+
+    status = "BUSY"
+
+
+class SceneCollision(UniContactError):
+    """A planned motion passes through the scene (support plane or clutter)."""
+
+    status = "SCENE_COLLISION"
 
 
 class UnknownRobot(UniContactError, LookupError):

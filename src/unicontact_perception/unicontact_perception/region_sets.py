@@ -36,6 +36,11 @@ directions):
 - w == 0: margin = min_{u ∈ U} h(u), the sampled Ferrari-Canny epsilon (an upper bound of
   the radius of the largest origin-centred ball in P).
 Infeasible sets get margin 0 and rank after all feasible ones.
+
+Bounds (limits.py, checked before any work): K <= MAX_CONTACTS, S <= MAX_REGIONS and
+C(S+K-1, K) <= min(max_sets, MAX_REGION_SETS), counted exactly (math.comb); the
+margins are computed in chunks of MARGIN_CHUNK sets, so memory stays O(sets x K).
+An optional `deadline` (deadline.Deadline) is checked between NNLS solves and chunks.
 """
 
 from __future__ import annotations
@@ -45,12 +50,16 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .deadline import Deadline, check_deadline
 from .errors import InvalidInput
+from .limits import MAX_REGION_SETS, check_contacts, check_region_sets, check_regions
 from .object_cloud import ObjectCloud
 from .segmentation import Regions
 from .wrench import edge_wrenches
 
 ZERO_WRENCH_RULES = ("force_closure", "equilibrium")
+MARGIN_CHUNK = 4096  # sets per margin batch: [chunk, K, probes] float64 <= 37 MB
+STAGE = "region_sets"
 
 
 @dataclass(frozen=True)
@@ -65,7 +74,7 @@ class RegionSetConfig:
     num_probes: int = 128  # random probe directions of the margin
     seed: int = 0
     torque_length: float | None = None  # L [m]; None: cloud radius about com
-    max_sets: int = 200_000
+    max_sets: int = MAX_REGION_SETS  # more is refused (never above MAX_REGION_SETS)
 
 
 @dataclass(frozen=True)
@@ -199,7 +208,8 @@ class _Solver:
 
 
 def _decide_subsets(masks: np.ndarray, blocks: list[np.ndarray], target: np.ndarray | None,
-                    rule: str, tol: float) -> tuple[np.ndarray, int]:
+                    rule: str, tol: float, deadline: Deadline | None = None
+                    ) -> tuple[np.ndarray, int]:
     """Feasibility of each distinct subset (int64 bitmasks), smallest first, certificates
     pruning the rest (module doc). Returns (feasible [n], number of NNLS solves)."""
     S = len(blocks)
@@ -222,6 +232,7 @@ def _decide_subsets(masks: np.ndarray, blocks: list[np.ndarray], target: np.ndar
     for i in order:
         if not undecided[i]:
             continue
+        check_deadline(deadline, STAGE)
         ok, y, support = solver.solve([r for r in range(S) if (int(masks[i]) >> r) & 1])
         calls += 1
         feasible[i], undecided[i] = ok, False
@@ -247,31 +258,31 @@ def _probe_directions(target: np.ndarray | None, num: int, seed: int) -> np.ndar
 
 def decide_region_sets(cloud: ObjectCloud, regions: Regions, wrench: np.ndarray,
                        config: RegionSetConfig = RegionSetConfig(),
-                       com: np.ndarray | None = None) -> RegionSetDecisions:
+                       com: np.ndarray | None = None,
+                       deadline: Deadline | None = None) -> RegionSetDecisions:
     """Enumerate all multisets of K regions and decide each per eq. (1) (module doc).
 
     wrench [6] = [force N; torque N m] about com (default cloud.com), cloud frame.
+    InvalidInput beyond the bounds (module doc); errors.Timeout once `deadline` passes.
     """
     K, S = config.num_contacts, regions.num_regions
     if not isinstance(K, (int, np.integer)) or K < 1:
         raise InvalidInput(f"number of contacts K must be an integer >= 1, got {K}", K=K)
+    check_contacts(K)
+    check_regions(S)
+    num_sets = check_region_sets(S, K, min(int(config.max_sets), MAX_REGION_SETS))
+    check_deadline(deadline, STAGE)
     if config.zero_wrench not in ZERO_WRENCH_RULES:
         raise InvalidInput(f"zero_wrench must be one of {ZERO_WRENCH_RULES}",
                            zero_wrench=config.zero_wrench)
     if config.points_per_region < 1:
         raise InvalidInput("points_per_region must be >= 1", m=config.points_per_region)
-    if not 1 <= S <= 62:
-        raise InvalidInput(f"region sets support 1..62 regions, got {S}", S=S)
     if regions.labels.shape != (cloud.num_points,):
         raise InvalidInput("regions do not belong to this cloud", labels=regions.labels.shape,
                            n=cloud.num_points)
     w = np.asarray(wrench, dtype=np.float64).reshape(-1)
     if w.shape != (6,) or not np.all(np.isfinite(w)):
         raise InvalidInput(f"target wrench must be a finite [6] vector, got {w.tolist()}")
-    num_sets = int(np.prod(np.arange(S, S + K)) // np.prod(np.arange(1, K + 1)))
-    if num_sets > config.max_sets:
-        raise InvalidInput(f"C(S+K-1, K) = {num_sets} region sets exceed max_sets "
-                           f"{config.max_sets}", sets=num_sets)
     c = cloud.com if com is None else np.asarray(com, dtype=np.float64).reshape(3)
     length = config.torque_length or float(np.max(np.linalg.norm(cloud.points - c, axis=1)))
     if not length > 0:
@@ -281,23 +292,30 @@ def decide_region_sets(cloud: ObjectCloud, regions: Regions, wrench: np.ndarray,
     norm = np.linalg.norm(ws)
     target = ws / norm if norm > 1e-12 else None
 
-    sets = np.array(list(itertools.combinations_with_replacement(range(S), K)), dtype=np.int64)
+    sets = np.fromiter(itertools.chain.from_iterable(
+        itertools.combinations_with_replacement(range(S), K)), dtype=np.int64,
+        count=num_sets * K).reshape(num_sets, K)
     set_masks = np.bitwise_or.reduce(np.int64(1) << sets, axis=1)
     masks, inverse = np.unique(set_masks, return_inverse=True)
     rule = "target" if target is not None else config.zero_wrench
-    sub_feasible, calls = _decide_subsets(masks, blocks, target, rule, config.tol)
+    sub_feasible, calls = _decide_subsets(masks, blocks, target, rule, config.tol, deadline)
     feasible = sub_feasible[inverse.reshape(-1)]
 
     probes = _probe_directions(target, config.num_probes, config.seed)
     starts = np.cumsum([0] + [b.shape[0] for b in blocks[:-1]])
     h_region = np.maximum.reduceat(np.vstack(blocks) @ probes.T, starts, axis=0)  # [S, U]
-    h = h_region[sets].max(axis=1)  # [M, U]: support function of each set's polytope
     if target is not None:
         along = probes @ target
         use = along > 1e-9
-        margin = np.min(np.maximum(h[:, use], 0.0) / along[use], axis=1)
-    else:
-        margin = h.min(axis=1)
+        h_region, along = h_region[:, use], along[use]
+    margin = np.empty(num_sets)
+    for lo in range(0, num_sets, MARGIN_CHUNK):
+        check_deadline(deadline, STAGE)
+        h = h_region[sets[lo:lo + MARGIN_CHUNK]].max(axis=1)  # [chunk, U]: support function
+        if target is not None:
+            margin[lo:lo + MARGIN_CHUNK] = np.min(np.maximum(h, 0.0) / along, axis=1)
+        else:
+            margin[lo:lo + MARGIN_CHUNK] = h.min(axis=1)
     margin = np.where(feasible, margin, 0.0)
     order = np.lexsort((np.arange(len(sets)), -margin, ~feasible))
     return RegionSetDecisions(sets=sets, feasible=feasible, margin=margin, order=order,

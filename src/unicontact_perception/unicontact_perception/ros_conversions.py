@@ -116,6 +116,22 @@ def fill_segmented_object(msg: Any, cloud: ObjectCloud, regions: Regions) -> Any
     return msg
 
 
+def fill_scene(msg: Any, scene: Any) -> Any:
+    """SegmentedObject's scene fields from a scene.SceneObject: support_plane (a, b, c, d),
+    support_outline, obstacles (the clutter, float32 x y z), in the message frame."""
+    from geometry_msgs.msg import Point
+
+    msg.support_plane = [float(v) for v in scene.plane]
+    msg.support_outline = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+                           for p in scene.outline]
+    clutter = np.asarray(scene.clutter, dtype=np.float32).reshape(-1, 3)
+    fill_point_cloud2(msg.obstacles, build_cloud(
+        {"x": clutter[:, 0], "y": clutter[:, 1], "z": clutter[:, 2]},
+        frame_id=msg.header.frame_id))
+    msg.obstacles.header = msg.header
+    return msg
+
+
 def segmented_object_from_msg(msg: Any) -> tuple[ObjectCloud, Regions]:
     """SegmentedObject -> (ObjectCloud with com = center_of_mass, Regions from the labels)."""
     com = np.array([msg.center_of_mass.x, msg.center_of_mass.y, msg.center_of_mass.z])

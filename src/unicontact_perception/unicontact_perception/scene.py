@@ -19,13 +19,15 @@ small point sets):
  6. normals estimated by Open3D on that cluster, oriented inward = away from the camera
     (single view).
 The ObjectCloud's com is the centroid of the visible points (biased toward the camera for
-a single view; pass a better com downstream if known).
+a single view; pass a better com downstream if known). The scene around it comes along for
+execution safety (issue #23): the support's outline (convex hull of the plane sample's
+inliers) and the clutter (the points of the other clusters, after steps 4-5).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -34,7 +36,7 @@ from .cloud_io import cloud_frame_id
 from .errors import InvalidInput, ObjectNotFound, WrongFrame
 from .object_cloud import ObjectCloud, estimate_inward_normals
 from .scene_steps import (choose_cluster, gather_base, in_box, linear_columns, plane_sample,
-                          support_plane, xyz_columns)
+                          support_outline, support_plane, xyz_columns)
 
 BASE_FRAME = "base_link"
 RGB_FRAMES = ("kinect2_rgb_optical_frame", "movo_camera_color_optical_frame")
@@ -108,12 +110,16 @@ class SceneConfig:
 class SceneObject:
     """The extracted target: cloud (base_link, inward normals), the support plane
     (a, b, c, d) [m] with a x + b y + c z + d = 0 in base_link, unit normal pointing up,
-    the number of clusters found and the camera position [3] m in base_link."""
+    the number of clusters found and the camera position [3] m in base_link; the
+    support's outline [P, 3] (convex, on the plane) and the clutter [M, 3] (points of the
+    other clusters), base_link."""
 
     cloud: ObjectCloud
     plane: np.ndarray
     num_clusters: int
     camera_position: np.ndarray
+    outline: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    clutter: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 def _camera_transform(frame_id: str, config: SceneConfig) -> np.ndarray:
@@ -170,10 +176,11 @@ def extract_object(cloud: Any, config: SceneConfig = SceneConfig(), *,
                                mask=mask.shape, cloud=shape)
         mask = mask.reshape(-1)
     T = _camera_transform(frame, config)
-    plane = support_plane(plane_sample(cols, T, config.workspace_min, config.workspace_max,
-                                       config.plane_sample_points),
-                          config.plane_distance, config.plane_iterations,
+    sample = plane_sample(cols, T, config.workspace_min, config.workspace_max,
+                          config.plane_sample_points)
+    plane = support_plane(sample, config.plane_distance, config.plane_iterations,
                           config.max_plane_tilt, config.seed)
+    outline = support_outline(sample, plane, config.plane_distance)
     # The one whole-frame pass: height above the plane, from the camera-frame points
     # (plane in the camera frame: R^T n, n . t + d); NaN rows compare False.
     height = linear_columns(cols, T[:3, :3].T @ plane[:3], plane[:3] @ T[:3, 3] + plane[3])
@@ -202,5 +209,7 @@ def extract_object(cloud: Any, config: SceneConfig = SceneConfig(), *,
         raise ObjectNotFound("the chosen cluster has fewer than 3 points", n=int(points.shape[0]))
     camera = T[:3, 3].copy()
     normals = estimate_inward_normals(points, viewpoint=camera, knn=config.normal_knn)
+    clutter = op[(labels >= 0) & (labels != chosen)]
     return SceneObject(cloud=ObjectCloud.create(points, normals, frame=config.object_frame),
-                       plane=plane, num_clusters=num_clusters, camera_position=camera)
+                       plane=plane, num_clusters=num_clusters, camera_position=camera,
+                       outline=outline, clutter=clutter)

@@ -135,3 +135,23 @@ def choose_cluster(labels: np.ndarray, points: np.ndarray, masked: np.ndarray | 
     centroids = sums / np.maximum(counts, 1)[:, None]
     gap = np.linalg.norm(centroids - np.asarray(target_point, float).reshape(3), axis=1)
     return int(np.argmin(np.where(counts > 0, gap, np.inf)))
+
+
+def support_outline(points: np.ndarray, plane: np.ndarray, distance: float) -> np.ndarray:
+    """Convex hull [P, 3] m (base_link, on the plane) of the points [N, 3] within
+    `distance` of `plane` (a, b, c, d): the support's footprint; [0, 3] if degenerate."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    n, d = plane[:3], plane[3]
+    near = points[np.abs(points @ n + d) <= distance]
+    if near.shape[0] < 3:
+        return np.zeros((0, 3))
+    flat = near - np.outer(near @ n + d, n)
+    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    try:
+        hull = ConvexHull(np.stack([flat @ u, flat @ v], axis=1))
+    except QhullError:
+        return np.zeros((0, 3))
+    return flat[hull.vertices]

@@ -21,7 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .deadline import Deadline, check_deadline
 from .errors import InvalidInput
+from .limits import check_regions
 from .object_cloud import ObjectCloud
 
 
@@ -91,11 +93,14 @@ def _kmeans(feats: np.ndarray, k: int, seed: np.random.SeedSequence, iterations:
     return centroids, labels
 
 
-def segment(cloud: ObjectCloud, config: SegmentationConfig = SegmentationConfig()) -> Regions:
+def segment(cloud: ObjectCloud, config: SegmentationConfig = SegmentationConfig(),
+            deadline: Deadline | None = None) -> Regions:
     """Cluster `cloud` into config.num_regions contact regions (deterministic per seed).
 
-    Raises InvalidInput if S < 1, if the cloud has fewer points than regions, or if it has
-    fewer distinct feature vectors than regions (k-means cannot make S non-empty groups).
+    Raises InvalidInput if S < 1 or S > limits.MAX_REGIONS, if the cloud has fewer points
+    than regions, or if it has fewer distinct feature vectors than regions (k-means cannot
+    make S non-empty groups); errors.Timeout once `deadline` passes (checked between
+    k-means restarts).
     """
     k = config.num_regions
     if not isinstance(k, (int, np.integer)) or k < 1:
@@ -104,6 +109,8 @@ def segment(cloud: ObjectCloud, config: SegmentationConfig = SegmentationConfig(
     if n < k:
         raise InvalidInput(f"cloud has {n} points, fewer than the {k} regions requested",
                            n=n, S=int(k))
+    check_regions(k)
+    check_deadline(deadline, "segmentation")
     feats, length = contact_features(cloud, config)
     distinct = np.unique(np.round(feats, 12), axis=0).shape[0]
     if distinct < k:
@@ -114,6 +121,7 @@ def segment(cloud: ObjectCloud, config: SegmentationConfig = SegmentationConfig(
     else:
         best = np.inf
         for child in np.random.SeedSequence(config.seed).spawn(max(1, config.restarts)):
+            check_deadline(deadline, "segmentation")
             centroids, run = _kmeans(feats, int(k), child, config.iterations)
             inertia = float(np.sum((feats - centroids[run]) ** 2))
             if inertia < best:

@@ -8,6 +8,9 @@ initializer proposals (one point per region) -> refinement (§3.3, eqs. 2-3) -> 
 IK (§3.4) -> accept, or take the next proposal / region set, within a time budget.
 Expected failures (infeasible wrench, no IK, time out) come back as a result with a
 status; only malformed input raises (InvalidInput and friends).
+Deadline (issue #23): `synthesize(..., deadline=)` takes a perception.deadline.Deadline
+(default: time_budget_s from the call); every stage checks it, and the Timeout the first
+stage past it raises becomes a TIMED_OUT result whose failed_stage names that stage.
 """
 
 from __future__ import annotations
@@ -17,8 +20,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from unicontact_perception.errors import (InvalidInput, OptimizationFailed, UniContactError,
-                                          status_of)
+from unicontact_perception.deadline import Deadline
+from unicontact_perception.errors import (InvalidInput, OptimizationFailed, Timeout,
+                                          UniContactError, status_of)
+from unicontact_perception.limits import check_contacts
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.region_sets import RegionSetConfig
 from unicontact_perception.segmentation import SegmentationConfig, segment
@@ -159,11 +164,25 @@ class ContactSynthesizer:
         return self._initializers[name]
 
     def synthesize(self, cloud: ObjectCloud, wrench, num_contacts: int | None = None,
-                   seed: int | None = None, init: str | None = None, mu: float | None = None
-                   ) -> SynthesisResult:
+                   seed: int | None = None, init: str | None = None, mu: float | None = None,
+                   deadline: Deadline | None = None) -> SynthesisResult:
         """Contacts, forces and a robot configuration producing `wrench` [6] ([N; N m],
-        object frame, torque about cloud.com) on `cloud`. Raises InvalidInput on bad input."""
+        object frame, torque about cloud.com) on `cloud`. Raises InvalidInput on bad input.
+        deadline: when to stop (default: config.time_budget_s from now); past it the
+        result is TIMED_OUT with failed_stage = the stage that noticed."""
         timer = _Timer()
+        deadline = deadline or Deadline.after(self.config.time_budget_s)
+        try:
+            return self._synthesize(timer, deadline, cloud, wrench, num_contacts, seed, init, mu)
+        except Timeout as exc:
+            w = np.asarray(wrench, dtype=np.float64).reshape(-1)
+            return SynthesisResult(False, "TIMED_OUT", str(exc), robot=self._robot_label,
+                                   failed_stage=str(exc.details.get("stage", "")),
+                                   timing_ms=timer.totals(), wrench_target=w,
+                                   mu=self.config.mu if mu is None else float(mu))
+
+    def _synthesize(self, timer, deadline, cloud, wrench, num_contacts, seed, init, mu
+                    ) -> SynthesisResult:
         K = self.config.num_contacts if num_contacts is None else int(num_contacts)
         seed = self.config.seed if seed is None else int(seed)
         mu = self.config.mu if mu is None else float(mu)
@@ -172,6 +191,7 @@ class ContactSynthesizer:
             raise InvalidInput(f"target wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()}")
         if K < 1:
             raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
+        check_contacts(K, len(self.robot.contact_frames))  # issue #23 bounds (limits.py)
         t = time.perf_counter()
         cloud, noise = bounded_cloud(cloud, self.config, seed)
         timer.add("segmentation", t)
@@ -187,10 +207,10 @@ class ContactSynthesizer:
         num_regions = seg_cfg.num_regions
         while True:
             t = time.perf_counter()
-            regions = segment(cloud, replace(seg_cfg, num_regions=num_regions))
+            regions = segment(cloud, replace(seg_cfg, num_regions=num_regions), deadline)
             t = timer.add("segmentation", t)
             feasible_sets = feasible_region_sets(cloud, regions, w, K, mu, seed,
-                                                 c.max_region_sets, c.region_sets)
+                                                 c.max_region_sets, c.region_sets, deadline)
             t = timer.add("region_sets", t)
             if feasible_sets or num_regions <= max(K, MIN_REGIONS):
                 break
@@ -205,22 +225,22 @@ class ContactSynthesizer:
         surfaces = RegionSurfaces(cloud.points, cloud.normals, regions.labels)
         potential = PotentialField(cloud.points, cloud.normals)
         furthest, message, attempts = "INFEASIBLE_WRENCH", "", 0
-        deadline = timer.start + self.config.time_budget_s
         proposals = iter_proposals(initializer, cloud, regions, feasible_sets, w,
-                                   self.config.proposals_per_set, rng)
+                                   self.config.proposals_per_set, rng, deadline)
         while True:
             t = time.perf_counter()
             pair = next(proposals, None)
             t = timer.add("initialization", t)
             if pair is None:
                 break
-            if time.perf_counter() > deadline:
-                return self._failure("TIMED_OUT", f"time budget {self.config.time_budget_s} s "
+            if deadline.expired():
+                return self._failure("TIMED_OUT", f"time budget {deadline.budget_s:g} s "
                                      f"spent; furthest failure: {furthest} {message}",
                                      furthest, attempts, timer, base)
             attempts += 1
             try:
-                refined = refine_stage(cloud, regions.labels, pair[1], w, mu, surfaces, c.refine)
+                refined = refine_stage(cloud, regions.labels, pair[1], w, mu, surfaces, c.refine,
+                                       deadline)
             except OptimizationFailed as exc:  # a QP the solver could not finish
                 timer.add("optimization", t)
                 furthest, message = further_failure(furthest, message, exc.status, str(exc))
@@ -231,7 +251,7 @@ class ContactSynthesizer:
                                                     f"refinement stopped: {refined.stop_reason}")
                 continue
             ik, failure = self._ik.solve(refined.positions, refined.normals, potential,
-                                         seed + attempts, deadline - time.perf_counter(),
+                                         seed + attempts, deadline.remaining(),
                                          penetration_limit(noise))
             timer.add("ik", t)
             if failure:

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
+from unicontact_perception.deadline import Deadline, check_deadline
 from unicontact_perception.errors import InvalidInput
 from unicontact_perception.wrench import (inscribed_polygon_halfspaces, tangent_basis,
                                           wrench_basis, wrench_tangent_jacobian)
@@ -243,11 +244,13 @@ def _validate(points, normals, labels, contact_indices, wrench, com) -> tuple[np
 def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
            contact_indices: np.ndarray, wrench: np.ndarray, com: np.ndarray,
            config: RefineConfig | None = None,
-           surfaces: RegionSurfaces | None = None) -> RefineResult:
+           surfaces: RegionSurfaces | None = None,
+           deadline: Deadline | None = None) -> RefineResult:
     """Refine the contacts `contact_indices` [K] of the cloud towards target `wrench` [6]
     ([N; N m] about `com` [3] [m], object frame). `surfaces` (built from the same arrays)
     reuses the per-region KD-trees between calls. Never raises for an unreachable wrench:
-    the result says why it stopped; only `success` results reach the tolerance."""
+    the result says why it stopped; only `success` results reach the tolerance.
+    `deadline` (perception.deadline): errors.Timeout once passed, checked per iteration."""
     start = time.perf_counter()
     config = config or RefineConfig()
     surfaces = surfaces or RegionSurfaces(points, normals, labels)
@@ -275,6 +278,7 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
             stop = "max_iterations"
         if stop:
             break
+        check_deadline(deadline, "optimization")
         iterations += 1
         shapes = np.stack([surfaces.shape_operator(int(r), int(i), R) for r, i, R in zip(regions, idx, frames)])
         J = wrench_tangent_jacobian(surfaces.points[idx], surfaces.normals[idx], sol.forces_local,

@@ -29,6 +29,10 @@ from unicontact_perception.ros_conversions import (OBJECT_FIELDS, fill_point_clo
 from unicontact_perception.segmentation import Regions
 
 NORMAL_FIELDS = ("normal_x", "normal_y", "normal_z")
+# A cloud without normals larger than this is subsampled (seeded) before its normals are
+# estimated: Open3D's estimation is not interruptible and grows with N (300 k points
+# took ~25 s on a loaded 2-core machine); the pipeline keeps at most max_points anyway.
+NORMAL_ESTIMATION_POINTS = 32768
 
 
 # ---- small geometry messages -------------------------------------------------------------
@@ -99,8 +103,11 @@ def request_object_cloud(cloud_msg: Any, com=None, use_centroid: bool = False,
     """A task planner's object cloud -> ObjectCloud [m] in the message frame.
 
     Fields x y z required; normal_x/y/z (inward) used when present, else estimated (oriented
-    toward the centroid). Non-finite rows are dropped (Kinect clouds are not dense); none
-    left, or an empty cloud, is InvalidInput. com [3]: torque reference, unless use_centroid.
+    toward the centroid; above NORMAL_ESTIMATION_POINTS finite points, on a seeded
+    subsample of that many). Non-finite rows are dropped (Kinect clouds are not dense); none
+    left, or an empty cloud, is InvalidInput. Sizes are bounded before decoding
+    (cloud_io.read_fields: limits.MAX_CLOUD_POINTS, MAX_CLOUD_BYTES). com [3]: torque
+    reference, unless use_centroid.
     """
     if int(cloud_msg.width) * int(cloud_msg.height) == 0:
         raise InvalidInput("object cloud is empty (width * height == 0)")
@@ -118,6 +125,10 @@ def request_object_cloud(cloud_msg: Any, com=None, use_centroid: bool = False,
         normals = normals[keep]
     points = rows[keep]
     if normals is None:
+        if points.shape[0] > NORMAL_ESTIMATION_POINTS:
+            pick = np.random.default_rng(0).choice(points.shape[0], NORMAL_ESTIMATION_POINTS,
+                                                   replace=False)
+            points = points[np.sort(pick)]
         normals = estimate_inward_normals(points)
     center = None if use_centroid else (np.zeros(3) if com is None else np.asarray(com, float))
     return ObjectCloud.create(points, normals, frame=frame if frame is not None

@@ -11,6 +11,8 @@ runs its loop over these, and the distributed nodes call them one service at a t
                      penetration_limit, after push_out) the pipeline accepts results with
   further_failure    which of two failures got further down the pipeline (the status
                      reported when nothing succeeds)
+Deadlines (issue #23): every stage function takes an optional `deadline`
+(perception.deadline.Deadline) and raises errors.Timeout, naming its stage, once it passes.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from unicontact_perception.deadline import Deadline, check_deadline
 from unicontact_perception.errors import InvalidInput
 from unicontact_perception.object_cloud import ObjectCloud, smoothing
 from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
@@ -139,7 +142,8 @@ class ProposalStage:
             return self._initializers[key]
 
     def propose(self, cloud: ObjectCloud, regions: Regions, wrench: np.ndarray, robot: str,
-                K: int, mu: float, seed: int, init: str, max_proposals: int):
+                K: int, mu: float, seed: int, init: str, max_proposals: int,
+                deadline: Deadline | None = None):
         """([(RegionSet, proposal [K] cloud indices)] in trial order, number of feasible
         sets, {region_sets, initialization} [ms]). At most max_proposals pairs."""
         if K < 1:
@@ -147,11 +151,12 @@ class ProposalStage:
         initializer = self.initializer(init, robot)
         t0 = time.perf_counter()
         feasible = feasible_region_sets(cloud, regions, wrench, K, mu, seed,
-                                        self.max_region_sets)
+                                        self.max_region_sets, deadline=deadline)
         t1 = time.perf_counter()
         out = []
         for pair in iter_proposals(initializer, cloud, regions, feasible, wrench,
-                                   self.proposals_per_set, np.random.default_rng(seed)):
+                                   self.proposals_per_set, np.random.default_rng(seed),
+                                   deadline):
             if len(out) >= max_proposals:
                 break
             out.append(pair)
@@ -162,18 +167,23 @@ class ProposalStage:
 
 def feasible_region_sets(cloud: ObjectCloud, regions: Regions, wrench: np.ndarray, K: int,
                          mu: float, seed: int, max_sets: int,
-                         config: RegionSetConfig | None = None) -> list:
+                         config: RegionSetConfig | None = None,
+                         deadline: Deadline | None = None) -> list:
     """The feasible RegionSets of K regions (eq. 1), best margin first, at most max_sets."""
     set_cfg = replace(config or RegionSetConfig(), num_contacts=K, mu=mu, seed=seed)
-    decisions = decide_region_sets(cloud, regions, wrench, set_cfg, com=cloud.com)
+    decisions = decide_region_sets(cloud, regions, wrench, set_cfg, com=cloud.com,
+                                   deadline=deadline)
     return [s for s in decisions.top(max_sets) if s.feasible]
 
 
 def iter_proposals(initializer, cloud: ObjectCloud, regions: Regions, feasible: list,
-                   wrench: np.ndarray, per_set: int, rng: np.random.Generator):
+                   wrench: np.ndarray, per_set: int, rng: np.random.Generator,
+                   deadline: Deadline | None = None):
     """(RegionSet, proposal [K] indices) in trial order: each feasible set's proposals,
-    drawn lazily from one shared rng (the same sequence whoever consumes it)."""
+    drawn lazily from one shared rng (the same sequence whoever consumes it); Timeout
+    (stage initialization) once `deadline` passes."""
     for region_set in feasible:
+        check_deadline(deadline, "initialization")
         for proposal in initializer.propose(cloud, regions, region_set.regions, wrench,
                                             per_set, rng):
             yield region_set, np.asarray(proposal, dtype=np.int64)
@@ -181,11 +191,13 @@ def iter_proposals(initializer, cloud: ObjectCloud, regions: Regions, feasible: 
 
 def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wrench, mu: float,
                  surfaces: RegionSurfaces | None = None,
-                 config: RefineConfig | None = None) -> RefineResult:
+                 config: RefineConfig | None = None,
+                 deadline: Deadline | None = None) -> RefineResult:
     """The pipeline's refinement of one proposal (raises OptimizationFailed like refine)."""
     cfg = replace(config or RefineConfig(), mu=mu)
     return refine(cloud.points, cloud.normals, labels, np.asarray(indices, dtype=np.int64),
-                  np.asarray(wrench, dtype=float), cloud.com, cfg, surfaces=surfaces)
+                  np.asarray(wrench, dtype=float), cloud.com, cfg, surfaces=surfaces,
+                  deadline=deadline)
 
 
 class IKStage:

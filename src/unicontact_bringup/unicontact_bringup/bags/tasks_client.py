@@ -15,7 +15,7 @@ import numpy as np
 
 from .ros_helpers import wait_future
 
-SERVICE_UNAVAILABLE, TIMED_OUT, WRONG_FRAME, SENSOR_STALE = -17, -5, -16, -7
+SERVICE_UNAVAILABLE, TIMED_OUT, WRONG_FRAME, SENSOR_STALE, BUSY = -17, -5, -16, -7, -18
 # NO_IK_SOLUTION, OPTIMIZATION_FAILED, TIMED_OUT: another seed may succeed; not bad input.
 RETRY_CODES = (-3, -4, -5)
 
@@ -36,6 +36,33 @@ def _call(player, srv_type, name: str, request, timeout_s: float):
     if response is None:
         return None, TIMED_OUT, f"{name} did not answer within {timeout_s} s"
     return response, 1, ""
+
+
+def _waiting(res) -> bool:
+    """The node is not ready for this request yet: its pipeline is being built (TIMED_OUT
+    in stage setup, issue #23: a request waits for a build at most until its deadline),
+    another request holds it (stage queue), or its queue is full (BUSY)."""
+    return res.error_code == BUSY or (res.error_code == TIMED_OUT
+                                      and res.failed_stage in ("setup", "queue"))
+
+
+def _synthesize(player, request, timeout_s: float, log):
+    """SynthesizeContacts, asked again while the node is not ready (_waiting), for at
+    most timeout_s [s] in all: (response | None, error_code, message)."""
+    from unicontact_msgs.srv import SynthesizeContacts
+
+    from .replay import SYNTH_SRV
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        res, code, msg = _call(player, SynthesizeContacts, SYNTH_SRV, request,
+                               max(1.0, deadline - time.monotonic()))
+        if res is None or not _waiting(res) or time.monotonic() > deadline:
+            return res, code, msg
+        log(f"[replay]   synthesis not ready ({res.failed_stage}): {res.error_message}; "
+            "asking again")
+        if res.error_code == BUSY:
+            time.sleep(1.0)  # the retry hint's order of magnitude; bounded by the deadline
 
 
 def _fail(out, stage: str, code: int, message: str, log):
@@ -91,7 +118,7 @@ def run_task(player, task):
         req.seed = int(task.seed) + attempt
         out.attempts = attempt + 1
         t0 = time.monotonic()
-        res, code, msg = _call(player, SynthesizeContacts, SYNTH_SRV, req, opt.synth_timeout_s)
+        res, code, msg = _synthesize(player, req, opt.synth_timeout_s, log)
         if res is None:
             return _fail(out, "synthesis", code, msg, log)
         out.stage_times_ms = dict(zip(res.stage_names, [float(v) for v in res.stage_times_ms]))

@@ -6,8 +6,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 
 def diagnostics_msg(stamp, ages: dict, active: dict, last_error: dict,
-                    timeout_s: float) -> DiagnosticArray:
-    """One status per arm: OK, WARN (no goal possible: state stale or missing)."""
+                    timeout_s: float, scene: dict | None = None) -> DiagnosticArray:
+    """One status per arm: OK, WARN (no goal possible: state stale or missing); `scene`
+    key-values (the scene the approach / retreat are checked against) on each."""
     out = DiagnosticArray()
     out.header.stamp = stamp
     for side, age in ages.items():
@@ -23,6 +24,6 @@ def diagnostics_msg(stamp, ages: dict, active: dict, last_error: dict,
             KeyValue(key="phase", value=active.get(side, "")),
             KeyValue(key="active_goals", value=str(len(active))),
             KeyValue(key="max_tracking_error_rad", value=f"{last_error.get(side, 0.0):.4f}"),
-        ]
+        ] + [KeyValue(key=f"scene_{k}", value=str(v)) for k, v in (scene or {}).items()]
         out.status.append(status)
     return out

@@ -51,6 +51,8 @@ class ExecutionConfig:
     max_hold_time_sec: float
     approach_distance: float
     retreat_distance: float
+    scene_clearance: float
+    scene_max_age_sec: float
     arm_stiffness: float
     finger_stiffness: float
     max_squeeze_offset: float
@@ -175,6 +177,20 @@ def _plan(start, full, speed, hold, spec, cfg):
     return traj, samples
 
 
+def _check_scene(checker, spec, traj, samples) -> None:
+    """Approach and retreat against the scene (scene_check.PathChecker; None: no scene).
+    SceneCollision refuses the goal before anything is published."""
+    if checker is None:
+        return
+    times, q = samples[0], samples[1]
+    for phase, t0, t1 in (("approach", 0.0, traj.phase_end("approach")),
+                          ("retreat", traj.phase_end("hold"), traj.duration)):
+        pick = (times >= t0 - 1e-9) & (times <= t1 + 1e-9)
+        path = np.array([spec.groups_to_model(p[:7], p[7:]) for p in q[pick]])
+        if len(path):
+            checker.check_path(phase, path)
+
+
 def _plan_and_publish(node, ctx, goal, spec, cfg):
     """Rest check -> plan -> start check -> publish. A start check that fails while the
     arm is still settling (e.g. onto the hold of a pre-empted goal) is retried until
@@ -182,9 +198,11 @@ def _plan_and_publish(node, ctx, goal, spec, cfg):
     speed, hold = _goal_settings(goal, cfg)
     full = _targets(ctx, goal, spec, cfg)
     deadline = time.monotonic() + cfg.start_settle_timeout_sec
+    checker = node.scene_checker(ctx.side)  # the scene at goal time (None: unchecked)
     while True:
         start = _wait_for_rest(node, ctx, cfg, deadline)
         traj, samples = _plan(start, full, speed, hold, spec, cfg)
+        _check_scene(checker, spec, traj, samples)
         try:
             t0 = _publish(node, ctx, spec, cfg, samples, start)
             return traj, t0, np.abs(full["squeeze"] - full["contact"])

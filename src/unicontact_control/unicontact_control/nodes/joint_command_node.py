@@ -33,6 +33,15 @@ TRACKING_ERROR; stale state -> ROBOT_STATE_STALE; `/unicontact/stop` -> STOPPED;
 goal for the same arm -> PREEMPTED; cancel -> CANCELED. Every abort commands a hold at the
 measured position (at the current set point when the state is stale). Refusals report
 failed_phase "validate"; other failures the phase they happened in.
+
+Scene (issue #23): the newest SegmentedObject on `scene_topic` (default
+/unicontact/object, reliable transient-local: the segmentation node's latched output)
+carries the support plane, its outline and the clutter around the object, in base_link.
+When one younger than `scene_max_age_sec` (by arrival) is known, the planned approach
+and retreat are checked against it (unicontact_control.scene_check, coal) and a goal
+whose approach or retreat passes within `scene_clearance` of the table or clutter is
+refused with SCENE_COLLISION, nothing published. Without a scene the motion is not
+checked, unless `require_scene` (then SENSOR_STALE). /diagnostics reports the scene.
 """
 
 from __future__ import annotations
@@ -45,22 +54,27 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from unicontact_control.arms import SIDES, arm_spec
+from unicontact_control.scene_check import PathChecker, SceneCheckConfig, scene_from_msg
 from unicontact_msgs.action import ExecuteContacts
+from unicontact_msgs.msg import SegmentedObject
+from unicontact_perception.errors import SensorStale, UniContactError
 
 from .diagnostics import diagnostics_msg
 from .execution import ExecutionConfig, GoalContext, run_goal
 from .messages import hold_msg
-from .params import ParameterError, declare_float
+from .params import ParameterError, declare_bool, declare_float, declare_string
 from .run import run_node
 
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+SCENE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 # name: (default, lo, hi, doc). Tolerances are explicit and > 0 (stock Kinova configs
 # leave them 0, which means unchecked).
@@ -83,6 +97,10 @@ PARAMS = {
     "max_hold_time_sec": (30.0, 0.0, 600.0, "longest hold accepted [s]"),
     "approach_distance": (0.05, 0.0, 0.3, "approach offset along the normals [m]"),
     "retreat_distance": (0.08, 0.0, 0.3, "retreat offset along the normals [m]"),
+    "scene_clearance": (0.005, 0.0, 0.2, "approach / retreat keep this far from the "
+                        "table and clutter [m]"),
+    "scene_max_age_sec": (60.0, 0.0, 3600.0, "an older scene is not used [s]"),
+    "table_thickness": (0.04, 0.001, 1.0, "the support's box under its plane [m]"),
     "arm_stiffness": (150.0, 1.0, 1e5, "joint stiffness K of arm joints [N m/rad]"),
     "finger_stiffness": (2.0, 0.01, 1e3, "stiffness K of the coupled finger DOF [N m/rad]"),
     "max_squeeze_offset": (0.3, 0.0, 1.0, "largest compliance offset accepted [rad]"),
@@ -98,7 +116,17 @@ class JointCommandNode(Node):
         if values["goal_tolerance"] > values["arm_path_tolerance"]:
             raise ParameterError("goal_tolerance must not exceed arm_path_tolerance")
         self.config = ExecutionConfig(**{k: v for k, v in values.items()
-                                         if k != "diagnostics_period_sec"})
+                                         if k not in ("diagnostics_period_sec",
+                                                      "table_thickness")})
+        self.scene_config = SceneCheckConfig(clearance=values["scene_clearance"],
+                                             table_thickness=values["table_thickness"])
+        self.require_scene = declare_bool(self, "require_scene", False,
+                                          "refuse goals while no fresh scene is known")
+        scene_topic = declare_string(self, "scene_topic", "/unicontact/object",
+                                     "SegmentedObject with the scene (support, clutter)")
+        self._scene = None                  # (Scene, arrival [s], sequence number)
+        self._scene_seq, self._scene_error = 0, ""
+        self._checkers: dict[tuple, PathChecker] = {}
         self.specs = {side: arm_spec(side) for side in SIDES}
         self._lock = threading.Lock()            # guards _state, _active
         self._publish_lock = threading.RLock()   # orders hold vs. trajectory publications
@@ -112,6 +140,8 @@ class JointCommandNode(Node):
                 self.pubs[g.command_topic] = self.create_publisher(
                     JointTrajectory, g.command_topic, COMMAND_QOS)
         self.create_subscription(JointState, "/joint_states", self._on_joint_state, STATE_QOS,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_subscription(SegmentedObject, scene_topic, self._on_scene, SCENE_QOS,
                                  callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(Trigger, "/unicontact/stop", self._on_stop,
                             callback_group=MutuallyExclusiveCallbackGroup())
@@ -154,6 +184,57 @@ class JointCommandNode(Node):
         if s is None:
             return None
         return s[0], s[1], self.now() - s[2], s[3], s[4]
+
+    # ----- scene ------------------------------------------------------------------
+    def _on_scene(self, msg: SegmentedObject) -> None:
+        try:
+            scene = scene_from_msg(msg)
+        except UniContactError as exc:  # kept out: a scene we cannot read checks nothing
+            with self._lock:
+                self._scene_seq += 1
+                self._scene, self._scene_error = None, str(exc)
+            self.get_logger().warning(f"scene ignored: {exc}")
+            return
+        with self._lock:
+            self._scene_seq += 1
+            self._scene, self._scene_error = (scene, self.now(), self._scene_seq), ""
+            self._checkers.clear()
+
+    def scene_checker(self, side: str) -> PathChecker | None:
+        """The checker of `side` against the newest fresh scene; None when there is none
+        (SensorStale instead when require_scene)."""
+        with self._lock:
+            entry = self._scene
+        if entry is None or self.now() - entry[1] > self.config.scene_max_age_sec:
+            if self.require_scene:
+                raise SensorStale(f"no scene younger than {self.config.scene_max_age_sec} s "
+                                  f"on the scene topic (require_scene)")
+            return None
+        scene, _, seq = entry
+        if scene.empty:
+            return None
+        key = (side, seq)
+        with self._lock:
+            checker = self._checkers.get(key)
+        if checker is None:
+            from unicontact_planner.robots import load_robot
+
+            checker = PathChecker(load_robot(self.specs[side].robot_name), scene,
+                                  self.scene_config)
+            with self._lock:
+                if self._scene is not None and self._scene[2] == seq:
+                    self._checkers[key] = checker
+        return checker
+
+    def _scene_values(self) -> dict:
+        with self._lock:
+            entry, seq, error = self._scene, self._scene_seq, self._scene_error
+        if entry is None:
+            return {"seq": seq, "age_s": "none", "error": error}
+        scene, t_rx, _ = entry
+        return {"seq": seq, "age_s": f"{self.now() - t_rx:.3f}",
+                "support": str(scene.plane is not None and len(scene.outline) >= 3).lower(),
+                "clutter_points": len(scene.clutter), "error": error}
 
     # ----- commands ---------------------------------------------------------------
     def publish_hold(self, side: str, at: np.ndarray | None = None) -> bool:
@@ -222,7 +303,8 @@ class JointCommandNode(Node):
             last = dict(self._last_error)
         ages = {side: (None if (m := self.measured(side)) is None else m[2]) for side in SIDES}
         self._diag_pub.publish(diagnostics_msg(self.get_clock().now().to_msg(), ages, active,
-                                               last, self.config.state_timeout_sec))
+                                               last, self.config.state_timeout_sec,
+                                               self._scene_values()))
 
 
 def main(args=None) -> int:

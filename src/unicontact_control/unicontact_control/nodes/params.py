@@ -44,3 +44,19 @@ def declare_floats(node, name: str, default: list[float], length: int, lo: list[
             raise ParameterError(f"parameter '{name}'[{i}] = {v} outside [{lo[i]:.4f}, "
                                  f"{hi[i]:.4f}]")
     return value
+
+
+def declare_string(node, name: str, default: str, doc: str) -> str:
+    desc = ParameterDescriptor(description=doc, read_only=True)
+    value = node.declare_parameter(name, str(default), desc).value
+    if not isinstance(value, str):
+        raise ParameterError(f"parameter '{name}' = {value!r} must be a string")
+    return value
+
+
+def declare_bool(node, name: str, default: bool, doc: str) -> bool:
+    desc = ParameterDescriptor(description=doc, read_only=True)
+    value = node.declare_parameter(name, bool(default), desc).value
+    if not isinstance(value, bool):
+        raise ParameterError(f"parameter '{name}' = {value!r} must be true or false")
+    return value

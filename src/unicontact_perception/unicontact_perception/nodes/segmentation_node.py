@@ -43,9 +43,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from unicontact_perception.errors import (InvalidInput, SensorStale, UniContactError, code_of,
                                           status_of)
+from unicontact_perception.limits import check_regions
 from unicontact_perception.nodes.segmentation_params import declare_parameters
 from unicontact_perception.nodes.spin import spin_until_shutdown
-from unicontact_perception.ros_conversions import fill_markers, fill_segmented_object
+from unicontact_perception.ros_conversions import fill_markers, fill_scene, fill_segmented_object
 from unicontact_perception.scene import SceneConfig, extract_object
 from unicontact_perception.segmentation import SegmentationConfig, segment
 
@@ -159,6 +160,7 @@ class SegmentationNode(Node):
         if out.header.stamp.sec == 0 and out.header.stamp.nanosec == 0:
             out.header.stamp = self.get_clock().now().to_msg()
         out.cloud.header = out.header
+        fill_scene(out, obj)  # support plane, outline, clutter: execution safety
         self._object_pub.publish(out)
         if self.p["publish_markers"]:
             self._marker_pub.publish(fill_markers(
@@ -199,6 +201,8 @@ class SegmentationNode(Node):
 
     def _on_request(self, request: SegmentObject.Request, response: SegmentObject.Response):
         try:
+            if request.num_regions:  # bounded before any work (limits.py)
+                check_regions(int(request.num_regions))
             if request.cloud.width * request.cloud.height == 0:
                 cloud, seq = self._newest()
                 with self._lock:

@@ -101,8 +101,14 @@ def run(args) -> dict:
 
         for mode in services:
             clients[mode].wait_for_service(timeout_sec=30.0)
-            if call(mode, request(0)) is None:  # warm-up: waits until the pipeline is built
-                raise TimeoutError(f"{services[mode]} gave no answer")
+            warm_until = time.monotonic() + 900.0
+            while True:  # warm-up: until the pipeline is built (TIMED_OUT in "setup" before)
+                response = call(mode, request(0))
+                if response is None:
+                    raise TimeoutError(f"{services[mode]} gave no answer")
+                if response.failed_stage not in ("setup", "ik") or \
+                        response.error_code != -5 or time.monotonic() > warm_until:
+                    break
         figures: dict[str, float | int | list] = {"robot": args.robot, "points": args.points,
                                                  "requests": args.requests}
         # Interleaved (seed by seed: local, then each service) so that all see the same

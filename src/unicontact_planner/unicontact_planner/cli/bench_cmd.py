@@ -25,6 +25,8 @@ BENCHES = {
     "table1": "unicontact_planner.bench.table1",
     "meshes": "unicontact_planner.bench.meshes",
     "ros": "unicontact_planner.bench.ros_roundtrip",
+    "faults": "unicontact_bringup.fault_bench",
+    "env": "unicontact_bringup.env_bench",
 }
 
 

@@ -8,16 +8,21 @@ inference / refinement / IK services (unicontact_planner.stages holds their bodi
   seeded sequence, so the proposals tried are exactly the in-process ones) -> per proposal,
   while the time budget lasts: RefineContacts; on success SolveContactIK with seed + attempt;
   the first accepted IK wins, else the failure that got furthest.
-The time budget, like the pipeline's, pays for the stages' work, not for set-up: time a
-stage service reports outside its work (transport, building a robot model or an
-initializer on first use) is added to the deadline and left out of the stage times (not of the total).
-Every call has its own timeout (TIMED_OUT, failed_stage = that stage); a service that does
-not appear within service_wait_s is SERVICE_UNAVAILABLE. The calls run on this node's
-ReentrantCallbackGroup, so the executor completes them while the request callback waits.
+The request's deadline (task.deadline: timeout_sec from its arrival, issue #23) bounds
+everything: segmentation checks it, no proposal starts after it, and every call waits at
+most until it (and at most its own *_timeout_s), so a stage node that dies or hangs
+mid-call gives TIMED_OUT with failed_stage = that stage (SERVICE_UNAVAILABLE when its
+service has gone from the graph) within the time budget, and the next request uses the
+node again once it is back. Time a stage service reports outside its work (transport,
+building a robot model on first use) is left out of the stage times (not of the total).
+A service that does not appear within service_wait_s is SERVICE_UNAVAILABLE. Requests
+run on synthesis_node's worker threads; the calls complete on its executor (a
+ReentrantCallbackGroup) while a worker waits.
 """
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from dataclasses import replace
@@ -28,18 +33,25 @@ from sensor_msgs.msg import JointState
 from unicontact_msgs.msg import SegmentedObject
 from unicontact_msgs.srv import ProposeContacts, RefineContacts, SolveContactIK
 
-from unicontact_perception.errors import ERROR_CODES, UniContactError
+from unicontact_perception.deadline import Deadline
+from unicontact_perception.errors import ERROR_CODES, Timeout, UniContactError
 from unicontact_perception.segmentation import SegmentationConfig, segment
 
 from ..pipeline import MIN_REGIONS, ContactResult, SynthesisResult
 
 from ..robots import load_robot
+from ..robots.catalog import bundled_specs
 from ..ros_conversions import (contact_arrays, fill_segmented_object64, joint_state_dict,
                                pose_arrays, set_joint_state, set_wrench, wrench_array, xyz)
 from .common import RELIABLE
 from ..stages import bounded_cloud, further_failure, no_proposal_failure, penetration_limit
 
 STATUS_OF = {v: k for k, v in ERROR_CODES.items()}
+
+
+@functools.lru_cache(maxsize=1)
+def _bundled_names() -> frozenset:
+    return frozenset(bundled_specs())
 # The refinement's own outcomes; any other code is a failure of the call itself.
 REFINE_OUTCOMES = {ERROR_CODES[s] for s in ("SUCCESS", "INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED")}
 
@@ -66,28 +78,47 @@ class DistributedSynthesis:
         self.timeouts = {"initialization": params["propose_timeout_s"],
                          "optimization": params["refine_timeout_s"], "ik": params["ik_timeout_s"]}
 
-    def _call(self, stage: str, request):
+    def _call(self, stage: str, request, deadline: Deadline, ticket=None):
+        """The stage service's response, waiting at most until `deadline` (module doc)."""
         client = self.clients[stage]
-        if not client.service_is_ready() and not client.wait_for_service(
-                timeout_sec=self.p["service_wait_s"]):
+        if ticket is not None:
+            ticket.stage = stage
+        if deadline.expired():
+            raise StageFailure("TIMED_OUT", f"time budget {deadline.budget_s:g} s spent "
+                               f"before calling {client.srv_name}", stage)
+        wait_s = min(self.p["service_wait_s"], max(deadline.remaining(), 0.0))
+        if not client.service_is_ready() and not client.wait_for_service(timeout_sec=wait_s):
+            if wait_s < self.p["service_wait_s"]:  # the request's deadline cut the wait
+                raise StageFailure("TIMED_OUT", f"time budget {deadline.budget_s:g} s spent "
+                                   f"waiting for service {client.srv_name}", stage)
             raise StageFailure("SERVICE_UNAVAILABLE", f"service {client.srv_name} is not "
-                               f"available (waited {self.p['service_wait_s']} s)", stage)
+                               f"available (waited {wait_s:.2f} s)", stage)
         done = threading.Event()
         future = client.call_async(request)
         future.add_done_callback(lambda _: done.set())
-        if not done.wait(self.timeouts[stage]):
+        timeout = min(self.timeouts[stage], max(deadline.remaining(), 0.0))
+        if not done.wait(timeout):
             client.remove_pending_request(future)
-            raise StageFailure("TIMED_OUT", f"{client.srv_name} gave no answer within "
-                               f"{self.timeouts[stage]} s", stage)
+            if not client.service_is_ready():
+                raise StageFailure("SERVICE_UNAVAILABLE", f"service {client.srv_name} went "
+                                   f"away during the call ({timeout:.2f} s without an "
+                                   "answer)", stage)
+            why = ("the request's time budget of " f"{deadline.budget_s:g} s" if
+                   timeout < self.timeouts[stage] else f"{self.timeouts[stage]} s")
+            raise StageFailure("TIMED_OUT", f"{client.srv_name} gave no answer within {why}",
+                               stage)
         return future.result()
 
-    def solve(self, task, robot: str, locked: dict | None) -> dict:
-        """Result JSON (SynthesisResult.to_json()) of one robot; never raises for a stage."""
+    def solve(self, task, robot: str, locked: dict | None, ticket=None) -> dict:
+        """Result JSON (SynthesisResult.to_json()) of one robot; never raises for a stage.
+        ticket (request_pool.Ticket): its `stage` follows the calls (a late answer names it)."""
         start = time.perf_counter()
+        deadline = task.deadline or Deadline.after(task.budget_s)
         ms = {"segmentation": 0.0, "region_sets": 0.0, "initialization": 0.0,
               "optimization": 0.0, "ik": 0.0, "setup": 0.0}  # setup: not charged to the budget
         w, mu, K, seed = task.wrench, task.mu, task.num_contacts, task.seed
-        load_robot(robot, list(task.contact_frames) or None)  # UnknownRobot before any call
+        if robot not in _bundled_names():  # UnknownRobot before any call (bundled: known)
+            load_robot(robot, list(task.contact_frames) or None)
         cloud, noise = bounded_cloud(task.cloud, self.config, seed)
         depth_limit = penetration_limit(noise)  # the IK node sees the smoothed cloud only
         base = dict(robot=robot, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
@@ -102,16 +133,18 @@ class DistributedSynthesis:
         seed_state = set_joint_state(JointState(), locked or {})
         furthest, message, attempts, tried = "INFEASIBLE_WRENCH", "", 0, 0
         limit = self.config.proposals_per_set
-        deadline = start + task.budget_s
         try:
             # Fewer, larger regions while no set of K of them is feasible (as the pipeline).
             num_regions = seg_cfg.num_regions
             while True:
                 t = time.perf_counter()
-                regions = segment(cloud, replace(seg_cfg, num_regions=num_regions))
+                if ticket is not None:
+                    ticket.stage = "segmentation"
+                regions = segment(cloud, replace(seg_cfg, num_regions=num_regions), deadline)
                 obj = fill_segmented_object64(SegmentedObject(), cloud, regions)
                 ms["segmentation"] += (time.perf_counter() - t) * 1e3
-                proposals = self._propose(obj, w, robot, K, mu, seed, task.init, limit, ms)
+                proposals = self._propose(obj, w, robot, K, mu, seed, task.init, limit, ms,
+                                          deadline, ticket)
                 if proposals is not None or num_regions <= max(K, MIN_REGIONS):
                     break
                 num_regions = max(num_regions // 2, K, MIN_REGIONS)
@@ -123,19 +156,19 @@ class DistributedSynthesis:
                 if proposals is None:  # cannot happen: the same object was feasible
                     raise StageFailure("INTERNAL_ERROR", "region sets changed", "region_sets")
                 for indices in proposals[tried:]:
-                    if time.perf_counter() > deadline + ms["setup"] / 1e3:
-                        return self._failure("TIMED_OUT", f"time budget {task.budget_s} s spent; "
-                                             f"furthest failure: {furthest} {message}", furthest,
-                                             attempts, result)
+                    if deadline.expired():
+                        return self._failure("TIMED_OUT", f"time budget {deadline.budget_s:g} s "
+                                             f"spent; furthest failure: {furthest} {message}",
+                                             furthest, attempts, result)
                     attempts += 1
-                    refined = self._refine(obj, w, indices, mu, ms)
+                    refined = self._refine(obj, w, indices, mu, ms, deadline, ticket)
                     if refined.error_code != ERROR_CODES["SUCCESS"]:
                         furthest, message = further_failure(furthest, message,
                                                      STATUS_OF[refined.error_code],
                                                      refined.error_message)
                         continue
                     ik = self._ik(obj, refined.contacts, robot, task.contact_frames, seed_state,
-                                  seed + attempts, ms)
+                                  seed + attempts, ms, deadline, ticket)
                     if ik.error_code != ERROR_CODES["SUCCESS"]:
                         furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION",
                                                      ik.error_message)
@@ -155,11 +188,15 @@ class DistributedSynthesis:
                     return self._failure(furthest, message or "every proposal failed", furthest,
                                          attempts, result)
                 limit *= 2
-                proposals = self._propose(obj, w, robot, K, mu, seed, task.init, limit, ms)
+                proposals = self._propose(obj, w, robot, K, mu, seed, task.init, limit, ms,
+                                          deadline, ticket)
         except StageFailure as exc:
             return result(False, exc.status, str(exc), exc.stage, attempts=attempts)
+        except Timeout as exc:  # segmentation noticed the deadline
+            return result(False, exc.status, str(exc), str(exc.details.get("stage", "")),
+                          attempts=attempts)
 
-    def _propose(self, obj, w, robot, K, mu, seed, init, limit, ms):
+    def _propose(self, obj, w, robot, K, mu, seed, init, limit, ms, deadline, ticket):
         """[K] index arrays of the first `limit` proposals; None when no set is feasible."""
         req = ProposeContacts.Request(object=obj, robot=robot, num_contacts=K,
                                       friction_coefficient=mu, max_proposals=min(limit, 65535),
@@ -167,7 +204,7 @@ class DistributedSynthesis:
         set_wrench(req.target_wrench, w)
         t = time.perf_counter()
         try:
-            res = self._call("initialization", req)
+            res = self._call("initialization", req, deadline, ticket)
         except StageFailure:
             ms["initialization"] += (time.perf_counter() - t) * 1e3
             raise
@@ -184,13 +221,13 @@ class DistributedSynthesis:
         flat = np.asarray(res.point_indices, dtype=np.int64)
         return [flat[i:i + K] for i in range(0, flat.size, K)]
 
-    def _refine(self, obj, w, indices, mu, ms):
+    def _refine(self, obj, w, indices, mu, ms, deadline, ticket):
         req = RefineContacts.Request(object=obj, point_indices=[int(i) for i in indices],
                                      friction_coefficient=mu)
         set_wrench(req.target_wrench, w)
         t = time.perf_counter()
         try:
-            res = self._call("optimization", req)
+            res = self._call("optimization", req, deadline, ticket)
         finally:
             ms["optimization"] += (time.perf_counter() - t) * 1e3
         if res.error_code not in REFINE_OUTCOMES:
@@ -198,12 +235,12 @@ class DistributedSynthesis:
                                res.error_message, "optimization")
         return res
 
-    def _ik(self, obj, contacts, robot, frames, seed_state, seed, ms):
+    def _ik(self, obj, contacts, robot, frames, seed_state, seed, ms, deadline, ticket):
         req = SolveContactIK.Request(object=obj, contacts=contacts, robot=robot,
                                      contact_frames=list(frames), seed_state=seed_state, seed=seed)
         t = time.perf_counter()
         try:
-            res = self._call("ik", req)
+            res = self._call("ik", req, deadline, ticket)
         except StageFailure:
             ms["ik"] += (time.perf_counter() - t) * 1e3
             raise

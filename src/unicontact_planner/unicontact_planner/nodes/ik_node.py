@@ -26,6 +26,7 @@ from rclpy.node import Node
 from unicontact_msgs.srv import SolveContactIK
 
 from unicontact_perception.errors import ERROR_CODES, InvalidInput, status_of
+from unicontact_perception.limits import check_contacts
 
 from ..ik import PotentialField
 from ..robots import load_robot
@@ -89,6 +90,7 @@ class IKNode(Node):
             positions, normals, _ = contact_arrays(request.contacts)
             if positions.shape[0] == 0:
                 raise InvalidInput("no contacts to reach")
+            check_contacts(positions.shape[0])  # bounded before work (limits.py)
             frames = tuple(str(f) for f in request.contact_frames if str(f))
             stage = self.stage(str(request.robot), frames, joint_state_dict(request.seed_state))
             solve_start = time.perf_counter()  # time_ms: the solve, not a first model build

@@ -23,6 +23,7 @@ from unicontact_msgs.msg import RegionSet
 from unicontact_msgs.srv import ProposeContacts
 
 from unicontact_perception.errors import ERROR_CODES, UniContactError, status_of
+from unicontact_perception.limits import check_contacts
 
 from ..pipeline import SynthesisConfig
 from ..ros_conversions import request_wrench_and_mu, segmented_object_from_msg64
@@ -74,7 +75,7 @@ class InferenceNode(Node):
         try:
             cloud, regions = segmented_object_from_msg64(request.object)
             w, mu = request_wrench_and_mu(request.target_wrench, request.friction_coefficient)
-            K = int(request.num_contacts)
+            K = check_contacts(int(request.num_contacts))  # bounded before work
             limit = int(request.max_proposals) or self.p["max_proposals"]
             pairs, feasible, times = self.stage.propose(
                 cloud, regions, w, str(request.robot), K, mu,

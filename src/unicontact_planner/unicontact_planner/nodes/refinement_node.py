@@ -19,6 +19,7 @@ from rclpy.node import Node
 from unicontact_msgs.srv import RefineContacts
 
 from unicontact_perception.errors import ERROR_CODES, status_of
+from unicontact_perception.limits import check_contacts
 
 from ..refine import RegionSurfaces
 from ..ros_conversions import (fill_refined_contacts, request_wrench_and_mu,
@@ -53,6 +54,7 @@ class RefinementNode(Node):
             cloud, regions, surfaces = self.objects.get(request.object)
             w, mu = request_wrench_and_mu(request.target_wrench, request.friction_coefficient)
             indices = np.asarray(request.point_indices, dtype=np.int64)
+            check_contacts(indices.size)  # bounded before work (limits.py)
             refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces)
             fill_refined_contacts(response.contacts, refined, regions.labels, w, cloud.com, mu,
                                   cloud.frame)

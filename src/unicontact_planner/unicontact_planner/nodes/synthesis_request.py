@@ -13,10 +13,18 @@ locks those joints at the measured values (quantised, so a cached model is reuse
 tries both arms, the one on the object's side first, and answers with the first that
 succeeds; reachable_arms lists every arm that succeeded. The answer is expressed in the
 request cloud's frame again (header frame = cloud frame).
+
+Bounds and deadline (issue #23): `admit_request` checks what sizes the work (K against
+limits.MAX_CONTACTS and the robot's contact frames, the cloud's declared points and data
+bytes, timeout_sec) before anything is decoded, so the node refuses an absurd request at
+once; `run_request` then parses and solves under the request's Deadline (task.deadline,
+set from timeout_sec at arrival) and never raises. `timeout_result` / `busy_result` are
+the answers the node gives when the deadline passes first or its queue is full.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -24,13 +32,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from unicontact_perception.errors import (ERROR_CODES, InvalidInput, RobotStateStale,
+from unicontact_perception.deadline import Deadline
+from unicontact_perception.errors import (ERROR_CODES, InvalidInput, RobotStateStale, Timeout,
                                           UniContactError, WrongFrame, code_of)
+from unicontact_perception.limits import check_cloud_size, check_contacts
 from unicontact_perception.scene import BASE_FRAME, IR_FRAMES, RGB_FRAMES, camera_pose_in_base
 
 from ..pipeline import STAGES, failure_result
+from ..robots.catalog import bundled_specs
 from ..ros_conversions import (fill_contact_set, request_object_cloud, transform_cloud,
-                               request_wrench_and_mu, transform_result, xyz)
+                               request_wrench_and_mu, transform_result, wrench_array, xyz)
 
 MOVO_ARMS = {"movo": ("movo_right", "movo_left"), "movo_right": ("movo_right",),
              "movo_left": ("movo_left",)}
@@ -53,16 +64,50 @@ class SynthesisTask:
     budget_s: float
     frame: str
     stamp: object = None
+    deadline: Deadline | None = None  # when the answer is due (None: budget_s from now)
 
 
-def parse_request(req, default_budget_s: float, default_mu: float = 0.5) -> SynthesisTask:
-    """Validate a SynthesizeContacts request (InvalidInput / WrongFrame on bad input)."""
+_bundled_specs = functools.lru_cache(maxsize=1)(bundled_specs)
+MAX_TIMEOUT_S = 600.0  # timeout_sec above this is refused (every wait must end)
+
+
+def _robot_frames(robot: str, contact_frames) -> int | None:
+    """How many contact frames the robot has, when known without building it."""
+    if contact_frames:
+        return len(contact_frames)
+    specs = _bundled_specs()
+    arms = MOVO_ARMS.get(robot, (robot,))
+    counts = [len(specs[a].contact_frames) for a in arms
+              if a in specs and specs[a].contact_frames]
+    return min(counts) if len(counts) == len(arms) else None
+
+
+def admit_request(req, default_budget_s: float) -> float:
+    """The request's time budget [s], after the checks that need no decoding (limits.py
+    bounds on K and the cloud's size, timeout_sec); InvalidInput naming the limit."""
     robot = str(req.robot).strip()
     if not robot:
         raise InvalidInput("robot is empty (a bundled robot name, e.g. kinova_kg3 or movo_right)")
+    frames = [str(f) for f in req.contact_frames if str(f)]
+    check_contacts(int(req.num_contacts), _robot_frames(robot, frames))
+    cloud = req.cloud
+    check_cloud_size(int(cloud.height), int(cloud.width), len(cloud.data))
+    budget = float(req.timeout_sec)
+    if not math.isfinite(budget) or budget < 0:
+        raise InvalidInput(f"timeout_sec must be >= 0 (0 = default), got {budget}")
+    if budget > MAX_TIMEOUT_S:
+        raise InvalidInput(f"timeout_sec = {budget} exceeds the limit MAX_TIMEOUT_S = "
+                           f"{MAX_TIMEOUT_S}", limit="MAX_TIMEOUT_S", value=budget,
+                           maximum=MAX_TIMEOUT_S)
+    return budget if budget > 0 else float(default_budget_s)
+
+
+def parse_request(req, default_budget_s: float, default_mu: float = 0.5,
+                  deadline: Deadline | None = None) -> SynthesisTask:
+    """Validate a SynthesizeContacts request (InvalidInput / WrongFrame on bad input)."""
+    admit_request(req, default_budget_s)
+    robot = str(req.robot).strip()
     K = int(req.num_contacts)
-    if K < 1:
-        raise InvalidInput(f"num_contacts must be >= 1, got {K}", K=K)
     frame = str(req.cloud.header.frame_id)
     wrench_frame = str(req.target_wrench.header.frame_id)
     if wrench_frame and wrench_frame != frame:
@@ -84,7 +129,7 @@ def parse_request(req, default_budget_s: float, default_mu: float = 0.5) -> Synt
                          mu=mu, seed=int(req.seed), init=init,
                          contact_frames=tuple(str(f) for f in req.contact_frames if str(f)),
                          budget_s=budget if budget > 0 else default_budget_s, frame=frame,
-                         stamp=req.cloud.header.stamp)
+                         stamp=req.cloud.header.stamp, deadline=deadline)
 
 
 @dataclass
@@ -163,7 +208,15 @@ def solve_task(task: SynthesisTask, solve, joints: JointStateCache | None = None
                                  "wrench": np.concatenate([R @ task.wrench[:3], R @ task.wrench[3:]])})
     results = {}
     for arm in _arm_order(arms, base_task.cloud.com):
-        results[arm] = solve(base_task, arm, locked)
+        if results and any(r["success"] for r in results.values()) and \
+                task.deadline is not None and task.deadline.expired():
+            break  # the deadline passed after an arm succeeded: answer with it
+        try:
+            results[arm] = solve(base_task, arm, locked)
+        except Timeout:
+            if not any(r["success"] for r in results.values()):
+                raise
+            break
     reachable = [a for a, r in results.items() if r["success"]]
     chosen = results[reachable[0]] if reachable else next(iter(results.values()))
     return transform_result(chosen, np.linalg.inv(T)), reachable
@@ -184,25 +237,79 @@ def fill_response(response, result: dict, frame: str, stamp=None, reachable=()):
     return response
 
 
-def handle_request(req, response, solve, *, default_budget_s: float, joints=None,
-                   max_joint_age_s: float = 0.5, quantum=(0.001, 0.05), logger=None):
-    """Answer one request: never raises (bad input -> error code, message, failed_stage)."""
-    start = time.perf_counter()
-    frame = str(req.cloud.header.frame_id)
+@dataclass(frozen=True)
+class Answer:
+    """What a request is answered with: result JSON, reachable arms, frame, stamp."""
+
+    result: dict
+    reachable: tuple[str, ...] = ()
+    frame: str = ""
+    stamp: object = None
+
+    def fill(self, response):
+        return fill_response(response, self.result, self.frame, self.stamp, self.reachable)
+
+
+def _wrench_or_none(req):
     try:
-        task = parse_request(req, default_budget_s)
+        return wrench_array(req.target_wrench.wrench)
+    except Exception:  # noqa: BLE001 - only for the echo in an error answer
+        return None
+
+
+def error_answer(req, exc: BaseException, start: float, stage: str | None = None) -> Answer:
+    """The answer of a request that failed with `exc` (start: time.perf_counter())."""
+    result = failure_result(exc, str(req.robot), _wrench_or_none(req)).to_json()
+    if isinstance(exc, RobotStateStale):
+        result["failed_stage"] = "robot_state"
+    elif stage is not None:
+        result["failed_stage"] = stage
+    elif isinstance(exc, Timeout):
+        result["failed_stage"] = str(exc.details.get("stage", "")) or "synthesis"
+    result["timing_ms"]["total"] = (time.perf_counter() - start) * 1e3
+    return Answer(result, (), str(req.cloud.header.frame_id), req.cloud.header.stamp)
+
+
+def run_request(req, solve, deadline: Deadline, *, default_budget_s: float, joints=None,
+                max_joint_age_s: float = 0.5, quantum=(0.001, 0.05), logger=None,
+                start: float | None = None) -> Answer:
+    """Parse and solve one request under `deadline`: never raises (bad input, a stage
+    failure, the deadline -> error code, message, failed_stage)."""
+    start = time.perf_counter() if start is None else start
+    try:
+        task = parse_request(req, default_budget_s, deadline=deadline)
         result, reachable = solve_task(task, solve, joints, max_joint_age_s, quantum)
     except Exception as exc:  # noqa: BLE001 - every failure becomes an answer
         if logger is not None and not isinstance(exc, UniContactError):
             logger.error(f"unexpected {type(exc).__name__}: {exc}")
-        w = None
-        try:
-            w = wrench_array(req.target_wrench.wrench)
-        except Exception:  # noqa: BLE001
-            pass
-        result = failure_result(exc, str(req.robot), w).to_json()
-        if isinstance(exc, RobotStateStale):
-            result["failed_stage"] = "robot_state"
-        result["timing_ms"]["total"] = (time.perf_counter() - start) * 1e3
-        return fill_response(response, result, frame, req.cloud.header.stamp), result
-    return fill_response(response, result, frame, task.stamp, reachable), result
+        return error_answer(req, exc, start)
+    return Answer(result, tuple(reachable), task.frame, task.stamp)
+
+
+def timeout_result(req, budget_s: float, stage: str, waited_s: float) -> Answer:
+    """The answer when a request's deadline passes before its work answers."""
+    exc = Timeout(f"no answer within the time budget of {budget_s:g} s (answered after "
+                  f"{waited_s:.2f} s; the request was in stage '{stage}')", stage=stage)
+    return error_answer(req, exc, time.perf_counter() - waited_s, stage=stage)
+
+
+def busy_result(req, capacity: int, retry_after_s: float) -> Answer:
+    """The answer when the request queue is full: BUSY with a retry hint."""
+    from unicontact_perception.errors import Busy
+
+    exc = Busy(f"the request queue is full ({capacity} requests in progress or waiting); "
+               f"retry in about {retry_after_s:.1f} s", retry_after_s=retry_after_s)
+    return error_answer(req, exc, time.perf_counter(), stage="queue")
+
+
+def handle_request(req, response, solve, *, default_budget_s: float, joints=None,
+                   max_joint_age_s: float = 0.5, quantum=(0.001, 0.05), logger=None):
+    """Answer one request in this thread (no queue): (response, result JSON)."""
+    try:
+        deadline = Deadline.after(admit_request(req, default_budget_s))
+    except Exception:  # noqa: BLE001 - run_request answers it
+        deadline = Deadline.after(default_budget_s)
+    answer = run_request(req, solve, deadline, default_budget_s=default_budget_s,
+                         joints=joints, max_joint_age_s=max_joint_age_s, quantum=quantum,
+                         logger=logger)
+    return answer.fill(response), answer.result
