@@ -1,19 +1,20 @@
 """Two processes exchange SynthesizeContacts and ExecuteContacts over Fast DDS.
 
 Every field of every message is filled with distinct values; both directions are checked
-field by field (message equality after CDR serialization through the middleware).
+field by field (message equality after CDR serialization through the middleware). The
+peer ends the goal once this client reports every feedback received (an event, no sleep).
 """
 
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 from rclpy.action import ActionClient  # noqa: E402
+from std_msgs.msg import UInt32  # noqa: E402
 
 from helpers.ros_messages import count_leaf_fields, filled  # noqa: E402
 from unicontact_msgs.action import ExecuteContacts  # noqa: E402
@@ -49,7 +50,7 @@ def test_synthesize_contacts_round_trip(peer_node):
     assert client.wait_for_service(timeout_sec=20.0), "peer service did not appear"
     request = filled(SynthesizeContacts.Request, REQUEST_SEED)
     assert count_leaf_fields(request) > 30  # the fill reached the nested cloud and wrench
-    response = _wait(peer_node, client.call_async(request), 10.0)
+    response = _wait(peer_node, client.call_async(request), 30.0)
     assert response.failed_stage == "request-intact"
     expected = filled(SynthesizeContacts.Response, RESPONSE_SEED)
     expected.failed_stage = "request-intact"
@@ -60,15 +61,19 @@ def test_synthesize_contacts_round_trip(peer_node):
 def test_execute_contacts_goal_feedback_result(peer_node):
     client = ActionClient(peer_node, ExecuteContacts, "/roundtrip/execute_contacts")
     assert client.wait_for_server(timeout_sec=20.0), "peer action server did not appear"
+    seen = peer_node.create_publisher(UInt32, "/roundtrip/feedback_seen", 10)
     feedback = []
+
+    def report():  # again and again: the peer may match this publisher late
+        seen.publish(UInt32(data=len(feedback)))  # it succeeds once it has them all
+
+    timer = peer_node.create_timer(0.1, report)
     goal_future = client.send_goal_async(filled(ExecuteContacts.Goal, GOAL_SEED),
-                                         feedback_callback=lambda msg: feedback.append(msg.feedback))
-    goal_handle = _wait(peer_node, goal_future, 10.0)
+                                         feedback_callback=lambda m: feedback.append(m.feedback))
+    goal_handle = _wait(peer_node, goal_future, 30.0)
     assert goal_handle.accepted
-    result = _wait(peer_node, goal_handle.get_result_async(), 10.0).result
-    deadline = time.monotonic() + 2.0  # feedback is best delivered before the result; allow a late one
-    while len(feedback) < 3 and time.monotonic() < deadline:
-        rclpy.spin_once(peer_node, timeout_sec=0.1)
+    result = _wait(peer_node, goal_handle.get_result_async(), 90.0).result
+    peer_node.destroy_timer(timer)
     assert result.failed_phase == "goal-intact"
     expected = filled(ExecuteContacts.Result, RESULT_SEED)
     expected.failed_phase = "goal-intact"

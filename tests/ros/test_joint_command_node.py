@@ -9,6 +9,11 @@ of the points), the final state against the last commanded point, the squeeze of
 against J^T f / K with finite-difference Jacobians. Stop, cancel, pre-empt, stale state,
 tracking error, out-of-limit, moving-arm start and bad inputs give their error codes and
 the node keeps answering; bad params files make the nodes exit non-zero at start-up.
+Every wait is on an event with a generous timeout (issue #23): the arm moving or at rest
+is judged over a number of /joint_states messages, not over wall-clock windows; "nothing
+was published" is proved by order: /unicontact/stop then publishes a hold on every command
+topic, and the node publishes in order on each, so the first message after a refusal
+must be that hold.
 Scene (issue #23): with a table top or clutter where the approach starts (placed by
 forward kinematics of the fingertips), the goal is refused with SCENE_COLLISION and
 nothing is published; with the table far below, it executes.
@@ -58,6 +63,7 @@ FINGERS = ["gripper_finger1_joint", "gripper_finger2_joint", "gripper_finger3_jo
 TOPICS = [f"/movo/{s}_{k}_controller/joint_trajectory" for s in ("right", "left")
           for k in ("arm", "gripper")]
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+WAIT = 30.0   # [s] generous bound on every wait on the nodes
 DELTA = np.array([-0.2, 0.15, 0.1, 0.25, -0.2, 0.2, 0.1])   # contact pose - start pose [rad]
 FINGER = 0.5
 FORCE = 2.0   # [N] per contact, along the inward normal
@@ -122,6 +128,8 @@ class Client:
         self.lock = threading.Lock()
         self.state, self.state_t, self.traj, self.diag = {}, 0.0, {t: [] for t in TOPICS}, []
         self.history = collections.deque(maxlen=3000)     # 30 s of /joint_states
+        self.state_seq = 0                                 # /joint_states received
+        self.diag_seq = 0
         self.node.create_subscription(JointState, "/joint_states", self._on_state, RELIABLE)
         for topic in TOPICS:
             self.node.create_subscription(JointTrajectory, topic,
@@ -141,12 +149,28 @@ class Client:
     def _on_diag(self, msg):
         with self.lock:
             self.diag.append(msg)
+            self.diag_seq += 1
 
     def _on_state(self, msg):
         with self.lock:
             self.state = dict(zip(msg.name, msg.position))
             self.state_t = time.monotonic()
-            self.history.append(self.state)
+            self.state_seq += 1
+            self.history.append((self.state_seq, self.state))
+
+    def until(self, predicate, timeout=WAIT, what="the condition"):
+        """Wait (polling) until predicate() holds; fail after `timeout` [s]."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, f"{what}: not within {timeout} s"
+            time.sleep(0.01)
+
+    def arm_stale_reported(self, since_seq: int) -> bool:
+        """A joint_command_node /diagnostics newer than since_seq reports a stale arm."""
+        with self.lock:
+            newer = list(self.diag)[-(self.diag_seq - since_seq):] if self.diag_seq > since_seq else []
+        return any(s.level != DiagnosticStatus.OK for d in newer for s in d.status
+                   if s.name.startswith("joint_command_node"))
 
     def command_node_has_state(self) -> bool:
         """The newest joint_command_node /diagnostics has every arm at level OK."""
@@ -211,10 +235,26 @@ class Client:
             type=ParameterType.PARAMETER_DOUBLE, double_value=value))
         assert self.call(self.params, SetParameters.Request(parameters=[p])).results[0].successful
 
-    def settled(self, side, window=0.2):
-        a = self.q(side)
-        time.sleep(window)
-        return float(np.abs(self.q(side) - a).max())
+    def settled(self, side, messages=20):
+        """Largest motion [rad] of `side` over the next `messages` /joint_states."""
+        arm, fingers = names(side)
+        with self.lock:
+            seq0 = self.state_seq
+        self.until(lambda: self.state_seq >= seq0 + messages, WAIT, "joint states")
+        with self.lock:
+            q = np.array([[h[n] for n in arm + fingers] for k, h in self.history if k > seq0])
+        return float(np.abs(q - q[0]).max())
+
+    def moved_from(self, side, q0, by):
+        return float(np.abs(self.q(side) - q0).max()) > by
+
+    def wait_at_rest(self, side, tol=1e-3):
+        self.until(lambda: self.settled(side) < tol, WAIT, f"the {side} arm at rest")
+
+    def wait_for_new(self, before, n=1):
+        """Until every command topic has `n` messages more than `before`."""
+        self.until(lambda: all(c >= before[t] + n for t, c in self.count().items()),
+                   WAIT, "command messages")
 
 
 TEST_STATE_TIMEOUT = 1.5  # [s]
@@ -340,7 +380,7 @@ def test_execute_on_both_arms_stays_in_limits_and_reaches_the_plan(client, graph
     for side, res in results.items():
         assert res.error_code == ErrorCode.SUCCESS, res.error_message
         assert 0.0 < res.max_tracking_error < JCN["arm_path_tolerance"]
-    time.sleep(0.1)
+    client.wait_for_new(before)   # published before the results; delivery may lag them
     ratios, driver_ratios, final_errors = [], [], []
     with client.lock:
         new = {t: client.traj[t][before[t]:] for t in TOPICS}
@@ -379,7 +419,7 @@ def test_execute_on_both_arms_stays_in_limits_and_reaches_the_plan(client, graph
         arm_names, finger_names = names(side)
         with client.lock:
             measured = np.array([[h[n] for n in arm_names + finger_names]
-                                 for h in client.history])
+                                 for _, h in client.history])
         for target in (q_contact, q_squeeze):
             assert np.abs(measured - target).max(axis=1).min() < JCN["goal_tolerance"]
         phases = [f.phase for f in feedback[side]]
@@ -400,13 +440,23 @@ def test_execute_on_both_arms_stays_in_limits_and_reaches_the_plan(client, graph
     assert max(ratios) > 0.5   # the planner did use the speed it was given
 
 
+def assert_nothing_published_since(client, before):
+    """/unicontact/stop publishes a hold (one point) on every command topic; the node
+    publishes in order on each topic, so any trajectory sent since `before` comes first."""
+    assert client.call(client.stop, Trigger.Request()).success
+    client.wait_for_new(before)
+    with client.lock:
+        first = {t: client.traj[t][before[t]][1] for t in TOPICS}
+    assert all(len(m.points) == 1 for m in first.values()), \
+        "a refused goal published a trajectory"
+
+
 def _refused(client, contacts, side, code, **kw):
     before = client.count()
     res = client.result(client.send(contacts, side, **kw), 15.0)
-    time.sleep(0.15)
     assert res.error_code == code, res.error_message
     assert res.failed_phase == "validate" and res.error_message
-    assert client.count() == before, "a refused goal published a trajectory"
+    assert_nothing_published_since(client, before)
     return res
 
 
@@ -441,67 +491,79 @@ def test_moving_arm_start_is_refused(client, sets):
     q0 = client.q("right")
     goal = q0[:7] + np.array([0.0, 0.0, 0.0, 1.2, 0.0, 0.0, 0.0])     # 0.4 rad/s for 3 s
     client.pub[arm_t].publish(own_trajectory(names("right")[0], goal, Duration(sec=3)))
-    time.sleep(0.3)
-    assert client.settled("right", 0.1) > 2 * JCN["start_tolerance"]   # it is moving
+    client.until(lambda: client.moved_from("right", q0, 2 * JCN["start_tolerance"]),
+                 what="the arm moving")
     res = _refused(client, sets["right"][0], "right", ErrorCode.START_STATE_MISMATCH)
     assert "moving" in res.error_message
 
 
 def test_stale_joint_states_are_refused(client, graph, sets):
+    with client.lock:
+        seq = client.diag_seq
     assert client.call(client.publishing, SetBool.Request(data=False)).success
-    try:
-        time.sleep(TEST_STATE_TIMEOUT + 0.2)
+    try:   # until the node itself reports the state stale on /diagnostics
+        client.until(lambda: client.arm_stale_reported(seq), what="a stale report")
         _refused(client, sets["left"][0], "left", ErrorCode.ROBOT_STATE_STALE)
+        with client.lock:
+            ages = [float(kv.value) for d in list(client.diag)[-2:] for s in d.status
+                    for kv in s.values if kv.key == "state_age_s" and kv.value != "none"]
+        assert ages and max(ages) > TEST_STATE_TIMEOUT, ages
     finally:
         assert client.call(client.publishing, SetBool.Request(data=True)).success
-    time.sleep(0.2)
-    ages = [float(kv.value) for d in client.diag[-2:] for s in d.status for kv in s.values
-            if kv.key == "state_age_s" and kv.value != "none"]
-    assert ages, "no /diagnostics with state_age_s"
+    client.until(client.command_node_has_state, what="fresh state again")
+
+
+def _executing(client, side, feedback, q0):
+    """Until the goal reports execution and the arm has moved."""
+    client.until(lambda: bool(feedback) and client.moved_from(side, q0, 1e-3),
+                 what=f"the {side} goal executing")
 
 
 def test_state_going_stale_during_execution_aborts(client, sets):
-    handle = client.send(sets["left"][0], "left", speed=0.5)
-    time.sleep(0.8)
+    feedback, q0 = [], client.q("left")
+    handle = client.send(sets["left"][0], "left", speed=0.5, feedback=feedback)
+    _executing(client, "left", feedback, q0)
     assert client.call(client.publishing, SetBool.Request(data=False)).success
     try:
         res = client.result(handle, 10.0)
     finally:
         assert client.call(client.publishing, SetBool.Request(data=True)).success
     assert res.error_code == ErrorCode.ROBOT_STATE_STALE, res.error_message
-    time.sleep(0.3)
-    assert client.settled("left") < 1e-3       # held
+    client.wait_at_rest("left")       # held
 
 
 def test_stop_halts_both_arms(client, sets):
     before = client.count()
-    handles = {s: client.send(sets[s][0], s, speed=0.5) for s in ("right", "left")}
-    time.sleep(1.0)
-    assert client.settled("right", 0.05) > 1e-3     # moving
+    feedback = {s: [] for s in ("right", "left")}
+    q0 = {s: client.q(s) for s in feedback}
+    handles = {s: client.send(sets[s][0], s, speed=0.5, feedback=feedback[s])
+               for s in ("right", "left")}
+    for s in handles:
+        _executing(client, s, feedback[s], q0[s])   # moving
     response = client.call(client.stop, Trigger.Request())
     assert response.success, response.message
     for h in handles.values():
         res = client.result(h, 5.0)
         assert res.error_code == ErrorCode.STOPPED, res.error_message
-    time.sleep(0.1)
-    assert client.settled("right") < 1e-3 and client.settled("left") < 1e-3
-    after = client.count()
-    assert all(after[t] >= before[t] + 2 for t in TOPICS)   # trajectory + hold on each
+    client.wait_at_rest("right")
+    client.wait_at_rest("left")
+    client.wait_for_new(before, 2)   # trajectory + hold on each
 
 
 def test_cancel_holds_the_arm(client, sets):
-    handle = client.send(sets["right"][0], "right", speed=0.5)
-    time.sleep(1.0)
+    feedback, q0 = [], client.q("right")
+    handle = client.send(sets["right"][0], "right", speed=0.5, feedback=feedback)
+    _executing(client, "right", feedback, q0)
     client.cancel(handle)
     res = client.result(handle, 5.0)
     assert res.error_code == ErrorCode.CANCELED, res.error_message
-    time.sleep(0.1)
-    assert client.settled("right") < 1e-3
+    client.wait_at_rest("right")
 
 
 def test_new_goal_preempts_the_old_one(client, sets):
-    first = client.send(sets["right"][0], "right", speed=0.5)
-    time.sleep(1.0)
+    feedback, q0 = [], client.q("right")
+    first = client.send(sets["right"][0], "right", speed=0.5, feedback=feedback)
+    _executing(client, "right", feedback, q0)
     second = client.send(sets["right_half"][0], "right", speed=1.0, hold=0.1)
     res1 = client.result(first, 5.0)
     assert res1.error_code == ErrorCode.PREEMPTED, res1.error_message
@@ -519,8 +581,7 @@ def test_arm_that_cannot_follow_aborts_with_tracking_error(client, sets):
     assert res.error_code == ErrorCode.TRACKING_ERROR, res.error_message
     assert res.max_tracking_error > JCN["arm_path_tolerance"]
     assert res.failed_phase in ("approach", "contact", "squeeze", "hold", "retreat")
-    time.sleep(0.3)
-    assert client.settled("left") < 1e-3
+    client.wait_at_rest("left")
 
 
 BAD_PARAMS = [

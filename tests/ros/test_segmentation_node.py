@@ -340,7 +340,8 @@ def test_burst_processes_newest_without_backlog(graph, scene):
     first, last = kinect_cloud(scene.points, 0.0), kinect_cloud(moved.points, 0.0)
     stamps = 300.0 + np.arange(30) / 30.0
     n_before = len(graph.objects)
-    assert graph.spin_until(lambda: bool(graph.diagnostics), 3.0)
+    assert graph.spin_until(lambda: bool(graph.diagnostics), 30.0)
+    base = graph.diag()
     t0 = time.monotonic()
     for k, stamp in enumerate(stamps):  # 30 frames at 30 Hz; the last 3 show the moved box
         msg = last if k >= 27 else first
@@ -355,19 +356,31 @@ def test_burst_processes_newest_without_backlog(graph, scene):
     assert graph.spin_until(lambda: any(stamp_of(m) >= stamps[27] - 1e-6 for _, m in burst()),
                             20.0), "the newest frames were never processed"
     t_newest = next(t for t, m in burst() if stamp_of(m) >= stamps[27] - 1e-6)
-    graph.spin_until(lambda: False, 1.5)  # a backlog would keep publishing old frames now
+    n_diag = len(graph.diagnostics)
+
+    def idle():  # a diagnostics newer than the newest object: every frame taken in is done
+        if len(graph.diagnostics) <= n_diag:
+            return False
+        d = graph.diag()
+        delta = {k: int(d[f"frames_{k}"]) - int(base[f"frames_{k}"])
+                 for k in ("received", "processed", "dropped", "failed")}
+        return delta["processed"] + delta["dropped"] + delta["failed"] >= delta["received"] > 0
+
+    # a backlog would still be publishing old frames: wait until the node has none
+    assert graph.spin_until(idle, 30.0), graph.diag()
     got = [m for _, m in burst()]
     assert stamp_of(got[-1]) >= stamps[27] - 1e-6, "an older frame came after the newest"
     assert all(np.diff([stamp_of(m) for m in got]) > 0)  # never an older frame after a newer
     check_object(got[-1], moved.box_center, moved.box_size)
-    # Newest-only: the moved box is out within a few processing times of the last frame
-    # (a queue of the 27 older frames would take ~27 of them).
-    proc_s = float(graph.diag()["processing_ms"]) / 1e3
-    assert len(got) < 30 and t_newest - t_last < 3 * proc_s + 2.0, (len(got), proc_s)
+    # Newest-only: after the last frame went out, at most the one being processed and the
+    # one stored before it come out ahead of the moved box (a queue of the 27 older frames
+    # would publish up to 27): counted, not timed.
+    older_after = [m for t, m in burst() if t_last <= t <= t_newest and
+                   stamp_of(m) < stamps[27] - 1e-6]
+    assert len(got) < 30 and len(older_after) <= 3, (len(got), len(older_after))
     # frames_dropped counts frames the node took in but replaced before processing; samples
     # replaced inside the depth-1 DDS reader never reach it (so no exact count here).
-    before = int(graph.diag()["frames_received"])
-    graph.spin_until(lambda: False, 1.1)
+    before = int(base["frames_received"])
     d = graph.diag()
     received, processed = int(d["frames_received"]), int(d["frames_processed"])
     assert before <= received <= 3 + 30 + 3 and int(d["frames_dropped"]) <= received, d
@@ -376,11 +389,11 @@ def test_burst_processes_newest_without_backlog(graph, scene):
 
 
 def test_stale_then_fresh_frame(graph, small_scene):
-    graph.spin_until(lambda: False, STALE_S + 0.2)
+    # stale by the node's own account (its /diagnostics), then a request for the newest frame
+    assert graph.spin_until(lambda: float(graph.diag()["frame_age_s"]) > STALE_S, 30.0)
+    assert graph.diagnostics[-1].status[0].level == DiagnosticStatus.WARN
     response = graph.call(SegmentObject.Request())
     assert response.error_code == ErrorCode.SENSOR_STALE, response.error_message
-    assert graph.spin_until(lambda: float(graph.diag()["frame_age_s"]) > STALE_S, 3.0)
-    assert graph.diagnostics[-1].status[0].level == DiagnosticStatus.WARN
     graph.object_with_stamp(400.0, kinect_cloud(small_scene.points, 400.0))  # continuous ...
     response = graph.call(SegmentObject.Request(num_regions=4))  # ... and so does a request
     assert response.error_code == ErrorCode.SUCCESS, response.error_message

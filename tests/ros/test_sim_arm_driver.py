@@ -4,6 +4,9 @@ Checks the joint-state output (every MOVO joint on /joint_states at the configur
 the per-group topics of movo_facts.md §1.2, ~100 Hz), trajectory following within the
 Kinova driver velocity limits typed in from movo_facts.md §2.1, replacement of the running
 trajectory by a new one, and that malformed commands are ignored while the node lives on.
+Event-driven (issue #23): waits are on predicates (messages arrived, the arm arrived, the
+driver logged that it ignored a command) with generous timeouts; the rate is asserted
+from the messages' stamps, not from how many arrived in a wall-clock second.
 """
 
 from __future__ import annotations
@@ -58,14 +61,47 @@ class Recorder:
         with self.lock:
             return [(t, m) for t, m in self.msgs[topic] if t >= t0]
 
+    def count(self, topic):
+        with self.lock:
+            return len(self.msgs[topic])
+
+    def after(self, topic, n0):
+        with self.lock:
+            return list(self.msgs[topic][n0:])
+
     def arm(self, side):
         with self.lock:
             return np.array(self.msgs[f"/movo/{side}_arm/joint_states"][-1][1].position)
 
 
+WAIT = 30.0  # [s] generous bound on every wait
+
+
+def until(predicate, timeout=WAIT, what="the condition"):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"{what}: not within {timeout} s"
+        time.sleep(0.01)
+
+
+def stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
 @pytest.fixture(scope="module")
-def rec(tmp_path_factory):
+def driver_graph():
+    return {}
+
+
+@pytest.fixture
+def graph_log(driver_graph):
+    return lambda: driver_graph["graph"]["sim_arm_driver"].log_text()
+
+
+@pytest.fixture(scope="module")
+def rec(tmp_path_factory, driver_graph):
     with NodeGraph(log_dir=tmp_path_factory.mktemp("sim_driver")) as g:
+        driver_graph["graph"] = g
         g.add("unicontact_control", "sim_arm_driver", params_files=[CONFIG])
         g.wait_for_topics(["/joint_states"], timeout=30.0)
         rclpy.init()
@@ -84,10 +120,13 @@ def rec(tmp_path_factory):
 
 
 def test_joint_states_carry_every_movo_joint_at_about_100_hz(rec):
-    t0 = time.monotonic()
-    time.sleep(1.0)
-    msgs = rec.since("/joint_states", t0)
-    assert 70 <= len(msgs) <= 130, len(msgs)       # 100 Hz, loaded shared machine
+    n0 = rec.count("/joint_states")
+    until(lambda: rec.count("/joint_states") >= n0 + 100, what="100 joint states")
+    msgs = rec.after("/joint_states", n0)
+    periods = np.diff([stamp(m) for _, m in msgs])
+    assert np.all(periods > 0)
+    # 100 Hz by the stamps: a starved process publishes late ticks, most are on time
+    assert 0.008 <= float(np.median(periods)) <= 0.0125, np.median(periods)
     state = dict(zip(msgs[-1][1].name, msgs[-1][1].position))
     for side in ("right", "left"):
         assert np.allclose([state[f"{side}_{n}"] for n in ARM],
@@ -99,9 +138,9 @@ def test_joint_states_carry_every_movo_joint_at_about_100_hz(rec):
     assert state["mid_body_joint"] == 0.5 * SIM["linear_joint"]
     assert state["pan_joint"] == SIM["pan_joint"] and state["tilt_joint"] == SIM["tilt_joint"]
     assert len(state) == 2 * (7 + 3) + 4
-    head = rec.since("/movo/head/joint_states", t0)[-1][1]
+    head = rec.after("/movo/head/joint_states", 0)[-1][1]
     assert list(head.name) == ["pan_joint", "tilt_joint"]
-    arm = rec.since("/movo/right_arm/joint_states", t0)[-1][1]
+    arm = rec.after("/movo/right_arm/joint_states", 0)[-1][1]
     assert list(arm.name) == [f"right_{n}" for n in ARM]
 
 
@@ -112,10 +151,11 @@ def test_follows_a_trajectory_within_the_driver_velocity_limits_and_replaces_it(
         joint_names=[f"right_{n}" for n in reversed(ARM)],       # any joint order
         points=[JointTrajectoryPoint(positions=list(target[::-1]),
                                      time_from_start=Duration(nanosec=400_000_000))]))
-    t0 = time.monotonic()
-    time.sleep(1.5)
-    msgs = rec.since("/movo/right_arm/joint_states", t0)
-    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in msgs])
+    n0 = rec.count("/movo/right_arm/joint_states")
+    until(lambda: np.allclose(rec.arm("right"), target, atol=1e-6), what="the arm at the target")
+    until(lambda: rec.count("/movo/right_arm/joint_states") >= n0 + 20, what="joint states")
+    msgs = rec.after("/movo/right_arm/joint_states", n0)
+    stamps = np.array([stamp(m) for _, m in msgs])
     q = np.array([m.position for _, m in msgs])
     v = np.abs(np.diff(q, axis=0)) / np.diff(stamps)[:, None]
     # Rate limited to the Kinova driver limits (stamp jitter: 10 % slack), and used them.
@@ -128,17 +168,17 @@ def test_follows_a_trajectory_within_the_driver_velocity_limits_and_replaces_it(
         joint_names=[f"right_{n}" for n in ARM],
         points=[JointTrajectoryPoint(positions=list(target + 0.5 * (back - target)),
                                      time_from_start=Duration(sec=3))]))
-    time.sleep(0.3)
+    until(lambda: np.abs(rec.arm("right") - target).max() > 0.01, what="the arm moving")
     rec.pub["right"].publish(JointTrajectory(
         joint_names=[f"right_{n}" for n in ARM],
         points=[JointTrajectoryPoint(positions=list(back), time_from_start=Duration(sec=1))]))
-    time.sleep(1.8)
-    assert np.allclose(rec.arm("right"), back, atol=1e-6)
+    until(lambda: np.allclose(rec.arm("right"), back, atol=1e-6), what="the arm at the new target")
     assert np.allclose(rec.arm("left"), SIM["initial_positions"]["left_arm"], atol=1e-9)
 
 
-def test_malformed_commands_are_ignored(rec):
+def test_malformed_commands_are_ignored(rec, graph_log):
     before = rec.arm("left")
+    ignored = graph_log().count("ignored trajectory")
     bad = [JointTrajectory(joint_names=["left_elbow_joint"], points=[JointTrajectoryPoint(
                positions=[0.0], time_from_start=Duration(sec=1))]),             # wrong joints
            JointTrajectory(joint_names=[f"left_{n}" for n in ARM], points=[JointTrajectoryPoint(
@@ -147,16 +187,20 @@ def test_malformed_commands_are_ignored(rec):
                positions=[0.0] * 6, time_from_start=Duration(sec=1))])]          # short
     for msg in bad:
         rec.pub["left"].publish(msg)
-    time.sleep(0.5)
-    assert np.allclose(rec.arm("left"), before, atol=1e-12)
-    t0 = time.monotonic()
-    time.sleep(0.2)
-    assert rec.since("/joint_states", t0), "driver stopped publishing"
+    until(lambda: graph_log().count("ignored trajectory") >= ignored + len(bad),
+          what="the driver logging the ignored commands")
+    n0 = rec.count("/movo/left_arm/joint_states")
+    until(lambda: rec.count("/movo/left_arm/joint_states") >= n0 + 20, what="joint states")
+    for _, m in rec.after("/movo/left_arm/joint_states", n0):  # it publishes, unmoved
+        assert np.allclose(m.position, before, atol=1e-12)
     # Beyond the URDF limits: the state is clamped at the limit (2.809 rad elbow).
     target = before.copy()
     target[3] = 3.5
     rec.pub["left"].publish(JointTrajectory(
         joint_names=[f"left_{n}" for n in ARM],
         points=[JointTrajectoryPoint(positions=list(target), time_from_start=Duration(sec=1))]))
-    time.sleep(2.5)
-    assert rec.arm("left")[3] == pytest.approx(2.809, abs=1e-6)
+    until(lambda: rec.arm("left")[3] == pytest.approx(2.809, abs=1e-6),
+          what="the elbow at its limit")
+    n0 = rec.count("/movo/left_arm/joint_states")
+    until(lambda: rec.count("/movo/left_arm/joint_states") >= n0 + 20, what="joint states")
+    assert max(m.position[3] for _, m in rec.after("/movo/left_arm/joint_states", n0)) <= 2.809 + 1e-9

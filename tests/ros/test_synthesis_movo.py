@@ -7,11 +7,13 @@ MOVO's joint_state_publisher, sends a box on the table in front of the robot exp
 in the Kinect RGB optical frame, and checks the answer independently in that frame: the
 checker's own FK from base_pose + joint_positions, the true box SDF, its own wrench sum.
 The node's camera chain is compared with the extrinsics composed by hand (test helpers).
+Readiness is awaited on /diagnostics (both synthesis nodes have heard /joint_states, the
+preloaded arm models are built), and the budget is generous: MOVO synthesis is slow on a
+loaded 2-core machine and the answer must not hinge on its speed (issue #23).
 """
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -21,7 +23,8 @@ pytest.importorskip("rclpy")
 
 from helpers.clouds import head_camera_pose, object_cloud  # noqa: E402
 from helpers.physical_checks import check_result  # noqa: E402
-from helpers.ros_graph import PLANNER_YAML, RosClient, start_graph, synthesis_request  # noqa: E402
+from helpers.ros_graph import (PLANNER_YAML, Diagnostics, RosClient, start_graph,  # noqa: E402
+                               synthesis_request)
 from sensor_msgs.msg import JointState  # noqa: E402
 from unicontact_msgs.srv import SynthesizeContacts  # noqa: E402
 
@@ -37,6 +40,8 @@ CAMERA = "kinect2_rgb_optical_frame"
 CENTRE, SIZE = np.array([0.75, -0.2, 0.78]), np.array([0.06, 0.06, 0.06])  # base_link [m]
 LIFT = np.array([0.0, 0.0, 0.2 * 9.80665, 0.0, 0.0, 0.0])  # base_link: up
 K = 2  # a two-finger pinch: the case the in-process pipeline solves on this box (seed 0)
+READY_S = 1200.0   # [s] most to wait for the preloaded MOVO models (minutes when loaded)
+BUDGET_S = 600.0   # [s] timeout_sec of the request: generous, see the module doc
 
 
 def _box_sdf_base(points):
@@ -49,7 +54,9 @@ def graph(tmp_path_factory):
     preload = {"preload_robots": ARM}
     g = start_graph(tmp_path_factory.mktemp("movo_graph"), [
         (P, "synthesis_node", dict(params_files=[PLANNER_YAML],  # mode: distributed
-                                   params={"ik_timeout_s": 120.0, "joint_state_max_age_s": 1.0})),
+                                   params={"ik_timeout_s": 600.0, "refine_timeout_s": 120.0,
+                                           "propose_timeout_s": 120.0,
+                                           "joint_state_max_age_s": 1.0})),
         (P, "synthesis_node", dict(params_files=[PLANNER_YAML], namespace="in_process",
                                    params={"mode": "in_process", "joint_state_max_age_s": 1.0,
                                            **preload}, remaps={SERVICE: IN_PROCESS})),
@@ -77,11 +84,16 @@ def client(graph):
 
     timer = c.node.create_timer(0.02, publish)  # 50 Hz, like MOVO's merged joint states
     # both synthesis nodes must have the state before the first request (discovery takes
-    # a while on a loaded machine; a request before that is rightly ROBOT_STATE_STALE)
-    deadline = time.monotonic() + 30.0
-    while pub.get_subscription_count() < 2 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.2)
+    # a while on a loaded machine; a request before that is rightly ROBOT_STATE_STALE),
+    # and the preloaded models must be built: both say so on /diagnostics
+    diagnostics = Diagnostics(c)
+    for suffix in (" /synthesis_node", " /in_process/synthesis_node"):
+        diagnostics.wait_for(suffix, lambda v: int(v.get("joint_state_messages", "0")) > 0,
+                             READY_S)
+    diagnostics.wait_for(" /in_process/synthesis_node",
+                         lambda v: ARM in v.get("models_ready", "").split(","), READY_S)
+    diagnostics.wait_for(" /ik_node", lambda v: int(v.get("robot_models", "0")) >= 1, READY_S)
+    diagnostics.close()
     yield c
     c.node.destroy_timer(timer)
     c.close()
@@ -96,13 +108,14 @@ def camera_request():
     cloud = ObjectCloud.create(base.points @ R.T + t, base.normals @ R.T, frame=CAMERA,
                                com=R @ base.com + t)
     wrench = np.concatenate([R @ LIFT[:3], R @ LIFT[3:]])
-    return synthesis_request(cloud, wrench, ARM, K, seed=0, timeout_sec=60.0), wrench
+    return synthesis_request(cloud, wrench, ARM, K, seed=0, timeout_sec=BUDGET_S), wrench
 
 
 @pytest.fixture(scope="module")
 def answers(client, camera_request):
     request, _ = camera_request
-    return {s: client.call(SynthesizeContacts, s, request, timeout=300.0) for s in (SERVICE, IN_PROCESS)}
+    return {s: client.call(SynthesizeContacts, s, request, timeout=BUDGET_S + 60.0)
+            for s in (SERVICE, IN_PROCESS)}
 
 
 @pytest.mark.parametrize("service", [SERVICE, IN_PROCESS])

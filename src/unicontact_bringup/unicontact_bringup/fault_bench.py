@@ -216,9 +216,11 @@ class _Bench:
                 self.commands.append((topic, msg))
 
     def _on_diag(self, msg) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus
+
         statuses = [s for s in msg.status if s.name.startswith("joint_command_node")]
         if statuses:
-            self.diag_ok = all(s.level == 0 for s in statuses)
+            self.diag_ok = all(s.level == DiagnosticStatus.OK for s in statuses)
 
     def q(self, side: str) -> np.ndarray:
         spec = self.specs[side]

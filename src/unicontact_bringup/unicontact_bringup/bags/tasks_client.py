@@ -74,7 +74,7 @@ def _fail(out, stage: str, code: int, message: str, log):
 def run_task(player, task):
     from unicontact_msgs.srv import SegmentObject, SynthesizeContacts
 
-    from .replay import OBJECT_OUT, SEGMENT_SRV, SYNTH_SRV, TaskOutcome
+    from .replay import OBJECT_OUT, SEGMENT_SRV, TaskOutcome
 
     log, opt = player.opt.log, player.opt
     out = TaskOutcome(id=task.id)
