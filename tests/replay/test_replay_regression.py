@@ -40,6 +40,10 @@ BAGS = sorted(BAG_PATHS)
 EXECUTED = [n for n in BAGS if json.loads((FIXTURES / f"{n}.golden.json").read_text())
             ["task"].get("execute")]
 pytestmark = pytest.mark.slow  # the MOVO arm model is built once per graph (minutes on 2 busy cores)
+# The synthesis budget of a request (timeout_sec 0 -> the node's time_budget_s): generous,
+# so the outcome does not hinge on how fast MOVO's synthesis runs on a loaded machine
+# (issue #23); a success answers as soon as it is found.
+BUDGET_S = 300.0
 
 # movo_facts.md §2.1 / §2.2: URDF position limits [rad], Kinova driver velocity limits [rad/s]
 ARM_LIMITS = [np.pi, 2.238, np.pi, 2.809, np.pi, 2.78, np.pi]
@@ -67,7 +71,7 @@ def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("replay")
     out = {}
     with NodeGraph(log_dir=root / "logs") as graph:
-        start_replay_graph(graph, BAG_PATHS[BAGS[0]])
+        start_replay_graph(graph, BAG_PATHS[BAGS[0]], time_budget_s=BUDGET_S)
         bad = [TaskRequest(id="unknown_robot", robot="no_such_robot", contacts=2,
                            target_point=(0.78, -0.30, 0.745)),
                TaskRequest(id="wrong_frame", frame="odom", contacts=2)]

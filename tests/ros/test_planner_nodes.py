@@ -367,6 +367,31 @@ def test_stage_services_refuse_absurd_k_and_s(graph, client, sphere):
     graph.check_alive()
 
 
+def test_stage_services_stop_at_their_timeout(graph, client, sphere):
+    """timeout_sec of a stage request (what the synthesis node has left): past it, the
+    stage stops and answers TIMED_OUT instead of working on for nobody."""
+    obj, regions = _segmented(sphere)
+    req = ProposeContacts.Request(object=obj, robot=HAND, num_contacts=3, seed=0,
+                                  init="random", timeout_sec=1e-6)
+    req.target_wrench.force.z = LIFT[2]
+    response = client.call(ProposeContacts, PROPOSE, req, timeout=60.0)
+    assert response.error_code == C["TIMED_OUT"], response.error_message
+    assert "region_sets" in response.error_message
+    # a proposal that does not make the wrench as it stands needs refinement iterations,
+    # and each checks the deadline (a start that already converged would need none)
+    far = [int(regions.members(r)[0]) for r in (0, 1, 2)]
+    refine = RefineContacts.Request(object=obj, point_indices=far, timeout_sec=1e-6)
+    f, m = refine.target_wrench.force, refine.target_wrench.torque
+    f.x, f.y, f.z, m.x, m.y, m.z = 3.0, -2.0, 5.0, 0.05, 0.02, -0.03
+    response = client.call(RefineContacts, REFINE, refine, timeout=60.0)
+    assert response.error_code == C["TIMED_OUT"], response.error_message
+    refine.timeout_sec = 0.0   # none: it runs to its own end
+    response = client.call(RefineContacts, REFINE, refine, timeout=60.0)
+    assert response.error_code in (C["SUCCESS"], C["INFEASIBLE_WRENCH"],
+                                   C["OPTIMIZATION_FAILED"]), response.error_message
+    graph.check_alive()
+
+
 def test_ten_concurrent_clients_are_all_answered(graph, client, sphere, ready):
     import threading
 

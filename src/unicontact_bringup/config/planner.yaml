@@ -10,6 +10,9 @@
   ros__parameters:
     mode: distributed            # distributed | in_process (read-only)
     preload_robots: ""           # in_process: comma-separated robots built at start-up
+    workers: 2                   # requests served at once (worker threads)
+    queue_size: 8                # requests waiting for a worker; more are answered BUSY
+    answer_grace_s: 0.25         # every answer comes by the request's deadline + this [s]
     joint_state_max_age_s: 0.5   # MOVO: older /joint_states -> ROBOT_STATE_STALE [s]
     torso_quantum_m: 0.001       # MOVO: cached arm models per torso value, rounded [m]
     head_quantum_rad: 0.05       # MOVO: ... and per head pan / tilt, rounded [rad]
@@ -18,8 +21,8 @@
     refine_service: /unicontact/refine_contacts
     ik_service: /unicontact/solve_contact_ik
     service_wait_s: 5.0          # a stage service absent this long -> SERVICE_UNAVAILABLE [s]
-    propose_timeout_s: 10.0      # per-call timeouts -> TIMED_OUT [s]
-    refine_timeout_s: 10.0
+    propose_timeout_s: 10.0      # per-call timeouts -> TIMED_OUT [s]; every call also ends
+    refine_timeout_s: 10.0       # at the request's deadline (timeout_sec, from its arrival)
     ik_timeout_s: 30.0           # the first call for a robot builds its model
 
 /**/inference_node:

@@ -158,7 +158,8 @@ class _Bench:
         for topic in self.topics:
             self.node.create_subscription(JointTrajectory, topic,
                                           lambda m, t=topic: self._on_command(t, m), reliable)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag,
+                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.pub = {t: self.node.create_publisher(JointTrajectory, t, reliable)
                     for t in self.topics}
         self.state_pub = self.node.create_publisher(JointState, "/joint_states", reliable)

@@ -53,7 +53,7 @@ class SynthesisConfig:
     seed: int = 0
     max_region_sets: int = 64        # feasible sets tried, best margin first
     proposals_per_set: int = 3       # initializer proposals per region set
-    time_budget_s: float = 3.0       # refine + IK attempts stop after this [s]
+    time_budget_s: float = 3.0       # default deadline of a synthesize call, from its start [s]
     max_points: int = 8192           # larger clouds are subsampled (seeded) to this many
     reject_points: int = 5_000_000   # larger clouds are refused as bad input
     smooth_neighbours: int = 16      # depth noise averaged over this many points (0: off)

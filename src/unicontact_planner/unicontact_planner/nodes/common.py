@@ -142,6 +142,17 @@ def elapsed_ms(since: float) -> float:
     return (time.perf_counter() - since) * 1e3
 
 
+def request_deadline(request):
+    """A stage request's Deadline from its optional timeout_sec (0 or absent: none), set
+    at arrival (issue #23: the synthesis node sends what is left of its own deadline)."""
+    from unicontact_perception.deadline import Deadline
+
+    seconds = float(getattr(request, "timeout_sec", 0.0) or 0.0)
+    if not seconds > 0 or seconds != seconds:
+        return None
+    return Deadline.after(min(seconds, 3600.0))
+
+
 def main(node_class, args=None, threads: int = 4) -> int:
     """Run one node (ros2/demos style); a bad parameter exits with status 2."""
     rclpy.init(args=args)

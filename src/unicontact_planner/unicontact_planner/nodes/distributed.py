@@ -93,6 +93,9 @@ class DistributedSynthesis:
                                    f"waiting for service {client.srv_name}", stage)
             raise StageFailure("SERVICE_UNAVAILABLE", f"service {client.srv_name} is not "
                                f"available (waited {wait_s:.2f} s)", stage)
+        if hasattr(request, "timeout_sec"):  # the stage node stops when this request does
+            request.timeout_sec = max(deadline.remaining(), 1e-3) if deadline.at < float("inf") \
+                else 0.0
         done = threading.Event()
         future = client.call_async(request)
         future.add_done_callback(lambda _: done.set())

@@ -33,7 +33,8 @@ from ..robots import load_robot
 from ..ros_conversions import (contact_arrays, joint_state_dict, segmented_object_from_msg64,
                                set_joint_state, set_pose, set_xyz)
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
-                     declare_parameters, elapsed_ms, error_answer, main as run_node)
+                     declare_parameters, elapsed_ms, error_answer, main as run_node,
+                     request_deadline)
 from ..stages import IKStage, locked_joints
 
 PARAMS = {
@@ -84,6 +85,7 @@ class IKNode(Node):
 
     def _on_request(self, request, response):
         start = time.perf_counter()
+        deadline = request_deadline(request)
         status = "SUCCESS"
         try:
             cloud, field = self.objects.get(request.object)
@@ -94,7 +96,8 @@ class IKNode(Node):
             frames = tuple(str(f) for f in request.contact_frames if str(f))
             stage = self.stage(str(request.robot), frames, joint_state_dict(request.seed_state))
             solve_start = time.perf_counter()  # time_ms: the solve, not a first model build
-            ik, failure = stage.solve(positions, normals, field, int(request.seed))
+            ik, failure = stage.solve(positions, normals, field, int(request.seed),
+                                      None if deadline is None else deadline.remaining())
             self._fill(response, request, ik, cloud.frame)
             status = "NO_IK_SOLUTION" if failure else "SUCCESS"
             response.error_code = ERROR_CODES[status]

@@ -28,7 +28,8 @@ from unicontact_perception.limits import check_contacts
 from ..pipeline import SynthesisConfig
 from ..ros_conversions import request_wrench_and_mu, segmented_object_from_msg64
 from .common import (RELIABLE, SUCCESS, DiagnosticsPublisher, Param, StageStats,
-                     declare_parameters, elapsed_ms, error_answer, main as run_node)
+                     declare_parameters, elapsed_ms, error_answer, main as run_node,
+                     request_deadline)
 from ..stages import ProposalStage
 
 _D = SynthesisConfig()
@@ -71,6 +72,7 @@ class InferenceNode(Node):
 
     def _on_request(self, request, response):
         start = time.perf_counter()
+        deadline = request_deadline(request)
         status, times = "SUCCESS", {}
         try:
             cloud, regions = segmented_object_from_msg64(request.object)
@@ -79,7 +81,8 @@ class InferenceNode(Node):
             limit = int(request.max_proposals) or self.p["max_proposals"]
             pairs, feasible, times = self.stage.propose(
                 cloud, regions, w, str(request.robot), K, mu,
-                int(request.seed), str(request.init).strip() or self.p["init"], limit)
+                int(request.seed), str(request.init).strip() or self.p["init"], limit,
+                deadline)
             response.region_sets = [RegionSet(regions=list(s.regions), feasible=s.feasible,
                                               margin=float(s.margin)) for s, _ in pairs]
             response.point_indices = [int(i) for _, p in pairs for i in p]

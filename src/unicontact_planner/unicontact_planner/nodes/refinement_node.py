@@ -25,7 +25,8 @@ from ..refine import RegionSurfaces
 from ..ros_conversions import (fill_refined_contacts, request_wrench_and_mu,
                                segmented_object_from_msg64)
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
-                     declare_parameters, elapsed_ms, error_answer, main as run_node)
+                     declare_parameters, elapsed_ms, error_answer, main as run_node,
+                     request_deadline)
 from ..stages import refine_stage
 
 PARAMS = {"diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0)}
@@ -49,13 +50,15 @@ class RefinementNode(Node):
 
     def _on_request(self, request, response):
         start = time.perf_counter()
+        deadline = request_deadline(request)
         status = "SUCCESS"
         try:
             cloud, regions, surfaces = self.objects.get(request.object)
             w, mu = request_wrench_and_mu(request.target_wrench, request.friction_coefficient)
             indices = np.asarray(request.point_indices, dtype=np.int64)
             check_contacts(indices.size)  # bounded before work (limits.py)
-            refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces)
+            refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
+                                   deadline=deadline)
             fill_refined_contacts(response.contacts, refined, regions.labels, w, cloud.com, mu,
                                   cloud.frame)
             response.point_indices = [int(i) for i in refined.contact_indices]
