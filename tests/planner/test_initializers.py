@@ -185,8 +185,11 @@ def test_pipeline_names_the_hand_when_no_proposal_fits_it(tmp_path):
     assert closest > 2 * radius + 0.03   # every pair misses by > 3 cm: misfit > 9 per pair
     points, normals = sphere_cloud(2048, radius=radius, center=(0, 0, 0), rng=0)
     cloud = ObjectCloud.create(points, normals, frame="object", com=np.zeros(3))
-    result = ContactSynthesizer(hand, SynthesisConfig(num_contacts=3)).synthesize(
-        cloud, np.array([0.0, 0.0, 0.5, 0.0, 0.0, 0.0]), seed=1)
+    # a generous budget: every stage checks the deadline (issue #23), and on a loaded
+    # machine the initializer's empty pass over the feasible sets can outlast 3 s
+    result = ContactSynthesizer(hand, SynthesisConfig(num_contacts=3, time_budget_s=600.0)
+                                ).synthesize(cloud, np.array([0.0, 0.0, 0.5, 0.0, 0.0, 0.0]),
+                                             seed=1)
     assert not result.success and result.attempts == 0
     assert result.status == "NO_IK_SOLUTION" and result.failed_stage == "initialization"
     assert "fits the hand" in result.message

@@ -1,5 +1,8 @@
 """request_pool.RequestPool (ROS-free, issue #23): bounded admission, answers by the
-deadline whatever the work does, exceptions as answers. Work is gated by events the test
+deadline whatever the work does, exceptions as answers. synthesizers.SynthesizerCache:
+a request waits for a pipeline build at most until its deadline (Timeout, stage setup),
+the build goes on and serves the next request; a failed build raises its error and is
+tried again. Work is gated by events the test
 controls; every wait has a generous timeout; no assertion on how fast anything runs
 (the one time assertion is a lower bound: a late answer never comes before its due time).
 """
@@ -94,3 +97,48 @@ def test_close_answers_what_is_left():
     assert b.done() and b.result == "closed" and a.done()
     release.set()
     assert p.submit(lambda t: "c", Deadline.after(WAIT)) is None
+
+
+def test_a_build_outlasting_the_deadline_is_a_setup_timeout_and_serves_later(monkeypatch):
+    from unicontact_perception.errors import Timeout, UnknownRobot
+    from unicontact_planner.nodes import synthesizers
+    from unicontact_planner.pipeline import SynthesisConfig
+
+    release, calls = threading.Event(), []
+
+    class FakeSynthesizer:
+        def __init__(self, model, config):
+            self.robot = model
+
+        def initializer(self, name):
+            return None
+
+    def slow_load(robot, frames=None, locked_joints=None):
+        calls.append(robot)
+        if robot == "no_such_robot":
+            raise UnknownRobot("no robot called no_such_robot")
+        assert release.wait(WAIT)
+        return f"model of {robot}"
+
+    monkeypatch.setattr(synthesizers, "load_robot", slow_load)
+    monkeypatch.setattr(synthesizers, "ContactSynthesizer", FakeSynthesizer)
+    cache = synthesizers.SynthesizerCache(SynthesisConfig())
+    with pytest.raises(Timeout) as info:
+        with cache.use("kinova_kg3", deadline=Deadline.after(0.2)):
+            pass
+    assert info.value.details["stage"] == "setup"
+    assert cache.status()["building"] == ["kinova_kg3"]
+    release.set()
+    with cache.use("kinova_kg3", deadline=Deadline.after(WAIT)) as synth:
+        assert synth.robot == "model of kinova_kg3"
+        # one request at a time per pipeline: another waits for it until its deadline
+        with pytest.raises(Timeout) as info:
+            with cache.use("kinova_kg3", deadline=Deadline.after(0.2)):
+                pass
+        assert info.value.details["stage"] == "queue"
+    assert calls == ["kinova_kg3"] and cache.status()["ready"] == ["kinova_kg3"]
+    for _ in range(2):  # a failed build raises, and is tried again by the next request
+        with pytest.raises(UnknownRobot):
+            with cache.use("no_such_robot", deadline=Deadline.after(WAIT)):
+                pass
+    assert calls.count("no_such_robot") == 2
