@@ -178,9 +178,19 @@ def matcher(templates: HandTemplates, num_contacts: int) -> TemplateMatcher:
     return m
 
 
+def _add_template(kin, q, frame_ids, tips, tip_normals, body_frames, body_points,
+                  configs, pads, pad_normals, body) -> None:
+    kin.update(q)
+    configs.append(q)
+    pads.append(kin.positions(frame_ids, tips))
+    pad_normals.append(np.einsum("fij,fj->fi", kin.rotations(frame_ids), tip_normals))
+    body.append(kin.positions(body_frames, body_points))
+
+
 def hand_templates(robot, count: int = MAX_TEMPLATES, seed: int = 0) -> HandTemplates:
     """The robot's templates: the mid configuration plus seeded random joint values,
-    self-collision free (pairs colliding at neutral excepted), built once and cached."""
+    self-collision free (pairs colliding at neutral excepted; when no candidate is, the
+    least colliding ones), built once and cached."""
     entry = _CACHE.get(id(robot))
     if entry is not None and entry[0] is robot:
         return entry[1]
@@ -207,18 +217,24 @@ def hand_templates(robot, count: int = MAX_TEMPLATES, seed: int = 0) -> HandTemp
     configs, pads, pad_normals, body = [], [], [], []
     candidates = [robot.mid_configuration()] + [robot.random_configuration(rng)
                                                 for _ in range(3 * count)]
-    for q in candidates:
+    fewest: list[tuple[int, int]] = []   # (colliding pairs, candidate) when none is free
+    for i, q in enumerate(candidates):
         if robot.floating_base:
-            q = robot.with_base_pose(q, np.zeros(3), identity)
-        if any(p not in ignored for p in robot.self_collisions(q)):
+            q = candidates[i] = robot.with_base_pose(q, np.zeros(3), identity)
+        hits = sum(p not in ignored for p in robot.self_collisions(q))
+        if hits:
+            fewest.append((hits, i))
             continue
-        kin.update(q)
-        configs.append(q)
-        pads.append(kin.positions(frame_ids, tips))
-        pad_normals.append(np.einsum("fij,fj->fi", kin.rotations(frame_ids), tip_normals))
-        body.append(kin.positions(body_frames, body_points))
+        _add_template(kin, q, frame_ids, tips, tip_normals, body_frames, body_points,
+                      configs, pads, pad_normals, body)
         if len(configs) == count:
             break
+    if not configs:
+        # Joint ranges that curl every finger into the palm (ranges a description relies
+        # on couplings to keep sane): the least colliding candidates, the IK separates them.
+        for _, i in sorted(fewest)[:count]:
+            _add_template(kin, candidates[i], frame_ids, tips, tip_normals, body_frames,
+                          body_points, configs, pads, pad_normals, body)
     templates = HandTemplates(np.array(configs), np.array(pads), np.array(pad_normals),
                               tuple(robot.contact_frames), np.array(body))
     _CACHE[id(robot)] = (robot, templates)

@@ -111,6 +111,34 @@ def _grid(lo: float, hi: float, spacing: float) -> np.ndarray:
     return np.linspace(lo, hi, max(2, int(np.ceil((hi - lo) / spacing)) + 1))
 
 
+def sample_triangles(verts: np.ndarray, tris: np.ndarray, spacing: float = SAMPLE_SPACING
+                     ) -> np.ndarray:
+    """Vertices plus seeded points filling each triangle ~`spacing` apart [n,3]."""
+    pts = [verts]
+    if len(tris):
+        a, b, c = verts[tris[:, 0]], verts[tris[:, 1]], verts[tris[:, 2]]
+        area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        count = np.minimum(200, np.ceil(area / spacing ** 2)).astype(int)
+        rng = np.random.default_rng(0)
+        rep = np.repeat(np.arange(len(tris)), count)
+        u, v = rng.uniform(size=len(rep)), rng.uniform(size=len(rep))
+        flip = u + v > 1
+        u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
+        pts.append(a[rep] + u[:, None] * (b - a)[rep] + v[:, None] * (c - a)[rep])
+    return np.concatenate(pts)
+
+
+def hull_triangles(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(points, triangles) of the convex hull of points [n,3] (scipy's qhull)."""
+    from scipy.spatial import ConvexHull
+
+    try:
+        hull = ConvexHull(points)
+    except Exception:   # flat or degenerate: joggled
+        hull = ConvexHull(points, qhull_options="QJ")
+    return np.asarray(points, float), np.asarray(hull.simplices, int)
+
+
 def sample_geometry(geometry, spacing: float = SAMPLE_SPACING) -> np.ndarray:
     """Deterministic surface samples [n,3] of a coal shape in its own frame, ~`spacing` apart."""
     kind = type(geometry).__name__
@@ -144,30 +172,49 @@ def sample_geometry(geometry, spacing: float = SAMPLE_SPACING) -> np.ndarray:
             d = _fibonacci(max(50, int(4 * np.pi * r ** 2 / spacing ** 2)))
             parts.append(r * d + np.where(d[:, 2:3] >= 0, [0, 0, hl], [0, 0, -hl]))
         return np.concatenate(parts)
-    if hasattr(geometry, "vertices"):  # a mesh (BVHModel) or convex: vertices + triangle fill
+    if kind == "Ellipsoid":
+        radii = np.asarray(geometry.radii, float)
+        n = max(50, int(4 * np.pi * radii.max() ** 2 / spacing ** 2))
+        return radii * _fibonacci(n)
+    if hasattr(geometry, "vertices"):  # a triangle mesh (BVHModel): vertices + triangle fill
         verts = np.asarray(geometry.vertices(), float)
-        tris = [geometry.tri_indices(i) for i in range(geometry.num_tris)] if hasattr(
-            geometry, "tri_indices") else []
-        pts = [verts]
-        if tris:
-            idx = np.array([[t[0], t[1], t[2]] for t in tris], dtype=int)
-            a, b, c = verts[idx[:, 0]], verts[idx[:, 1]], verts[idx[:, 2]]
-            area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-            count = np.minimum(200, np.ceil(area / spacing ** 2)).astype(int)
-            rng = np.random.default_rng(0)
-            rep = np.repeat(np.arange(len(idx)), count)
-            u, v = rng.uniform(size=len(rep)), rng.uniform(size=len(rep))
-            flip = u + v > 1
-            u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
-            pts.append(a[rep] + u[:, None] * (b - a)[rep] + v[:, None] * (c - a)[rep])
-        return np.concatenate(pts)
+        idx = np.array([[t[0], t[1], t[2]] for t in
+                        (geometry.tri_indices(i) for i in range(geometry.num_tris))], dtype=int)
+        return sample_triangles(verts, idx, spacing)
+    if hasattr(geometry, "points"):   # a convex polytope: its hull's triangles
+        return sample_triangles(*hull_triangles(np.asarray(geometry.points(), float)), spacing)
     raise TypeError(f"checker cannot sample collision shape {kind}")
+
+
+def _is_mjcf(path: str) -> bool:
+    """The description's root element is <mujoco>."""
+    try:
+        for _, element in ET.iterparse(path, events=("start",)):
+            return element.tag == "mujoco"
+    except (ET.ParseError, OSError):
+        return False
+    return False
+
+
+def _matrix(rotation, translation) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = rotation, translation
+    return out
+
+
+class _Placed:
+    """Collision samples and link poses of one placed configuration, object frame."""
+
+    def __init__(self, samples: list[np.ndarray], body_links: list[str], body_names: list[str],
+                 link_poses: dict[str, np.ndarray]) -> None:
+        self.samples, self.body_links, self.body_names = samples, body_links, body_names
+        self.link_poses = link_poses      # link name -> 4x4 pose in the object frame
 
 
 class _RobotGeometry:
     """The checker's own model of one URDF: pinocchio model + collision samples per object."""
 
-    _cache: dict[tuple[str, bool], "_RobotGeometry"] = {}
+    _cache: dict[tuple[str, bool], object] = {}
 
     def __init__(self, urdf_path: str, floating_base: bool) -> None:
         import pinocchio as pin
@@ -181,13 +228,157 @@ class _RobotGeometry:
                                               package_dirs(urdf_path))
         self.samples = [sample_geometry(g.geometry) for g in self.geom.geometryObjects]
         self.joints = read_urdf_joints(urdf_path)
+        self.floating_base = floating_base
 
     @classmethod
-    def get(cls, urdf_path: str, floating_base: bool) -> "_RobotGeometry":
+    def get(cls, urdf_path: str, floating_base: bool):
+        """The checker model of a URDF, or of an MJCF file (MuJoCo's compiler, else
+        pinocchio's MJCF parser when MuJoCo refuses the file)."""
         key = (str(Path(urdf_path).resolve()), bool(floating_base))
         if key not in cls._cache:
-            cls._cache[key] = cls(*key)
+            if _is_mjcf(key[0]):
+                try:
+                    cls._cache[key] = _MujocoGeometry(key[0])
+                except ValueError:   # MuJoCo refuses it (e.g. repeated asset names)
+                    cls._cache[key] = _PinocchioMjcfGeometry(*key)
+            else:
+                cls._cache[key] = cls(*key)
         return cls._cache[key]
+
+    def _q(self, joints: dict[str, float], base: np.ndarray) -> np.ndarray:
+        import pinocchio as pin
+
+        model = self.model
+        q = pin.neutral(model)
+        for jid in range(1, model.njoints):
+            jname = model.names[jid]
+            idx, nq = model.joints[jid].idx_q, model.joints[jid].nq
+            if jname in joints and nq == 1:
+                q[idx] = joints[jname]
+            elif jname in joints and nq == 2:  # continuous joint: cos, sin
+                q[idx:idx + 2] = np.cos(joints[jname]), np.sin(joints[jname])
+        if self.floating_base:
+            q[:7] = pin.SE3ToXYZQUAT(pin.SE3(base[:3, :3], base[:3, 3]))
+        return q
+
+    def place(self, joints: dict[str, float], base: np.ndarray) -> _Placed:
+        """Own forward kinematics: every joint set explicitly from the result; the root
+        link at `base` (4x4, object frame)."""
+        import pinocchio as pin
+
+        model, geom = self.model, self.geom
+        data, gdata = model.createData(), pin.GeometryData(geom)
+        pin.forwardKinematics(model, data, self._q(joints, base))
+        pin.updateFramePlacements(model, data)
+        pin.updateGeometryPlacements(model, data, geom, gdata)
+        offset = np.eye(4) if self.floating_base else base   # fixed base: its root at base
+        world, links = [], []
+        for local, placement, obj in zip(self.samples, gdata.oMg, geom.geometryObjects):
+            M = offset @ _matrix(placement.rotation, placement.translation)
+            world.append(local @ M[:3, :3].T + M[:3, 3])
+            links.append(model.frames[obj.parentFrame].name)
+        poses = {f.name: offset @ _matrix(data.oMf[i].rotation, data.oMf[i].translation)
+                 for i, f in enumerate(model.frames) if f.type == pin.FrameType.BODY}
+        return _Placed(world, links, [o.name for o in geom.geometryObjects], poses)
+
+
+class _PinocchioMjcfGeometry(_RobotGeometry):
+    """An MJCF file MuJoCo refuses, through pinocchio's MJCF parser: its joint ranges,
+    mesh geoms as their hulls."""
+
+    def __init__(self, path: str, floating_base: bool) -> None:
+        import pinocchio as pin
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.model = (pin.buildModelFromMJCFAndRootJoint(path, pin.JointModelFreeFlyer())
+                          if floating_base else pin.buildModelFromMJCF(path))
+            self.geom = pin.buildGeomFromMJCF(self.model, path, pin.COLLISION)
+        self.floating_base = floating_base
+        self.samples = []
+        for g in self.geom.geometryObjects:
+            shape = g.geometry
+            if hasattr(shape, "vertices"):
+                self.samples.append(sample_triangles(*hull_triangles(
+                    np.asarray(shape.vertices(), float))))
+            else:
+                self.samples.append(sample_geometry(shape))
+        limits = {}
+        for jid in range(1, self.model.njoints):
+            joint = self.model.joints[jid]
+            if joint.nq == 1 and joint.shortname() != "JointModelMimic":
+                i = joint.idx_q
+                lo, hi = self.model.lowerPositionLimit[i], self.model.upperPositionLimit[i]
+                if abs(lo) < 1e100 and abs(hi) < 1e100:
+                    limits[self.model.names[jid]] = (lo, hi)
+        self.joints = UrdfJoints(limits, {})
+
+
+class _MujocoGeometry:
+    """The checker's model of an MJCF file: MuJoCo's compiler and mj_kinematics. Collision
+    geoms: contype or conaffinity non-zero; a mesh geom as its convex hull (as MuJoCo
+    collides it). The root body (the first child of the world) is placed at base_pose."""
+
+    def __init__(self, path: str) -> None:
+        import mujoco
+
+        self.mj = mujoco
+        self.m = mujoco.MjModel.from_xml_path(path)
+        m = self.m
+        limits = {}
+        for j in range(m.njnt):
+            if m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE) \
+                    and m.jnt_limited[j]:
+                limits[mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)] = tuple(
+                    float(v) for v in m.jnt_range[j])
+        self.joints = UrdfJoints(limits, {})
+        self.geoms = [g for g in range(m.ngeom)
+                      if (m.geom_contype[g] or m.geom_conaffinity[g]) and m.geom_bodyid[g] > 0]
+        self.samples = [self._geom_samples(g) for g in self.geoms]
+        self.root = int(next(b for b in range(1, m.nbody) if m.body_parentid[b] == 0))
+
+    def _geom_samples(self, g: int) -> np.ndarray:
+        import coal
+
+        m, mujoco = self.m, self.mj
+        kind, size = m.geom_type[g], np.asarray(m.geom_size[g], float)
+        if kind == mujoco.mjtGeom.mjGEOM_MESH:
+            mesh = m.geom_dataid[g]
+            start, count = m.mesh_vertadr[mesh], m.mesh_vertnum[mesh]
+            return sample_triangles(*hull_triangles(np.asarray(m.mesh_vert[start:start + count],
+                                                               float)))
+        shape = {mujoco.mjtGeom.mjGEOM_SPHERE: lambda: coal.Sphere(size[0]),
+                 mujoco.mjtGeom.mjGEOM_CAPSULE: lambda: coal.Capsule(size[0], 2 * size[1]),
+                 mujoco.mjtGeom.mjGEOM_CYLINDER: lambda: coal.Cylinder(size[0], 2 * size[1]),
+                 mujoco.mjtGeom.mjGEOM_BOX: lambda: coal.Box(*(2 * size)),
+                 mujoco.mjtGeom.mjGEOM_ELLIPSOID: lambda: coal.Ellipsoid(*size)}.get(kind)
+        if shape is None:
+            raise TypeError(f"checker cannot sample MuJoCo geom type {int(kind)}")
+        return sample_geometry(shape())
+
+    def place(self, joints: dict[str, float], base: np.ndarray) -> _Placed:
+        mujoco, m = self.mj, self.m
+        data = mujoco.MjData(m)
+        for j in range(m.njnt):
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+            if name in joints and m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE,
+                                                    mujoco.mjtJoint.mjJNT_SLIDE):
+                data.qpos[m.jnt_qposadr[j]] = joints[name]
+            elif m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+                data.qpos[m.jnt_qposadr[j]:m.jnt_qposadr[j] + 7] = [0, 0, 0, 1, 0, 0, 0]
+        mujoco.mj_kinematics(m, data)
+        root = _matrix(data.xmat[self.root].reshape(3, 3), data.xpos[self.root])
+        to_object = base @ np.linalg.inv(root)
+        world, links, names = [], [], []
+        for g, local in zip(self.geoms, self.samples):
+            M = to_object @ _matrix(data.geom_xmat[g].reshape(3, 3), data.geom_xpos[g])
+            world.append(local @ M[:3, :3].T + M[:3, 3])
+            links.append(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g]))
+            names.append(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}")
+        poses = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b):
+                 to_object @ _matrix(data.xmat[b].reshape(3, 3), data.xpos[b])
+                 for b in range(1, m.nbody)}
+        return _Placed(world, links, names, poses)
 
 
 def check_result(result: dict, urdf_path: str, floating_base: bool, signed_distance: SignedDistance,
@@ -251,41 +442,23 @@ def check_result(result: dict, urdf_path: str, floating_base: bool, signed_dista
             report.fail("mimic", f"joint {name}={joints[name]:.4f} != {mult} * {leader} + {off}")
 
     # Own forward kinematics: every joint set explicitly from the result.
-    model, geom = robot.model, robot.geom
-    data, gdata = model.createData(), pin.GeometryData(geom)
-    q = pin.neutral(model)
-    for jid in range(1, model.njoints):
-        jname = model.names[jid]
-        idx, nq = model.joints[jid].idx_q, model.joints[jid].nq
-        if jname in joints and nq == 1:
-            q[idx] = joints[jname]
-        elif jname in joints and nq == 2:  # continuous joint: cos, sin
-            q[idx:idx + 2] = np.cos(joints[jname]), np.sin(joints[jname])
     pose = result["base_pose"]
     quat = np.asarray(pose["orientation_xyzw"], dtype=float)
     if abs(np.linalg.norm(quat) - 1.0) > 1e-3:
         report.fail("structure", f"base orientation quaternion has norm {np.linalg.norm(quat):.4f}")
     base = pin.XYZQUATToSE3(np.concatenate([pose["position"], quat / np.linalg.norm(quat)]))
-    if floating_base:
-        q[:7] = pin.SE3ToXYZQUAT(base)
-    pin.forwardKinematics(model, data, q)
-    pin.updateFramePlacements(model, data)
-    pin.updateGeometryPlacements(model, data, geom, gdata)
-    offset = pin.SE3.Identity() if floating_base else base  # fixed base: its root at base_pose
-    world_samples = []
-    for local, placement in zip(robot.samples, gdata.oMg):
-        M = offset * placement
-        world_samples.append(local @ M.rotation.T + M.translation)
+    placed = robot.place(joints, _matrix(base.rotation, base.translation))
+    world_samples = placed.samples
 
     reach, on_link = [], []
     for contact, position in zip(contacts, positions):
-        if not model.existFrame(contact["link"]):
-            report.fail("structure", f"link {contact['link']} not in the URDF")
+        if contact["link"] not in placed.link_poses:
+            report.fail("structure", f"link {contact['link']} not in the robot description")
             continue
-        frame = model.getFrameId(contact["link"])
-        world = offset.act(data.oMf[frame].act(np.asarray(contact["link_point"], dtype=float)))
+        M = placed.link_poses[contact["link"]]
+        world = M[:3, :3] @ np.asarray(contact["link_point"], dtype=float) + M[:3, 3]
         reach.append(float(np.linalg.norm(world - position)))
-        own = [w for w, g in zip(world_samples, geom.geometryObjects) if g.parentFrame == frame]
+        own = [w for w, link in zip(world_samples, placed.body_links) if link == contact["link"]]
         on_link.append(min((float(np.linalg.norm(w - world, axis=1).min()) for w in own),
                            default=np.inf))
     report.figures["reach_error_max"] = max(reach, default=float("nan"))
@@ -302,6 +475,6 @@ def check_result(result: dict, urdf_path: str, floating_base: bool, signed_dista
     deepest = depth[worst] if depth else 0.0
     report.figures["penetration_max"] = max(deepest, 0.0)
     if deepest > PENETRATION_TOL:
-        report.fail("penetration", f"robot geometry {geom.geometryObjects[worst].name} "
+        report.fail("penetration", f"robot geometry {placed.body_names[worst]} "
                                    f"{deepest * 1e3:.2f} mm inside the object")
     return report

@@ -3,7 +3,9 @@
 Each benchmark module defines
     add_arguments(parser) -> None     its own options
     run(args) -> dict                 figures; must contain "p50_ms", "p95_ms" (its main
-                                      timing) and "lines" (list[str], the printed table)
+                                      timing) and "lines" (list[str], the printed table);
+                                      may contain "exit_status" (non-zero: the bench
+                                      failed, e.g. `hands` on an INTERNAL_ERROR)
 This command adds "machine" (CPU model, threads) and writes the JSON (interfaces.md §4).
 """
 
@@ -24,6 +26,7 @@ BENCHES = {
     "ik": "unicontact_planner.bench.ik",
     "table1": "unicontact_planner.bench.table1",
     "meshes": "unicontact_planner.bench.meshes",
+    "hands": "unicontact_planner.bench.hands",
     "ros": "unicontact_planner.bench.ros_roundtrip",
 }
 
@@ -63,6 +66,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     module = importlib.import_module(args.bench_module)
     figures = module.run(args)
+    status = int(figures.pop("exit_status", 0))
     figures["machine"] = machine_info()
     for line in figures.pop("lines", []):
         print(line)
@@ -72,4 +76,6 @@ def _run(args: argparse.Namespace) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(figures, indent=2, default=float))
         print(f"wrote {args.json}")
-    return 0
+    if status:
+        print(f"bench {args.bench} failed (exit status {status})")
+    return status

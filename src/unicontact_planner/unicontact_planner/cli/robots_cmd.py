@@ -1,7 +1,10 @@
-"""`unicontact robots [--json]`: list the bundled robots (interfaces.md §2).
+"""`unicontact robots [--json] [DESCRIPTION ...]`: list the bundled robots (interfaces.md
+§2), or describe the given URDF / MJCF files the same way (what `--robot FILE` would load:
+detected contact frames, dof).
 
-JSON: a list of {"name", "urdf" (absolute path), "floating_base", "contact_frames",
-"dof", "description"}. Heavy imports happen inside the handler.
+JSON: a list of {"name", "urdf" (absolute path of the description, URDF or MJCF),
+"floating_base", "contact_frames", "dof", "description"}, plus "format" ("urdf" |
+"mjcf") for described files. Heavy imports happen inside the handler.
 """
 
 from __future__ import annotations
@@ -17,15 +20,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="List the bundled robots (add one by dropping a URDF, plus an optional "
                     "YAML sidecar, into unicontact_planner/robots/data/).")
     parser.add_argument("--json", action="store_true", help="print a JSON list")
+    parser.add_argument("descriptions", nargs="*", metavar="DESCRIPTION",
+                        help="URDF or MJCF files to describe instead of the bundled robots")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from unicontact_perception.errors import UniContactError
-    from unicontact_planner.robots import bundled_robots
+    from unicontact_planner.robots import bundled_robots, load_robot
 
     try:
-        robots = bundled_robots()
+        if getattr(args, "descriptions", None):
+            robots = []
+            for path in args.descriptions:
+                robot = load_robot(path)
+                robots.append({"name": robot.name, "urdf": robot.urdf_path,
+                               "floating_base": robot.floating_base,
+                               "contact_frames": list(robot.contact_frames),
+                               "dof": robot.dof, "description": robot.description,
+                               "format": robot.description_format})
+        else:
+            robots = bundled_robots()
     except UniContactError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

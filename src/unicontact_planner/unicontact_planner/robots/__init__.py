@@ -1,8 +1,8 @@
-"""Robot models from any URDF (issue 3): pinocchio kinematics, coal collision geometry,
-fingertip contact surfaces and link surface samples.
+"""Robot models from any URDF or MJCF (issues 3, 20): pinocchio kinematics, coal collision
+geometry (convex bodies for every query), fingertip contact surfaces and link samples.
 
     from unicontact_planner.robots import load_robot, bundled_robots
-    robot = load_robot("allegro")          # bundled name, URDF path or URDF XML string
+    robot = load_robot("allegro")          # bundled name, URDF/MJCF path or URDF XML string
 
 API as agreed in robot_api.md, with these small additions (no deviations):
 - load_robot(..., *, locked_joints: dict[str, float] | None = None) overrides the joints a
@@ -12,6 +12,9 @@ API as agreed in robot_api.md, with these small additions (no deviations):
 - RobotModel.velocity_limits: {independent joint: URDF velocity limit [rad/s or m/s]};
   RobotModel.independent_joints; RobotModel.frame_id(name|id); RobotModel.description.
 - neutral() is pinocchio's neutral configuration clamped into the joint limits.
+- issue 20: RobotModel.convex_model (the convex bodies collision queries use),
+  description_format ("urdf" | "mjcf"; urdf_path is then the MJCF file), excluded_pairs
+  (link pairs the description never lets collide). All optional constructor fields.
 Data files: see robots/README.md (setup.py package_data glob: "robots/data/*").
 """
 

@@ -1,4 +1,5 @@
-"""The bundled robots: every `data/<name>.urdf` and/or `data/<name>.yaml`.
+"""The bundled robots: every `data/<name>.urdf`, `data/<name>.xml` (MJCF) and/or
+`data/<name>.yaml`.
 
 A YAML sidecar is optional and may hold:
   urdf: path relative to data/, absolute, or package://PKG/...  (default: <name>.urdf)
@@ -83,8 +84,15 @@ def _pad_directions(name: str, side: dict) -> dict[str, tuple[float, ...]]:
 
 def bundled_specs() -> dict[str, RobotSpec]:
     names = sorted({p.stem for p in DATA_DIR.glob("*.urdf")}
+                   | {p.stem for p in DATA_DIR.glob("*.xml")}
                    | {p.stem for p in DATA_DIR.glob("*.yaml")})
-    return {n: spec_from_sidecar(n, DATA_DIR / f"{n}.urdf", read_sidecar(DATA_DIR / f"{n}.yaml"))
+
+    def default(n: str) -> Path:
+        urdf = DATA_DIR / f"{n}.urdf"
+        return urdf if urdf.is_file() or not (DATA_DIR / f"{n}.xml").is_file() \
+            else DATA_DIR / f"{n}.xml"
+
+    return {n: spec_from_sidecar(n, default(n), read_sidecar(DATA_DIR / f"{n}.yaml"))
             for n in names}
 
 

@@ -1,9 +1,11 @@
-"""load_robot: any URDF (bundled name, file path or XML string) -> RobotModel.
+"""load_robot: any URDF or MJCF (bundled name, file path or URDF XML string) -> RobotModel.
 
-Steps: read + check the URDF text, resolve mesh paths (package:// and relative), build the
-pinocchio model (free-flyer root for a floating base, mimic joints as JointModelMimic) and
-the coal collision model, lock joints (MOVO torso/head) with buildReducedModel, pick the
-contact frames, sample the surfaces. Results are cached: models are immutable.
+Steps: read + check the description (URDF: resolve mesh paths, package:// and relative, as
+ROS does; MJCF: robots/mjcf.py), build the pinocchio model (free-flyer root for a floating
+base, URDF mimic joints as JointModelMimic) and the coal collision model, lock joints
+(MOVO torso/head) with buildReducedModel, make the meshes usable (outward-wound surfaces,
+convex bodies for collision queries: robots/convex.py), pick the contact frames, sample
+the surfaces. Results are cached: models are immutable.
 """
 
 from __future__ import annotations
@@ -17,9 +19,13 @@ import pinocchio as pin
 from unicontact_perception.errors import RobotModelError, UnknownRobot
 
 from .catalog import RobotSpec, bundled_specs, read_sidecar, spec_from_sidecar
+from .convex import convex_geometry_model, prepared_collision_model
+from .fingers import detect_fingertips, leaf_contact_links
+from .mjcf import (build_mjcf, excluded_body_pairs, is_mjcf_file, loop_closures, mjcf_tree,
+                   reference_configuration)
 from .model import ContactSurface, JointInfo, LinkSamples, RobotModel
-from .samples import (SamplingConfig, contact_surface_points, dense_cloud, distal_direction,
-                      link_samples)
+from .samples import (SamplingConfig, contact_surface_points, dense_cloud, distal_centroid,
+                      distal_direction, link_samples)
 from .surfaces import unit_or_none
 from .urdf_text import (UrdfTree, default_package_dirs, parse_urdf, resolve_meshes, to_text,
                         urdf_tree)
@@ -32,6 +38,9 @@ _LOCK = threading.Lock()
 def _resolve_source(name_or_urdf: str) -> tuple[str, str, RobotSpec]:
     """(urdf text, label for messages, spec with defaults)."""
     text_in = name_or_urdf.lstrip()
+    if text_in.startswith("<mujoco"):
+        raise RobotModelError("an MJCF description must be given as a file path (its mesh "
+                              "paths are relative to the file)", source="robot_description")
     if text_in.startswith("<"):
         return text_in, "robot_description", RobotSpec(name="robot_description",
                                                        urdf=Path.cwd() / "robot_description")
@@ -42,7 +51,7 @@ def _resolve_source(name_or_urdf: str) -> tuple[str, str, RobotSpec]:
         path = Path(name_or_urdf).expanduser()
         if not path.is_file():
             raise UnknownRobot(f"unknown robot '{name_or_urdf}': not a bundled robot "
-                               f"({', '.join(specs)}) and not an existing URDF file",
+                               f"({', '.join(specs)}) and not an existing URDF or MJCF file",
                                robot=name_or_urdf, bundled=list(specs))
         path = path.resolve()
         spec = spec_from_sidecar(path.stem, path, read_sidecar(path.with_suffix(".yaml")))
@@ -52,8 +61,8 @@ def _resolve_source(name_or_urdf: str) -> tuple[str, str, RobotSpec]:
                          pad_directions=spec.pad_directions)
     try:
         text = spec.urdf.read_text()
-    except OSError as exc:
-        raise RobotModelError(f"cannot read URDF {spec.urdf}: {exc}",
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RobotModelError(f"cannot read robot description {spec.urdf}: {exc}",
                               urdf=str(spec.urdf)) from exc
     return text, str(spec.urdf), spec
 
@@ -133,27 +142,25 @@ def _joint_infos(model: pin.Model, locked: dict[str, float]) -> list[JointInfo]:
 
 def detect_contact_frames(tree: UrdfTree, locked: dict[str, float]) -> list[str]:
     """Leaf links of finger chains: links without children that carry collision geometry
-    and move relative to the root through at least one non-locked joint."""
-    out = []
-    for link in tree.leaf_links():
-        movable = [j for j in tree.ancestors_joints(link)
-                   if tree.joint_type[j] != "fixed" and j not in locked]
-        if movable and tree.has_collision.get(link, False):
-            out.append(link)
-    return out
+    and move relative to the root through at least one non-locked joint (the structural
+    first step; load_robot then applies robots/fingers.py's linkage and single-jaw rules)."""
+    return leaf_contact_links(tree, locked)
 
 
 def _contact_surfaces(model, gmodel, frames: list[str], cfg: SamplingConfig,
                       q_mid: np.ndarray, pad_directions: dict[str, tuple[float, ...]]
                       ) -> dict[str, ContactSurface]:
     """Fingertip surface per contact link. The pad faces `pad_directions[link]` (link frame,
-    from the sidecar); by default, on a rounded tip, halfway between the centroid of the
-    contact frames of the same hand (those within `HAND_RADIUS` of it, at the mid-range
-    configuration) and the finger's distal direction, on a flat one that centroid."""
+    from the sidecar); by default, on a rounded tip, halfway between the direction from
+    its fingertip surface to the hand's centre (the centroid of the fingertip surfaces of
+    the same hand, those within `HAND_RADIUS`, at the mid-range configuration) and the
+    finger's distal direction, on a flat one the direction to that centre. Fingertip
+    surfaces, not frame origins: a link's frame may sit far from its pad (a jaw hinged
+    at the wrist)."""
     fids = [model.getFrameId(f) for f in frames]
     data = model.createData()
     pin.framesForwardKinematics(model, data, q_mid)
-    tips = np.stack([data.oMf[f].translation for f in fids])
+    tips = np.stack([data.oMf[f].act(distal_centroid(model, gmodel, f, cfg)) for f in fids])
     rng = np.random.default_rng(cfg.seed + 2)
     out = {}
     for i, (name, fid) in enumerate(zip(frames, fids)):
@@ -164,7 +171,8 @@ def _contact_surfaces(model, gmodel, frames: list[str], cfg: SamplingConfig,
             # Default: a rounded fingertip touches halfway between the hand's centre and
             # its own end (the distal link then stays off the surface; bench numbers in
             # data/kinova_kg3.yaml); a flat pad (no normal near that) faces the centre.
-            flat_pad = unit_or_none(data.oMf[fid].actInv(tips[same_hand].mean(axis=0)))
+            flat_pad = unit_or_none(data.oMf[fid].rotation.T
+                                    @ (tips[same_hand].mean(axis=0) - tips[i]))
             if flat_pad is not None:
                 pad = unit_or_none(flat_pad + distal_direction(model, gmodel, fid))
         pad = unit_or_none(pad) if pad is not None else None
@@ -199,16 +207,36 @@ def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
     locked = dict(spec.locked_joints)
     locked.update(locked_joints or {})
 
-    root = parse_urdf(text, source)
-    base_dir = spec.urdf.parent if name_or_urdf.lstrip()[:1] != "<" else None
-    resolve_meshes(root, source, base_dir, [base_dir] * (base_dir is not None)
-                   + default_package_dirs())
-    tree = urdf_tree(root, source)
-    model, gmodel = _build_pinocchio(to_text(root), source, floating)
+    is_string = name_or_urdf.lstrip().startswith("<")
+    mjcf = not is_string and is_mjcf_file(spec.urdf)
+    if mjcf:
+        model, gmodel = build_mjcf(spec.urdf, floating)
+        if model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer":
+            floating = True     # the root body's own free joint
+        tree = mjcf_tree(model, gmodel, source)
+        robot_label = spec.name
+    else:
+        root = parse_urdf(text, source)
+        base_dir = spec.urdf.parent if not is_string else None
+        resolve_meshes(root, source, base_dir, [base_dir] * (base_dir is not None)
+                       + default_package_dirs())
+        tree = urdf_tree(root, source)
+        model, gmodel = _build_pinocchio(to_text(root), source, floating)
+        robot_label = (root.get("name") or "robot_description") if is_string else spec.name
     model, gmodel = _lock(model, gmodel, locked, source)
+    gmodel = prepared_collision_model(gmodel, "hull" if mjcf else "triangles")
+    convex = convex_geometry_model(gmodel)
 
-    frames = list(contact_frames) if contact_frames else (
-        list(spec.contact_frames) if spec.contact_frames else detect_contact_frames(tree, locked))
+    if contact_frames:
+        frames = list(contact_frames)
+    elif spec.contact_frames:
+        frames = list(spec.contact_frames)
+    else:
+        q_ref = reference_configuration(model) if mjcf else None
+        q_ref = pin.neutral(model) if q_ref is None or len(q_ref) != model.nq else q_ref
+        q_ref = np.clip(q_ref, model.lowerPositionLimit, model.upperPositionLimit)
+        frames = detect_fingertips(tree, locked, model, convex, pin.normalize(model, q_ref),
+                                   loop_closures(spec.urdf) if mjcf else set())
     bad = [f for f in frames if f not in tree.children]
     if bad:
         raise RobotModelError(f"robot {spec.name}: contact frame(s) {bad} do not exist; "
@@ -218,19 +246,22 @@ def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
                               "(no leaf link with collision geometry below a movable joint)")
 
     joints = _joint_infos(model, locked)
-    is_string = name_or_urdf.lstrip().startswith("<")
-    name = (root.get("name") or "robot_description") if is_string else spec.name
+    name = robot_label
     urdf_path = "" if is_string else str(spec.urdf)   # a robot_description has no file
+    fmt = "mjcf" if mjcf else "urdf"
+    excluded = frozenset(excluded_body_pairs(spec.urdf)) if mjcf else frozenset()
     cfg = SamplingConfig()
     probe = RobotModel(name, urdf_path, floating, model, gmodel, frames, {},
                        LinkSamples(np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3)), [],
-                                   np.zeros(0, bool)), joints, spec.description)
+                                   np.zeros(0, bool)), joints, spec.description,
+                       convex_model=convex, description_format=fmt, excluded_pairs=excluded)
     surfaces = _contact_surfaces(model, gmodel, frames, cfg, probe.mid_configuration(),
                                  spec.pad_directions)
     samples = LinkSamples(*link_samples(model, gmodel,
                                         {s.frame_id for s in surfaces.values()}, cfg))
     robot = RobotModel(name, urdf_path, floating, model, gmodel, frames, surfaces,
-                       samples, joints, spec.description)
+                       samples, joints, spec.description, convex_model=convex,
+                       description_format=fmt, excluded_pairs=excluded)
     with _LOCK:
         _CACHE[key] = robot
     return robot

@@ -85,8 +85,14 @@ class SelfContacts:
 class RobotModel:
     """Immutable after construction (built by `load_robot`, cached there).
 
-    `urdf_path` is "" for a robot loaded from a robot_description string. Methods share one
-    internal pinocchio Data: safe to call repeatedly, not from several threads at once.
+    `urdf_path` is the description file (URDF, or MJCF when `description_format` is
+    "mjcf"); "" for a robot loaded from a robot_description string. `collision_model`
+    holds the description's collision surfaces (primitives, outward-wound triangle meshes;
+    an MJCF mesh as its convex hull, as MuJoCo collides it): surface samples come from it.
+    `convex_model` holds the same bodies as convex coal shapes (each mesh as its hull or a
+    convex decomposition, robots/convex.py): every collision query runs on it, with coal's
+    signed distance. Methods share one internal pinocchio Data: safe to call repeatedly,
+    not from several threads at once.
     """
 
     name: str
@@ -99,11 +105,26 @@ class RobotModel:
     link_samples: LinkSamples
     joints: list[JointInfo]
     description: str = ""
+    convex_model: pin.GeometryModel | None = None   # default: built from collision_model
+    description_format: str = "urdf"                # "urdf" | "mjcf"
+    # link pairs the description never lets collide (MJCF <exclude>, contype/conaffinity)
+    excluded_pairs: frozenset = frozenset()
     _cloud_source: tuple | None = field(default=None, repr=False)  # (frame_ids, pts) dense
 
     def __post_init__(self) -> None:
+        if self.convex_model is None:
+            from .convex import convex_geometry_model
+
+            self.convex_model = convex_geometry_model(self.collision_model)
         self._data = self.model.createData()
         self._gdata = pin.GeometryData(self.collision_model)
+        self._cdata = pin.GeometryData(self.convex_model)
+        shapes = [o.geometry for o in self.convex_model.geometryObjects]
+        for shape in shapes:
+            shape.computeLocalAABB()
+        self._aabb_centres = np.array([np.asarray(g.aabb_center, float) for g in shapes]
+                                      ).reshape(-1, 3)
+        self._aabb_radii = np.array([float(g.aabb_radius) for g in shapes])
         self.joint_names = [j.name for j in self.joints]
         self._by_name = {j.name: j for j in self.joints}
         self.independent_joints = [j for j in self.joints
@@ -290,19 +311,22 @@ class RobotModel:
 
     # ----- collisions ---------------------------------------------------------------
     def _collision_pairs(self, ignore_adjacent: bool) -> list[tuple[int, int]]:
-        """Body pairs to test. Bodies of one link are never tested. With `ignore_adjacent`,
+        """Body pairs to test. Bodies of one link are never tested, nor links the
+        description excludes (`excluded_pairs`). With `ignore_adjacent`,
         bodies on the same or directly connected joints are skipped, and so are pairs that
         collide at the neutral configuration or in >= 90 % of 64 random ones (seeded): the
         "default" / "always" pairs a MoveIt SRDF would disable (e.g. overlapping boxes of
         a URDF's thumb base and palm)."""
         if ignore_adjacent not in self._pairs:
-            objs = self.collision_model.geometryObjects
+            objs = self.convex_model.geometryObjects
             parents = self.model.parents
+            links = [self.model.frames[o.parentFrame].name for o in objs]
             pairs = []
             for a in range(len(objs)):
                 for b in range(a + 1, len(objs)):
                     ja, jb = objs[a].parentJoint, objs[b].parentJoint
-                    if objs[a].parentFrame == objs[b].parentFrame:
+                    if objs[a].parentFrame == objs[b].parentFrame or \
+                            frozenset((links[a], links[b])) in self.excluded_pairs:
                         continue
                     if ignore_adjacent and (ja == jb or parents[ja] == jb or parents[jb] == ja):
                         continue
@@ -318,53 +342,66 @@ class RobotModel:
             self._pairs[ignore_adjacent] = pairs
         return self._pairs[ignore_adjacent]
 
-    def _overlaps(self, q, pairs: list[tuple[int, int]], overlap: float, contact: bool):
-        """(pair index, coal.CollisionResult) of the body pairs overlapping by more than
-        `overlap` [m] at q (with witness points when `contact`)."""
+    def _pair_distances(self, q, pairs: list[tuple[int, int]], below: float):
+        """Signed distances [m] of the convex body pairs closer than `below` at q: a list of
+        (pair index, distance d, world point of a, world point of b, world normal n a -> b)
+        with d = n.(p_b - p_a) (negative: overlap; then p_a, p_b are the deepest points of
+        each body inside the other). coal's GJK/EPA on convex shapes; pairs whose bounding
+        spheres are `below` apart are skipped without a query."""
         import coal
 
-        pin.updateGeometryPlacements(self.model, self._data, self.collision_model,
-                                     self._gdata, np.asarray(q, float))
-        objs = self.collision_model.geometryObjects
-        tf = [coal.Transform3s(m.rotation, m.translation) for m in self._gdata.oMg]
-        req = coal.CollisionRequest()
-        req.enable_contact = contact
-        # A negative security margin: bodies collide only when they overlap by more than
-        # this (touching or grazing fingers are not a collision; coarse URDF primitives).
-        req.security_margin = -float(overlap)
-        for i, (a, b) in enumerate(pairs):
-            result = coal.CollisionResult()
-            if coal.collide(objs[a].geometry, tf[a], objs[b].geometry, tf[b], req, result):
-                yield i, result
+        if not pairs:
+            return []
+        q = np.asarray(q, float)
+        pin.updateGeometryPlacements(self.model, self._data, self.convex_model,
+                                     self._cdata, q)
+        rot = np.stack([m.rotation for m in self._cdata.oMg])
+        pos = np.stack([m.translation for m in self._cdata.oMg])
+        centres = np.einsum("gij,gj->gi", rot, self._aabb_centres) + pos
+        pa, pb = np.asarray(pairs).T
+        gap = (np.linalg.norm(centres[pa] - centres[pb], axis=1)
+               - self._aabb_radii[pa] - self._aabb_radii[pb])
+        objs = self.convex_model.geometryObjects
+        req = coal.DistanceRequest()
+        req.enable_signed_distance = True
+        out = []
+        for i in np.flatnonzero(gap < below):
+            a, b = pairs[i]
+            result = coal.DistanceResult()
+            d = coal.distance(objs[a].geometry, coal.Transform3s(rot[a], pos[a]),
+                              objs[b].geometry, coal.Transform3s(rot[b], pos[b]), req, result)
+            if d < below:
+                out.append((int(i), float(d), np.array(result.getNearestPoint1()),
+                            np.array(result.getNearestPoint2()), np.array(result.normal)))
+        return out
 
     def _frame_pose(self, frame_id: int) -> pin.SE3:
-        """World pose of a frame from the joint placements of the last _overlaps call."""
+        """World pose of a frame from the joint placements of the last _pair_distances call."""
         frame = self.model.frames[int(frame_id)]
         return self._data.oMi[frame.parentJoint] * frame.placement
 
-    def _colliding(self, q, pairs: list[tuple[int, int]]) -> np.ndarray:
+    def _colliding(self, q, pairs: list[tuple[int, int]],
+                   overlap: float = SELF_COLLISION_TOLERANCE) -> np.ndarray:
         out = np.zeros(len(pairs), bool)
-        for i, _ in self._overlaps(q, pairs, SELF_COLLISION_TOLERANCE, contact=False):
+        for i, *_ in self._pair_distances(q, pairs, -float(overlap)):
             out[i] = True
         return out
 
     def self_contacts(self, q, overlap: float = SELF_COLLISION_TOLERANCE) -> SelfContacts:
         """Body pairs (those `self_collisions` tests) overlapping by more than `overlap` [m]
-        at q, with coal's witness points: for each, the frames of the two bodies, the
-        deepest point of each inside the other in its frame [m], the world normal n from
-        the first to the second and the signed distance d = n.(p_b - p_a) < 0 [m]."""
+        at q, from their signed distance (coal GJK/EPA on the convex bodies): for each,
+        the frames of the two bodies, the deepest point of each inside the other in its
+        frame [m], the world normal n from the first to the second and the signed
+        distance d = n.(p_b - p_a) < 0 [m]."""
         pairs = self._collision_pairs(True)
-        objs = self.collision_model.geometryObjects
+        objs = self.convex_model.geometryObjects
         rows = []
-        for i, result in self._overlaps(q, pairs, overlap, contact=True):
+        for i, d, pa, pb, n in self._pair_distances(q, pairs, -float(overlap)):
             a, b = pairs[i]
-            contact = result.getContact(0)
             fa, fb = objs[a].parentFrame, objs[b].parentFrame
-            pa, pb = contact.getNearestPoint1(), contact.getNearestPoint2()
             Ma, Mb = self._frame_pose(fa), self._frame_pose(fb)
             rows.append((fa, Ma.rotation.T @ (pa - Ma.translation), fb,
-                         Mb.rotation.T @ (pb - Mb.translation), np.asarray(contact.normal),
-                         float(contact.penetration_depth)))
+                         Mb.rotation.T @ (pb - Mb.translation), n, d))
         if not rows:
             return SelfContacts.empty()
         fa, la, fb, lb, n, d = zip(*rows)
@@ -372,9 +409,11 @@ class RobotModel:
                             np.array(n), np.array(d))
 
     def self_collisions(self, q, ignore_adjacent: bool = True) -> list[tuple[str, str]]:
-        """Colliding (link, link) pairs at q (coal); see `_collision_pairs` for exclusions."""
+        """(link, link) pairs whose convex bodies overlap by more than
+        SELF_COLLISION_TOLERANCE at q (signed distance); see `_collision_pairs` for the
+        pairs left out."""
         pairs = self._collision_pairs(ignore_adjacent)
-        objs = self.collision_model.geometryObjects
+        objs = self.convex_model.geometryObjects
         hits = {tuple(sorted((self.model.frames[objs[a].parentFrame].name,
                               self.model.frames[objs[b].parentFrame].name)))
                 for (a, b), hit in zip(pairs, self._colliding(q, pairs)) if hit}

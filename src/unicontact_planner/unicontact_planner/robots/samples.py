@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .surfaces import (distal_surface, farthest_point_indices, inside_shape, sample_shape,
-                       shape_area)
+from .surfaces import (distal_surface, farthest_point_indices, inside_shape, is_mesh,
+                       mesh_arrays, sample_shape, shape_area)
 
 
 @dataclass(frozen=True)
@@ -100,7 +100,8 @@ def distal_direction(model: pin.Model, gmodel: pin.GeometryModel, frame_id: int
     bodies = _link_bodies(model, gmodel, frame_id)
     if bodies:
         areas = np.array([shape_area(o.geometry) for o, _ in bodies])
-        centroid = sum(a * pose.translation for a, (_, pose) in zip(areas, bodies)) / areas.sum()
+        centroid = sum(a * pose.act(surface_centroid(o.geometry))
+                       for a, (o, pose) in zip(areas, bodies)) / areas.sum()
         d = centroid - joint_in_link
         if np.linalg.norm(d) > 1e-4:
             return d / np.linalg.norm(d)
@@ -108,6 +109,29 @@ def distal_direction(model: pin.Model, gmodel: pin.GeometryModel, frame_id: int
     if np.linalg.norm(d) > 1e-4:
         return d / np.linalg.norm(d)
     return np.array([0.0, 0.0, 1.0])
+
+
+def surface_centroid(shape) -> np.ndarray:
+    """Area centroid [3] of a shape's surface in its own frame [m]: the origin for the
+    (symmetric) primitives; a mesh's vertices may sit anywhere around its frame."""
+    if not is_mesh(shape):
+        return np.zeros(3)
+    v, t = mesh_arrays(shape)
+    a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    return ((a + b + c) / 3.0 * area[:, None]).sum(axis=0) / max(area.sum(), 1e-300)
+
+
+def distal_centroid(model, gmodel, frame_id: int, cfg: SamplingConfig) -> np.ndarray:
+    """Centroid [3] (link frame) of the fingertip surface (the distal part of the link's
+    collision surface); the frame origin for a link without geometry."""
+    if not _link_bodies(model, gmodel, frame_id):
+        return np.zeros(3)
+    rng = np.random.default_rng(cfg.seed + 3)
+    pts, nrm = _sample_link(model, gmodel, frame_id, cfg.contact_candidates // 4, rng)
+    keep = distal_surface(pts, nrm, distal_direction(model, gmodel, frame_id),
+                          cfg.distal_fraction)
+    return pts[keep].mean(axis=0)
 
 
 PAD_ALIGNMENT = float(np.cos(np.radians(20.0)))  # a rounded tip has normals this close

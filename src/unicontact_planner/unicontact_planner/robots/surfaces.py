@@ -86,11 +86,38 @@ def sample_triangles(vertices: np.ndarray, tris: np.ndarray, n: int,
 
 
 def mesh_arrays(shape) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices [V,3], triangles [T,3] int) of a coal BVH mesh (already scaled)."""
-    verts = np.array(shape.vertices(), float).reshape(-1, 3)
-    tris = np.array([[t[0], t[1], t[2]] for t in
-                     (shape.tri_indices(i) for i in range(shape.num_tris))], int)
+    """(vertices [V,3], triangles [T,3] int) of a coal BVH mesh (already scaled) or of a
+    coal Convex (its triangulated hull, wound outward). The arrays are kept on the shape
+    object (`_mesh_arrays`): the Python loop over coal's triangles runs once per shape."""
+    import coal
+
+    cached = getattr(shape, "_mesh_arrays", None)
+    if cached is not None:
+        return cached
+    if isinstance(shape, coal.ConvexBase):
+        verts = np.array(shape.points(), float).reshape(-1, 3)
+        tris = np.array([[t[0], t[1], t[2]] for t in
+                         (shape.polygons(i) for i in range(shape.num_polygons))], int)
+        a, b, c = verts[tris[:, 0]], verts[tris[:, 1]], verts[tris[:, 2]]
+        outward = np.einsum("ij,ij->i", np.cross(b - a, c - a),
+                            (a + b + c) / 3.0 - verts.mean(axis=0)) >= 0
+        tris = np.where(outward[:, None], tris, tris[:, ::-1])
+    else:
+        verts = np.array(shape.vertices(), float).reshape(-1, 3)
+        tris = np.array([[t[0], t[1], t[2]] for t in
+                         (shape.tri_indices(i) for i in range(shape.num_tris))], int)
+    try:
+        shape._mesh_arrays = (verts, tris)
+    except AttributeError:
+        pass
     return verts, tris
+
+
+def is_mesh(shape) -> bool:
+    """A triangle mesh or convex polytope (sampled through `mesh_arrays`)."""
+    import coal
+
+    return isinstance(shape, (coal.BVHModelBase, coal.ConvexBase))
 
 
 def sample_shape(shape, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +132,16 @@ def sample_shape(shape, n: int, rng: np.random.Generator) -> tuple[np.ndarray, n
         return _sample_cylinder(float(shape.radius), float(shape.halfLength), n, rng, True)
     if isinstance(shape, coal.Cylinder):
         return _sample_cylinder(float(shape.radius), float(shape.halfLength), n, rng)
-    if isinstance(shape, coal.BVHModelBase):
+    if isinstance(shape, coal.Ellipsoid):
+        radii = np.asarray(shape.radii, float)
+        pts, nrm = _sample_sphere(1.0, 8 * n, rng)
+        # area-uniform by rejection on the stretch factor |J^-T n| of the unit sphere map
+        stretch = np.linalg.norm(nrm / radii, axis=1) * np.prod(radii)
+        keep = np.flatnonzero(rng.uniform(size=len(pts)) * stretch.max() <= stretch)[:n]
+        keep = np.resize(keep, n)
+        normals = nrm[keep] / radii
+        return pts[keep] * radii, normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    if is_mesh(shape):
         return sample_triangles(*mesh_arrays(shape), n, rng)
     raise RobotModelError(f"unsupported collision shape {type(shape).__name__}",
                           shape=type(shape).__name__)
@@ -187,7 +223,12 @@ def shape_area(shape) -> float:
         return 4.0 * np.pi * shape.radius ** 2 + 4.0 * np.pi * shape.radius * shape.halfLength
     if isinstance(shape, coal.Cylinder):
         return 2.0 * np.pi * shape.radius ** 2 + 4.0 * np.pi * shape.radius * shape.halfLength
-    if isinstance(shape, coal.BVHModelBase):
+    if isinstance(shape, coal.Ellipsoid):
+        a, b, c = np.asarray(shape.radii, float)   # Knud Thomsen's formula (< 1.1 % error)
+        p = 1.6075
+        return float(4 * np.pi * ((a ** p * b ** p + a ** p * c ** p + b ** p * c ** p) / 3)
+                     ** (1 / p))
+    if is_mesh(shape):
         v, t = mesh_arrays(shape)
         return float(0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]],
                                                    v[t[:, 2]] - v[t[:, 0]]), axis=1).sum())
@@ -195,7 +236,8 @@ def shape_area(shape) -> float:
 
 
 def inside_shape(shape, points: np.ndarray, margin: float = 1e-6) -> np.ndarray:
-    """[N] bool: points strictly inside a primitive (shape frame). Meshes: never (False)."""
+    """[N] bool: points strictly inside a primitive or convex body (shape frame). Triangle
+    meshes: never (False)."""
     import coal
 
     p = np.asarray(points, float)
@@ -209,4 +251,13 @@ def inside_shape(shape, points: np.ndarray, margin: float = 1e-6) -> np.ndarray:
     if isinstance(shape, coal.Cylinder):
         return ((np.abs(p[:, 2]) < shape.halfLength - margin)
                 & (np.linalg.norm(p[:, :2], axis=1) < shape.radius - margin))
+    if isinstance(shape, coal.Ellipsoid):
+        return np.linalg.norm(p / np.asarray(shape.radii, float), axis=1) < 1.0 - margin / max(
+            float(np.max(shape.radii)), 1e-12)
+    if isinstance(shape, coal.ConvexBase):
+        v, t = mesh_arrays(shape)
+        a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+        n = np.cross(b - a, c - a)
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        return np.all(p @ n.T - np.einsum("ij,ij->i", n, a) < -margin, axis=1)
     return np.zeros(len(p), bool)

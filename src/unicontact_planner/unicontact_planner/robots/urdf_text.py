@@ -30,6 +30,63 @@ def example_robot_data_share() -> Path | None:
     return None
 
 
+def package_name(package_dir: Path) -> str | None:
+    """The <name> a folder's package.xml declares (None without a readable one)."""
+    manifest = package_dir / "package.xml"
+    if not manifest.is_file():
+        return None
+    try:
+        name = ET.parse(manifest).getroot().findtext("name")
+    except (ET.ParseError, OSError):
+        return None
+    return name.strip() if name else None
+
+
+def _crawl_packages(root: Path, depth: int):
+    """Folders holding a package.xml under `root` (itself included), `depth` levels deep,
+    not descending into a package (rospack's crawl)."""
+    if not root.is_dir():
+        return
+    if (root / "package.xml").is_file():
+        yield root
+        return
+    if depth <= 0:
+        return
+    try:
+        children = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
+    except OSError:
+        return
+    for child in children:
+        yield from _crawl_packages(child, depth - 1)
+
+
+ANCESTOR_LEVELS = 6    # package.xml search from the URDF's folder up this many parents
+CRAWL_DEPTH = 3        # ROS_PACKAGE_PATH entries are crawled this deep
+
+
+def find_package(name: str, base_dir: Path | None) -> Path | None:
+    """The folder of ROS package `name`, searched as ROS does: the ament index
+    (AMENT_PREFIX_PATH/share/NAME), ROS_PACKAGE_PATH (crawled for package.xml), then up
+    the tree from the description's folder (an ancestor, or a child of an ancestor, whose
+    package.xml declares the name: a description inside its own package or a sibling
+    package of one workspace)."""
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix and (Path(prefix) / "share" / name).is_dir():
+            return Path(prefix) / "share" / name
+    for entry in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep):
+        for pkg in _crawl_packages(Path(entry), CRAWL_DEPTH) if entry else ():
+            if package_name(pkg) == name:
+                return pkg
+    if base_dir is not None:
+        for ancestor in [base_dir, *base_dir.parents][:ANCESTOR_LEVELS + 1]:
+            if package_name(ancestor) == name:
+                return ancestor
+            for pkg in _crawl_packages(ancestor, 1):
+                if pkg != ancestor and package_name(pkg) == name:
+                    return pkg
+    return None
+
+
 def default_package_dirs() -> list[Path]:
     """Folders searched for `package://NAME/...`: ROS paths, then example-robot-data."""
     dirs: list[Path] = []
@@ -90,6 +147,9 @@ def resolve_mesh_path(filename: str, base_dir: Path | None,
     if filename.startswith("package://"):
         rest = filename[len("package://"):]
         pkg, _, rel = rest.partition("/")
+        found = find_package(pkg, base_dir)
+        if found is not None and (found / rel).is_file():
+            return (found / rel).resolve()
         for d in package_dirs:
             for cand in (d / pkg / rel, d / rest):
                 if cand.is_file():
@@ -127,11 +187,23 @@ def resolve_meshes(root: ET.Element, source: str, base_dir: Path | None,
                 found = resolve_mesh_path(ref, base_dir, package_dirs)
                 if found is None:
                     raise RobotModelError(
-                        f"URDF {source}: mesh '{ref}' of link '{link.get('name')}' not found "
-                        f"(searched relative to {base_dir} and package dirs "
-                        f"{[str(d) for d in package_dirs]})",
+                        f"URDF {source}: mesh file '{ref}' of link '{link.get('name')}' not "
+                        f"found ({_where_searched(ref, base_dir, package_dirs)})",
                         source=source, link=link.get("name"), mesh=ref)
                 mesh.set("filename", str(found))
+
+
+def _where_searched(ref: str, base_dir: Path | None, package_dirs: list[Path]) -> str:
+    """Where resolve_mesh_path looked for `ref`, for the error message."""
+    if ref.startswith("package://"):
+        pkg = ref[len("package://"):].partition("/")[0]
+        found = find_package(pkg, base_dir)
+        if found is not None:
+            return f"package '{pkg}' is {found}, which has no such file"
+        return (f"package '{pkg}' not found in AMENT_PREFIX_PATH, ROS_PACKAGE_PATH or a "
+                f"package.xml up the tree from {base_dir}; also tried "
+                f"{[str(d) for d in package_dirs]}")
+    return f"relative to {base_dir}"
 
 
 @dataclass
