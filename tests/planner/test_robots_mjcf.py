@@ -264,6 +264,7 @@ def _icosahedron_task(tmp_path):
                   "seed": 0}
 
 
+@pytest.mark.slow
 def test_third_party_descriptions_never_end_internal_error(tmp_path):
     mesh, task = _icosahedron_task(tmp_path)
     runner = BatchRunner(time_budget_s=1.5)
