@@ -5,6 +5,7 @@ the intersection of its faces' half-spaces)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from unicontact_planner.bench.meshes import make_mesh, mesh_signed_distance, sample_surface
 
@@ -50,3 +51,75 @@ def test_surface_samples_lie_on_the_mesh_with_inward_normals():
         assert np.mean(sdf(points + 1e-4 * normals) < 0) > 0.98
         if name == "torus":
             assert np.all(sdf(points + 1e-3 * normals) < 0)
+
+
+# ---------------------------------------------------------------- --set dev / heldout phases
+
+
+def test_ik_failure_class_reads_the_reason():
+    from unicontact_planner.bench.meshes import ik_failure_class
+
+    assert ik_failure_class("time budget 3.0 s spent; furthest failure: NO_IK_SOLUTION IK "
+                            "failed: collision: could not move the robot out of the object "
+                            "(penetration 4 mm)") == "collision"
+    assert ik_failure_class("IK failed: joint_limits: q3 at its bound") == "joint_limits"
+    assert ik_failure_class("no set of 3 contact regions can produce the wrench") is None
+
+
+def _failure_line(task_id, total_ms, ik_ms=0.0, status="TIMED_OUT", message=""):
+    return {"id": task_id, "success": False, "status": status, "message": message,
+            "timing_ms": {"total": total_ms, "ik": ik_ms}}
+
+
+def test_written_tasks_are_evaluated_and_compared_from_result_files(tmp_path):
+    import argparse
+    import json
+
+    from unicontact_planner.bench import meshes as bench
+    from unicontact_planner.scenarios.meshes import our_mesh, prepare
+
+    obj = prepare(our_mesh("cube"), seed=0)
+    from unicontact_planner.bench.mesh_tasks import write_tasks
+
+    tasks, meta = write_tasks(tmp_path, [obj], [], ["allegro"], 0, "dev")
+    assert len(tasks) == 8            # 4 wrenches x 2 views x 1 hand
+    lines = [json.loads(s) for s in (tmp_path / "tasks.jsonl").read_text().splitlines()]
+    assert lines == tasks
+    for task in lines:
+        assert {"id", "cloud", "wrench", "robot", "contacts", "seed", "mesh"} <= set(task)
+        assert task["contacts"] == 3 and np.load(task["cloud"]).shape[1] == 6
+    # a full cloud of a cube can lift, push and twist: feasible region sets exist
+    full = [m for m in meta["tasks"].values() if m["view"] == "full"]
+    assert all(m["feasible_region_set"] and m["conic_hull"] for m in full)
+
+    # results produced elsewhere: two timed out, one with an IK message, the rest missing
+    ids = [t["id"] for t in tasks]
+    old = [_failure_line(ids[0], 1000.0), _failure_line(
+        ids[1], 3000.0, message="furthest failure: NO_IK_SOLUTION IK failed: collision: x")]
+    new = [dict(r, timing_ms={"total": 2 * r["timing_ms"]["total"], "ik": 0.0}) for r in old]
+    for name, rows in (("old", old), ("new", new)):
+        (tmp_path / f"{name}.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    args = argparse.Namespace(compare=None, results=str(tmp_path / "old.jsonl"), tasks=None,
+                              out_dir=str(tmp_path / "eval"), seed=0, hands="allegro",
+                              object_set="dev", write_tasks=None, time_budget=None, limit=None)
+    figures = bench.run(args)
+    hand = figures["hands"]["allegro"]
+    assert hand["n"] == 8 and hand["SR"] == 0.0 and hand["false_successes"] == 0
+    assert hand["status"] == {"MISSING": 6, "TIMED_OUT": 2}
+    assert hand["ik_failures"] == {"collision": 1}
+    assert hand["total_ms_p50"] == pytest.approx(2000.0)
+    args.results, args.compare = None, [str(tmp_path / "old.jsonl"), str(tmp_path / "new.jsonl")]
+    ratios = bench.run(args)["compare"]["allegro"]
+    assert ratios["p50_ratio"] == pytest.approx(2.0) and ratios["p95_ratio"] == pytest.approx(2.0)
+    assert ratios["old"]["SR"] == ratios["new"]["SR"] == 0.0
+
+
+def test_default_set_is_the_original_primitives_bench():
+    import argparse
+
+    from unicontact_planner.bench.meshes import add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args([])
+    assert args.object_set == "primitives" and args.time_budget is None and args.limit is None

@@ -92,46 +92,74 @@ class BenchObject:
         """A single-view Kinect-like cloud (see module doc). view: unit direction from the
         object to the camera (random if None); distance [m] (random 0.8-1.0 if None)."""
         rng = np.random.default_rng(seed)
-        view = rng.normal(size=3) if view is None else np.asarray(view, float)
-        view = view / np.linalg.norm(view)
-        distance = float(rng.uniform(*CAMERA_DISTANCE) if distance is None else distance)
-        camera = distance * view
-        points, true_normals, ray_dirs, depth = render_view(self.shape, camera, self.size)
-        if len(points) < 10:
-            raise InvalidInput(f"{self.name}: only {len(points)} points visible", n=len(points))
-        cos_inc = np.einsum("ij,ij->i", -ray_dirs, true_normals)
-        incidence = np.arccos(np.clip(cos_inc, -1, 1))
-        keep = incidence < MAX_INCIDENCE
-        points, ray_dirs, depth, incidence = points[keep], ray_dirs[keep], depth[keep], incidence[keep]
-        if noise:
-            sigma = kinect_axial_sigma(depth, incidence)
-            points = points + rng.normal(size=len(points))[:, None] * sigma[:, None] * ray_dirs
-        if len(points) > n:
-            points = points[np.sort(rng.choice(len(points), size=int(n), replace=False))]
+        camera = camera_position(rng, view, distance)
+        hits = render_view(self.shape, camera, self.size)
+        points = kinect_returns(*hits, rng, n, noise, self.name)
         normals = estimate_inward_normals(points, viewpoint=camera, knn=knn)
         return ObjectCloud.create(points, normals, frame="object", com=self.com)
+
+
+def camera_position(rng: np.random.Generator, view: np.ndarray | None = None,
+                    distance: float | None = None,
+                    distance_range: tuple[float, float] = CAMERA_DISTANCE) -> np.ndarray:
+    """A camera position [3] m about the object's centre: direction `view` (uniformly
+    random if None) at `distance` (uniform in distance_range if None)."""
+    view = rng.normal(size=3) if view is None else np.asarray(view, float)
+    view = view / np.linalg.norm(view)
+    distance = float(rng.uniform(*distance_range) if distance is None else distance)
+    return distance * view
+
+
+def kinect_returns(points: np.ndarray, true_normals: np.ndarray, ray_dirs: np.ndarray,
+                   depth: np.ndarray, rng: np.random.Generator, n: int, noise: bool = True,
+                   name: str = "object") -> np.ndarray:
+    """What the sensor returns of the ray hits (points [H,3], outward normals [H,3], unit ray
+    directions [H,3], optical depths [H] [m]): grazing returns dropped, axial noise along
+    each ray, at most n points (seeded subsample). Raises InvalidInput below 10 points."""
+    if len(points) < 10:
+        raise InvalidInput(f"{name}: only {len(points)} points visible", n=len(points))
+    cos_inc = np.einsum("ij,ij->i", -ray_dirs, true_normals)
+    incidence = np.arccos(np.clip(cos_inc, -1, 1))
+    keep = incidence < MAX_INCIDENCE
+    points, ray_dirs, depth, incidence = points[keep], ray_dirs[keep], depth[keep], incidence[keep]
+    if noise:
+        sigma = kinect_axial_sigma(depth, incidence)
+        points = points + rng.normal(size=len(points))[:, None] * sigma[:, None] * ray_dirs
+    if len(points) > n:
+        points = points[np.sort(rng.choice(len(points), size=int(n), replace=False))]
+    return points
+
+
+def camera_rays(camera: np.ndarray, radius: float, fx: float = KINECT_FX
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Unit ray directions [R,3] (object frame) and camera-frame unit directions [R,3] (z =
+    optical axis) of the pixels of a pinhole camera at `camera` [m] looking at the origin,
+    only those whose rays pass within `radius` [m] of it (no others can hit an object
+    inside that sphere)."""
+    dist = float(np.linalg.norm(camera))
+    z_axis = -camera / dist
+    x_axis = np.cross(z_axis, [0.0, 0.0, 1.0] if abs(z_axis[2]) < 0.9 else [1.0, 0.0, 0.0])
+    x_axis /= np.linalg.norm(x_axis)
+    y_axis = np.cross(z_axis, x_axis)
+    half_px = int(np.ceil(fx * radius / np.sqrt(dist ** 2 - radius ** 2))) + 1
+    u, v = np.meshgrid(np.arange(-half_px, half_px + 1), np.arange(-half_px, half_px + 1))
+    d_cam = np.stack([u.ravel() / fx, v.ravel() / fx, np.ones(u.size)], axis=1)
+    d_cam /= np.linalg.norm(d_cam, axis=1, keepdims=True)
+    dirs = d_cam @ np.stack([x_axis, y_axis, z_axis])   # camera -> object frame
+    along = dirs @ -camera
+    miss_dist = np.linalg.norm(-camera[None] - along[:, None] * dirs, axis=1)
+    near = miss_dist < radius
+    return dirs[near], d_cam[near]
 
 
 def render_view(shape: Placed, camera: np.ndarray, size: float, fx: float = KINECT_FX,
                 max_steps: int = 200):
     """Sphere-trace one ray per pixel toward the origin. Returns hit points [H,3], outward
     unit normals [H,3] (SDF gradient), ray directions [H,3] and optical depths [H] [m]."""
-    dist = float(np.linalg.norm(camera))
-    z_axis = -camera / dist
-    x_axis = np.cross(z_axis, [0.0, 0.0, 1.0] if abs(z_axis[2]) < 0.9 else [1.0, 0.0, 0.0])
-    x_axis /= np.linalg.norm(x_axis)
-    y_axis = np.cross(z_axis, x_axis)
     radius = 0.5 * np.sqrt(3.0) * size * 1.05          # bounds the object about its com
-    half_px = int(np.ceil(fx * radius / np.sqrt(dist ** 2 - radius ** 2))) + 1
-    u, v = np.meshgrid(np.arange(-half_px, half_px + 1), np.arange(-half_px, half_px + 1))
-    d_cam = np.stack([u.ravel() / fx, v.ravel() / fx, np.ones(u.size)], axis=1)
-    d_cam /= np.linalg.norm(d_cam, axis=1, keepdims=True)
-    dirs = d_cam @ np.stack([x_axis, y_axis, z_axis])   # camera -> object frame
-    # Only rays that pass within `radius` of the centre can hit.
+    dirs, d_cam = camera_rays(camera, radius, fx)
     along = dirs @ -camera
     miss_dist = np.linalg.norm(-camera[None] - along[:, None] * dirs, axis=1)
-    near = miss_dist < radius
-    dirs, d_cam, along, miss_dist = dirs[near], d_cam[near], along[near], miss_dist[near]
     t = along - np.sqrt(radius ** 2 - miss_dist ** 2)   # entry into the bounding sphere
     t_far = along + radius
     active = np.ones(len(t), bool)
