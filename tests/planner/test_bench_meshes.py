@@ -63,6 +63,8 @@ def test_ik_failure_class_reads_the_reason():
                             "failed: collision: could not move the robot out of the object "
                             "(penetration 4 mm)") == "collision"
     assert ik_failure_class("IK failed: joint_limits: q3 at its bound") == "joint_limits"
+    assert ik_failure_class("furthest failure: NO_IK_SOLUTION robot 1.6 mm inside the "
+                            "object (limit 1.2 mm)") == "dense_penetration"
     assert ik_failure_class("no set of 3 contact regions can produce the wrench") is None
 
 

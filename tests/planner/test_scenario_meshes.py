@@ -223,3 +223,19 @@ def test_the_sets_drawn_do_not_overlap():
     assert {o.source for o in dev} <= {"open3d", "ours", "pybullet"}
     assert all(o.name.startswith(("ours_", "random_urdf_0")) for o in dev)
     assert all(d["reason"] for d in dropped)
+
+
+def test_open_mesh_sign_by_winding_number_matches_the_box():
+    """A cube with one triangle missing: ray parity through the hole miscounts; the
+    winding number keeps the sign of the exact box everywhere 1 cm off its surface."""
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.08, 0.08, 0.08))
+    v, f = np.asarray(box.vertices, float), np.asarray(box.faces)[1:]
+    solid = M.MeshSolid(v, f, [(0, len(f))], "open")
+    q = np.random.default_rng(11).uniform(-0.1, 0.1, size=(20000, 3))
+    exact = np.max(np.abs(q) - 0.04, axis=1)          # inside the box: < 0 (exact there)
+    clear = np.abs(exact) > 0.01
+    assert np.array_equal(solid.signed_distance(q[clear]) < 0, exact[clear] < 0)
+    assert solid.signed_distance(np.zeros((1, 3)))[0] == pytest.approx(-0.04, abs=1e-6)
+    assert M.MeshSolid(v, f, [(0, len(f))], "rays").solid == "open"   # the former name

@@ -252,10 +252,15 @@ def read_results(path: Path) -> dict[str, dict]:
 
 
 def ik_failure_class(message: str) -> str | None:
-    """The IK stage's failure reason named in a result message ("IK failed: REASON: ..."),
-    e.g. collision, joint limits; None when the message names no IK failure."""
+    """The IK stage's failure named in a result message: the REASON of "IK failed: REASON:
+    ..." (e.g. collision, joint_limits), or "dense_penetration" for an IK solution whose
+    densely sampled surface stayed too deep in the cloud ("robot X mm inside the object
+    (limit ...)"); None when the message names no IK failure."""
     match = re.search(r"IK failed: ([^:(]+)", message or "")
-    return match.group(1).strip() if match else None
+    if match:
+        return match.group(1).strip()
+    return "dense_penetration" if re.search(r"mm inside the object \(limit", message or "") \
+        else None
 
 
 def evaluate(tasks: list[dict], bench: dict, sdfs: dict, results: dict[str, dict]) -> list[dict]:

@@ -25,10 +25,13 @@ each closed one oriented outward (trimesh fix_normals; volume > 0); tiny compone
               distance = the least over the components: exact outside; inside, the depth
               within the deepest component, a lower bound of the depth in the union that
               is exact but near the seams where components overlap
-    "rays"    some component open: one ray-cast scene, sign = majority of 9 rays
+    "open"    some component open: inside = generalized winding number > 1/2 (Jacobson et
+              al. 2013: robust to holes, where ray parity is not: a 9-ray majority read
+              a gripper 84 mm from an open mug as inside it); distance = to the nearest
+              triangle (Open3D); task directories written before call it "rays"
 and its sign is checked on surface samples 0.5 mm along (outside) and against (inside)
 the outward normals: a mesh where more than SIGN_TOLERANCE of either disagree is dropped
-with the reason (2 % for "rays"; 5 % for closed components, whose sign is exact by
+with the reason (2 % for "open"; 5 % for closed components, whose sign is exact by
 construction: there the check catches a wrong orientation, ~50-100 % wrong, while
 features thinner than 0.5 mm cost a few %). The surface the clouds sample is the union's boundary (component samples
 inside another component rejected). Placement: scaled (uniformly, after the asset's own
@@ -59,7 +62,7 @@ log = logging.getLogger(__name__)
 
 SIZE_RANGE = (0.07, 0.13)           # [m] largest bounding-box edge
 SIGN_OFFSET = 5e-4                  # [m] sign check offset along the normals
-SIGN_TOLERANCE = {"rays": 0.02, "union": 0.05}   # largest share of disagreeing points
+SIGN_TOLERANCE = {"open": 0.02, "union": 0.05}   # largest share of disagreeing points
 SIGN_SAMPLES = 4000
 MIN_COMPONENT_FRACTION = 1e-3       # of the total surface area
 MONTE_CARLO_POINTS = 100_000
@@ -102,7 +105,7 @@ class RawMesh:
 class ThirdPartyObject:
     """A placed solid (object frame: centre of mass at the origin). vertices [V,3] m and
     faces [F,3] of all kept components (outward winding); component_faces: each
-    component's face index range; solid: "union" | "rays" (module doc)."""
+    component's face index range; solid: "union" | "open" (module doc)."""
 
     name: str
     source: str
@@ -166,7 +169,7 @@ class MeshSolid:
 
         self._o3d = o3d
         self.vertices, self.faces = np.asarray(vertices, float), np.asarray(faces, np.int64)
-        self.solid = solid
+        self.solid = "open" if solid == "rays" else solid   # "rays": its former name
         self.components = [self.faces[a:b] for a, b in component_faces]
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(_t_mesh(self.vertices, self.faces))
@@ -184,9 +187,9 @@ class MeshSolid:
         return self._o3d.core.Tensor(np.asarray(points, dtype=np.float32).reshape(-1, 3))
 
     def inside(self, points: np.ndarray) -> np.ndarray:
+        if self.solid == "open":
+            return self.winding_number(points) > 0.5
         q = self._tensor(points)
-        if self.solid == "rays":
-            return self.scene.compute_occupancy(q, nsamples=9).numpy() > 0.5
         if not self.parts:
             return self.scene.compute_occupancy(q, nsamples=3).numpy() > 0.5
         out = np.zeros(len(q), bool)
@@ -196,15 +199,36 @@ class MeshSolid:
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, dtype=float).reshape(-1, 3)
-        if self.solid == "rays":
-            return self.scene.compute_signed_distance(self._tensor(p), nsamples=9
-                                                      ).numpy().astype(float)
+        if self.solid == "open":
+            dist = self.scene.compute_distance(self._tensor(p)).numpy().astype(float)
+            return np.where(self.winding_number(p) > 0.5, -dist, dist)
         if not self.parts:
             return self.scene.compute_signed_distance(self._tensor(p), nsamples=5
                                                       ).numpy().astype(float)
         q = self._tensor(p)
         return np.min([s.compute_signed_distance(q, nsamples=3).numpy() for s in self.parts],
                       axis=0).astype(float)
+
+    def winding_number(self, points: np.ndarray, chunk_elements: int = 400_000) -> np.ndarray:
+        """Generalized winding number [L] of the whole mesh at points [L,3]: the solid
+        angle of every triangle (Van Oosterom-Strackee) over 4 pi; 1 inside, 0 outside a
+        closed outward mesh, smooth across holes. Points outside the bounding box get 0
+        (they are outside whatever the mesh's holes)."""
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        out = np.zeros(len(p))
+        lo, hi = self.vertices.min(0), self.vertices.max(0)
+        idx = np.flatnonzero(np.all((p >= lo) & (p <= hi), axis=1))
+        A, B, C = (self.vertices[self.faces[:, k]] for k in range(3))   # [F,3] each
+        chunk = max(1, chunk_elements // len(self.faces))
+        for s in range(0, len(idx), chunk):
+            q = p[idx[s:s + chunk], None, :]                            # [c,1,3]
+            a, b, c = A[None] - q, B[None] - q, C[None] - q               # [c,F,3]
+            la, lb, lc = (np.sqrt(np.einsum("cfk,cfk->cf", x, x)) for x in (a, b, c))
+            num = np.einsum("cfk,cfk->cf", a, np.cross(b, c))
+            den = (la * lb * lc + np.einsum("cfk,cfk->cf", a, b) * lc
+                   + np.einsum("cfk,cfk->cf", b, c) * la + np.einsum("cfk,cfk->cf", c, a) * lb)
+            out[idx[s:s + chunk]] = np.arctan2(num, den).sum(axis=1) / (2 * np.pi)
+        return out
 
     def _component_of_face(self) -> np.ndarray:
         owner = np.zeros(len(self.faces), np.int64)
@@ -434,9 +458,9 @@ def prepare(raw: RawMesh, seed: int) -> ThirdPartyObject:
     if not parts:
         raise DroppedMesh(f"{raw.name}: no usable component", name=raw.name,
                           reason="no usable component")
-    solid = "rays" if open_ else "union"
+    solid = "open" if open_ else "union"
     if open_:
-        notes.append(f"{len(open_)} open component(s): sign by the majority of 9 rays")
+        notes.append(f"{len(open_)} open component(s): sign by the winding number")
     verts, faces, ranges, start, offset = [], [], [], 0, 0
     for p in parts:
         verts.append(np.asarray(p.vertices, float))
