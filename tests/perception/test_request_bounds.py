@@ -9,9 +9,13 @@
 - Chunked margins equal unchunked ones (chunk size 7 vs the default).
 - Every stage raises Timeout naming itself once its deadline passes, the pipeline turns
   it into TIMED_OUT with that failed_stage.
-- The largest allowed request (MAX_CLOUD_POINTS cloud decoded, the largest allowed
-  region-set enumeration, a synthesis on the decoded cloud) peaks below 2 GB: measured
-  as the max RSS of a subprocess.
+- Memory by construction: limits.request_memory_bound's sum stays below 2 GB; its
+  decode and region-set terms bound what the code allocates (tracemalloc peaks of
+  request_object_cloud on a padded float64 cloud and of decide_region_sets, scaled by
+  the per-point / per-set figures); the largest allowed request (MAX_CLOUD_POINTS cloud
+  decoded, the largest allowed region-set enumeration, a synthesis on the decoded
+  cloud) grows a subprocess's RSS by less than the bound's request part, and peaks
+  below 2 GB.
 """
 
 from __future__ import annotations
@@ -149,6 +153,76 @@ def test_chunked_margins_equal_unchunked(sphere, regions, monkeypatch):
     assert whole.sets.shape == (math.comb(14, 3), 3)
 
 
+def test_memory_bound_sums_its_terms_below_2_gb():
+    bound = limits.request_memory_bound()
+    terms = {k: v for k, v in bound.items() if k not in ("request", "baseline", "total")}
+    assert bound["request"] == sum(terms.values())
+    assert bound["total"] == bound["request"] + limits.PROCESS_BASELINE_BYTES
+    assert bound["total"] < limits.REQUEST_MEMORY_LIMIT == 2 * 2 ** 30, bound
+    # independent arithmetic of the two largest terms
+    assert terms["decoded"] == limits.MAX_CLOUD_POINTS * limits.DECODE_BYTES_PER_POINT
+    assert terms["margin_chunk"] == 2 * 4096 * 8 * (128 + 13) * 8
+    # the region-set enumeration allowed by the limits stays within the term's count
+    worst = max(limits.region_set_count(S, K) for S in range(1, limits.MAX_REGIONS + 1)
+                for K in range(1, limits.MAX_CONTACTS + 1)
+                if limits.region_set_count(S, K) <= limits.MAX_REGION_SETS)
+    assert worst <= limits.MAX_REGION_SETS
+
+
+def _traced_peak(fn):
+    """(result, peak bytes numpy and Python allocated while fn ran) via tracemalloc."""
+    import gc
+    import tracemalloc
+
+    gc.collect()
+    tracemalloc.start()
+    try:
+        out = fn()
+        return out, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_decode_allocates_within_the_per_point_bound():
+    from unicontact_planner.ros_conversions import request_object_cloud
+
+    n = 200_000
+    rng = np.random.default_rng(2)
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    cols = dict(zip(("x", "y", "z", "normal_x", "normal_y", "normal_z"),
+                    (*(0.05 * d).T, *(-d).T)))
+    msg = build_cloud(cols, frame_id="object", point_step=64, row_padding=16)  # both copies
+    cloud, peak = _traced_peak(lambda: request_object_cloud(msg, com=np.zeros(3)))
+    assert cloud.num_points == n
+    np.testing.assert_allclose(cloud.points, 0.05 * d)
+    allowed = n * limits.DECODE_BYTES_PER_POINT + len(msg.data)  # + the row copy
+    assert peak <= allowed, f"decode peaked at {peak / n:.0f} B per point"
+    print(f"\ndecode: {peak / n:.0f} B per point (bound {allowed / n:.0f})")
+    wide = build_cloud({k: np.zeros((1, 4, 3), np.float32) for k in "xyz"})  # count 3 each
+    with pytest.raises(InvalidInput, match="count 1"):
+        request_object_cloud(wide, use_centroid=True)
+
+
+def test_region_sets_allocate_within_the_per_set_bound(sphere, monkeypatch):
+    """The per-set term, with margin chunks made small so that they do not hide it."""
+    monkeypatch.setattr(region_sets, "MARGIN_CHUNK", 64)
+    cfg = RegionSetConfig(num_contacts=3)
+    fixed_regions = segment(sphere, SegmentationConfig(num_regions=20, seed=0))
+    _, fixed = _traced_peak(lambda: decide_region_sets(sphere, fixed_regions, LIFT, cfg))
+    K, S = 5, 16
+    regions16 = segment(sphere, SegmentationConfig(num_regions=S, seed=0))
+    sets = limits.region_set_count(S, K)  # 15504
+    _, peak = _traced_peak(lambda: decide_region_sets(
+        sphere, regions16, LIFT, RegionSetConfig(num_contacts=K)))
+    chunk = 2 * 64 * K * (128 + 13) * 8
+    per_set = (peak - fixed) / sets  # what grows with the sets (1540 sets at S = 20, K = 3)
+    allowed = sets * (8 * K + limits.REGION_SET_BYTES) + chunk + fixed
+    assert peak <= allowed, f"region sets: {per_set:.0f} B per set"
+    print(f"\nregion sets: {per_set:.0f} B per set above a fixed {fixed / 2 ** 20:.1f} MiB "
+          f"(bound {8 * K + limits.REGION_SET_BYTES} B per set)")
+
+
 @dataclass(frozen=True)
 class StageDeadline(Deadline):
     """Never expires by the clock; its check fails for one stage name only."""
@@ -234,15 +308,22 @@ from unicontact_perception.segmentation import SegmentationConfig, segment
 from unicontact_planner.pipeline import ContactSynthesizer, SynthesisConfig
 from unicontact_planner.ros_conversions import request_object_cloud
 
-out = {}
+def rss_bytes():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+
+synth = ContactSynthesizer("panda_hand", SynthesisConfig(num_contacts=2, init="random",
+                                                         num_regions=limits.MAX_REGIONS))
+out = {"baseline": rss_bytes()}
 n = limits.MAX_CLOUD_POINTS
 rng = np.random.default_rng(0)
-d = rng.normal(size=(n, 3)).astype(np.float32)
+d = rng.normal(size=(n, 3))
 d /= np.linalg.norm(d, axis=1, keepdims=True)
 p = 0.05 * d
 fields = dict(zip(("x", "y", "z", "normal_x", "normal_y", "normal_z"),
                   (p[:, 0], p[:, 1], p[:, 2], -d[:, 0], -d[:, 1], -d[:, 2])))
-msg = build_cloud(fields, frame_id="object")
+msg = build_cloud(fields, frame_id="object", point_step=64, row_padding=16)  # padded: copied
 del d, p, fields
 out["message_mb"] = len(msg.data) / 2 ** 20
 cloud = request_object_cloud(msg, com=np.zeros(3))          # the node's decode
@@ -252,8 +333,6 @@ bare = build_cloud({k: np.asarray(cloud.points[:, i], np.float32)
                     for i, k in enumerate("xyz")}, frame_id="object")
 out["no_normals_points"] = request_object_cloud(bare, use_centroid=True).num_points
 del bare
-synth = ContactSynthesizer("panda_hand", SynthesisConfig(num_contacts=2, init="random",
-                                                         num_regions=limits.MAX_REGIONS))
 result = synth.synthesize(cloud, [0, 0, 3.0, 0, 0, 0], deadline=Deadline.after(30.0))
 out["synthesis"] = result.status
 small, _ = cloud, None
@@ -269,7 +348,7 @@ try:
     out["region_sets"] = "done"
 except Timeout:
     out["region_sets"] = "timed out"
-out["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+out["peak"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 print(json.dumps(out))
 """
 
@@ -281,6 +360,10 @@ def test_largest_allowed_request_peaks_below_2_gb():
     assert done.returncode == 0, done.stderr[-3000:]
     out = json.loads(done.stdout.strip().splitlines()[-1])
     print(f"\nlargest allowed request: {out}")
-    assert out["points"] == limits.MAX_CLOUD_POINTS and out["message_mb"] > 60
+    assert out["points"] == limits.MAX_CLOUD_POINTS
+    assert out["message_mb"] > 0.9 * limits.MAX_CLOUD_BYTES / 2 ** 20
     assert out["sets"] <= limits.MAX_REGION_SETS
-    assert out["peak_mb"] < 2048, out
+    bound = limits.request_memory_bound()
+    assert out["peak"] - out["baseline"] < bound["request"], (out, bound)
+    assert out["baseline"] < limits.PROCESS_BASELINE_BYTES, out
+    assert out["peak"] < limits.REQUEST_MEMORY_LIMIT, out

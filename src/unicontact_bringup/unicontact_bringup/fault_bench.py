@@ -119,7 +119,7 @@ def run(args) -> dict:
         if fault in faults:
             counts = ", ".join(f"{s} {n}" for s, n in sorted(faults[fault].items()))
             lines.append(f"  {fault:13s} {counts}")
-    lines.append("  reaction time (fault or goal -> result) [ms]:")
+    lines.append(f"  reaction time (fault or goal -> result): p50 {p50:.0f} ms, p95 {p95:.0f} ms")
     figures["lines"] = lines
     return figures
 

@@ -10,12 +10,17 @@ with INVALID_INPUT naming the limit, instead of allocating until the process die
   MAX_CLOUD_POINTS   height * width of a PointCloud2 decoded
   MAX_CLOUD_BYTES    bytes of a PointCloud2's data decoded
 
-Memory by construction (docs/architecture.md, "Request bounds"): decoding copies at most
-the fields asked for, <= 6 float64 columns of MAX_CLOUD_POINTS (144 MB) next to the
-message itself (<= MAX_CLOUD_BYTES); the pipeline subsamples to its max_points before
-any per-point structure; region sets hold O(MAX_REGION_SETS * K) integers and compute
-their margins in chunks. tests/perception/test_request_bounds.py measures the peak of
-the largest allowed request in a subprocess against 2 GB.
+Memory by construction (docs/architecture.md, "Request bounds"): `request_memory_bound`
+adds up, from these constants, the bytes one request can hold at its peak: its cloud
+message (<= MAX_CLOUD_BYTES) and read_fields' contiguous copy of padded rows, the decoded
+columns (DECODE_BYTES_PER_POINT per declared point: field copies, float64 stacks, the
+finite-row selection and the ObjectCloud), the region-set tables (REGION_SET_BYTES per
+set and contact) and one margin chunk ([MARGIN_CHUNK, K, probes] float64, twice), and
+the pipeline's per-point structures on its subsample of max_points. With a process
+baseline below PROCESS_BASELINE_BYTES that stays under REQUEST_MEMORY_LIMIT (2 GB);
+tests/perception/test_request_bounds.py checks the sum and measures the largest allowed
+request in a subprocess against it. Concurrent requests add theirs (workers) and a
+queued request holds its message.
 
 Each check raises InvalidInput with `limit` (the constant's name), `value` and `maximum`
 in its details.
@@ -30,11 +35,45 @@ from .errors import InvalidInput
 MAX_CONTACTS = 8
 MAX_REGIONS = 62
 MAX_REGION_SETS = 200_000
-# Above a Kinect v2 full-HD frame (1920 x 1080 = 2.07 M points); 3 M x 48 B (float64
-# x y z + normals, the planner nodes' layout) = 144 MB.
-MAX_CLOUD_POINTS = 3_000_000
-MAX_CLOUD_BYTES = 256 * 2 ** 20
+# Above a Kinect v2 full-HD frame (1920 x 1080 = 2.07 M points); 2.5 M x 64 B (float64
+# x y z + normals, the planner nodes' layout, padded to 64 B) fits MAX_CLOUD_BYTES.
+MAX_CLOUD_POINTS = 2_500_000
+MAX_CLOUD_BYTES = 160 * 2 ** 20
+MARGIN_CHUNK = 4096               # region sets per margin batch (region_sets.py)
 
+# Per-request memory (request_memory_bound): what the code below a request allocates at
+# once, counted from the code that allocates it (module doc).
+REQUEST_MEMORY_LIMIT = 2 * 2 ** 30
+PROCESS_BASELINE_BYTES = 768 * 2 ** 20  # interpreter, torch, pinocchio, open3d, models
+# 6 fields x 8 B copied, points and normals stacked as float64 (48 B), their finite rows
+# (48 B) and the ObjectCloud's own arrays (48 B), temporaries of the normalisation (48 B)
+DECODE_BYTES_PER_POINT = 6 * 8 + 4 * 48 + 16
+# per set: its [K] int64 row (counted at MAX_CONTACTS) and the bitmasks, np.unique's
+# sort and inverse, the subset decisions, margins, order and lexsort keys (generous:
+# tests/perception/test_request_bounds.py traces what grows with the sets)
+REGION_SET_BYTES = 1024
+# ObjectCloud, KD-trees, region surfaces, potential field, IK samples on max_points
+PIPELINE_BYTES_PER_POINT = 4096
+
+
+def request_memory_bound(num_probes: int = 128, max_points: int = 8192,
+                         baseline: int = PROCESS_BASELINE_BYTES) -> dict[str, int]:
+    """Upper bound [bytes] of one request's memory, by term and "total" (module doc).
+    num_probes: region_sets' random margin probes (+ 12 axis and 1 target direction);
+    max_points: the pipeline's subsample size; baseline: the process before the request."""
+    probes = int(num_probes) + 13
+    terms = {
+        "message": MAX_CLOUD_BYTES,
+        "row_copy": MAX_CLOUD_BYTES,
+        "decoded": MAX_CLOUD_POINTS * DECODE_BYTES_PER_POINT,
+        "region_sets": MAX_REGION_SETS * (8 * MAX_CONTACTS + REGION_SET_BYTES),
+        "margin_chunk": 2 * MARGIN_CHUNK * MAX_CONTACTS * probes * 8,
+        "pipeline": int(max_points) * PIPELINE_BYTES_PER_POINT,
+    }
+    terms["request"] = sum(terms.values())
+    terms["baseline"] = int(baseline)
+    terms["total"] = terms["request"] + terms["baseline"]
+    return terms
 
 def _refuse(what: str, value: int, maximum: int, limit: str, hint: str = "") -> None:
     raise InvalidInput(f"{what} = {value} exceeds the limit {limit} = {maximum}"

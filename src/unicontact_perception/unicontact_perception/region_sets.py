@@ -52,13 +52,13 @@ import numpy as np
 
 from .deadline import Deadline, check_deadline
 from .errors import InvalidInput
-from .limits import MAX_REGION_SETS, check_contacts, check_region_sets, check_regions
+from .limits import (MARGIN_CHUNK, MAX_REGION_SETS, check_contacts, check_region_sets,
+                     check_regions)
 from .object_cloud import ObjectCloud
 from .segmentation import Regions
 from .wrench import edge_wrenches
 
 ZERO_WRENCH_RULES = ("force_closure", "equilibrium")
-MARGIN_CHUNK = 4096  # sets per margin batch: [chunk, K, probes] float64 <= 37 MB
 STAGE = "region_sets"
 
 

@@ -113,6 +113,10 @@ def request_object_cloud(cloud_msg: Any, com=None, use_centroid: bool = False,
         raise InvalidInput("object cloud is empty (width * height == 0)")
     names = {f.name for f in cloud_msg.fields}
     has_normals = set(NORMAL_FIELDS) <= names
+    multi = [f.name for f in cloud_msg.fields if f.name in ("x", "y", "z", *NORMAL_FIELDS)
+             and int(getattr(f, "count", 1)) != 1]
+    if multi:  # one value per point each (and the decode bound counts them so)
+        raise InvalidInput(f"cloud fields {multi} must have count 1", fields=multi)
     f = read_fields(cloud_msg, ("x", "y", "z", *NORMAL_FIELDS) if has_normals else ("x", "y", "z"))
     points = np.stack([np.asarray(f[k], dtype=np.float64).reshape(-1) for k in "xyz"], axis=1)
     rows, keep = finite_rows(points)
