@@ -74,3 +74,29 @@ def test_robots_command_describes_a_file(tmp_path, capsys):
     listing = json.loads(capsys.readouterr().out)
     assert len(listing) == 1 and listing[0]["format"] == "urdf" and listing[0]["dof"] == 6
     assert sorted(listing[0]["contact_frames"]) == ["finger0_tip", "finger1_tip", "finger2_tip"]
+
+
+def test_meshes_option_runs_only_those_objects(monkeypatch, tmp_path):
+    """`--meshes cone` runs the 8 cone tasks per hand (4 wrenches x 6/3 columns); an
+    unknown object is INVALID_INPUT. The synthesis itself is stubbed out (the filter is
+    what is tested): every task reports a failure."""
+    from unicontact_perception.errors import InvalidInput
+    from unicontact_planner import batch
+
+    ran = []
+
+    class Runner:
+        def run_task(self, task):
+            ran.append(task["id"])
+            return {"success": False, "status": "NO_IK_SOLUTION", "message": "stub",
+                    "timing_ms": {"total": 1.0}}
+
+    monkeypatch.setattr(batch, "BatchRunner", Runner)
+    args = argparse.Namespace(third_party="", bundled="panda_hand", out_dir=str(tmp_path),
+                              seed=0, meshes="cone")
+    figures = hands.run(args)
+    assert figures["meshes"] == ["cone"] and len(ran) == 8
+    assert all(i.startswith("cone/") and "/panda_hand/" in i for i in ran)
+    assert figures["hands"]["panda_hand"]["n"] == 8
+    with pytest.raises(InvalidInput, match="unknown"):
+        hands.run(argparse.Namespace(**{**vars(args), "meshes": "cone,teapot"}))

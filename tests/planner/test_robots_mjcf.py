@@ -21,13 +21,17 @@ from unicontact_planner.bench.hands import (ROBOSUITE_EXTRA, ROBOSUITE_GRIPPERS,
 from unicontact_planner.robots import load_robot
 from unicontact_planner.scenarios.third_party import AssetUnavailable, pybullet_data
 
-# Fingers of each hand (its hardware); MuJoCo 3.3 refuses two of robosuite's files
+# Fingers of each hand that can move under its description's couplings (its hardware,
+# except robosuite's Robotiq 3F, whose middle finger its couplings lock: see
+# test_robots_couplings.py); MuJoCo 3.3 refuses two of robosuite's files
 # (robotiq_gripper_85.xml repeats a mesh name, xarm7_gripper.xml has an attribute its
-# schema refuses; pinocchio's parser reads both).
-FINGERS = {"robotiq_2f85": 2, "robotiq_2f140": 2, "robotiq_3f": 3, "jaco_3f": 3,
+# schema refuses; pinocchio's parser reads both). Robosuite's Jaco is refused: its
+# couplings contradict its joint ranges (test_robots_couplings.py).
+FINGERS = {"robotiq_2f85": 2, "robotiq_2f140": 2, "robotiq_3f": 2,
            "panda_mjcf": 2, "rethink": 2, "xarm": 2, "bd_jaw": 1, "inspire_right": 5,
            "fourier_right": 5, "inspire_left": 5, "fourier_left": 5}
 MUJOCO_REFUSES = {"robotiq_2f85", "xarm"}
+REFUSED = {"jaco_3f"}
 
 
 def _description(name: str) -> str:
@@ -52,14 +56,21 @@ def _pose(rot, pos) -> np.ndarray:
 
 
 # ----- MJCF loading agrees with MuJoCo ---------------------------------------------------
-@pytest.mark.parametrize("name", sorted(set(ROBOSUITE_GRIPPERS) - MUJOCO_REFUSES))
+@pytest.mark.parametrize("name", sorted(set(ROBOSUITE_GRIPPERS) - MUJOCO_REFUSES - REFUSED))
 def test_mjcf_kinematics_limits_and_collision_bodies_agree_with_mujoco(name):
     path = _description(name)
     robot = load_robot(path)
     m = _mj_model(path)
     assert robot.description_format == "mjcf" and robot.floating_base
-    # joint ranges in MuJoCo's coordinates (qpos), also for joints with a `ref`
+    # joint ranges in MuJoCo's coordinates (qpos), also for joints with a `ref`; joints
+    # in an equality or a tendon: test_robots_couplings.py
+    coupled = {int(m.eq_obj1id[e]) for e in range(m.neq) if m.eq_type[e] == mujoco.mjtEq.mjEQ_JOINT}
+    coupled |= {int(m.eq_obj2id[e]) for e in range(m.neq) if m.eq_type[e] == mujoco.mjtEq.mjEQ_JOINT}
+    coupled |= {int(m.wrap_objid[w]) for w in range(m.nwrap)
+                if m.wrap_type[w] == mujoco.mjtWrap.mjWRAP_JOINT}
     for j in range(m.njnt):
+        if j in coupled:
+            continue
         jname = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
         info = next(i for i in robot.independent_joints if i.name == jname)
         lo, hi = (m.jnt_range[j] if m.jnt_limited[j] else (-np.pi, np.pi))
@@ -227,7 +238,7 @@ def test_contact_frames_of_third_party_hands_are_their_fingertips(name):
     for extra in set(frames) - set(tips):   # the one-jaw gripper's fixed jaw
         jaw_root = next(b for b in reversed(chain(tips[0])) if bodies[b]["joints"])
         assert extra in chain(jaw_root)[1:]
-    if len(frames) == 2:
+    if len(frames) == 2 and name != "robotiq_3f":   # the 3F's movable two sit side by side
         q = robot.mid_configuration()
         points, normals = [], []
         for f in frames:
@@ -270,10 +281,15 @@ def test_third_party_descriptions_never_end_internal_error(tmp_path):
     runner = BatchRunner(time_budget_s=1.5)
     names = sorted(set(ROBOSUITE_GRIPPERS) | set(ROBOSUITE_EXTRA))
     for name in names:
-        robot = load_robot(_description(name))
-        result = runner.run_task({**task, "robot": robot.urdf_path,
-                                  "contacts": min(3, len(robot.contact_frames))})
+        path = _description(name)
+        try:
+            contacts = min(3, len(load_robot(path).contact_frames))
+        except RobotModelError:
+            assert name in REFUSED
+            contacts = 3
+        result = runner.run_task({**task, "robot": path, "contacts": contacts})
         assert result["status"] != "INTERNAL_ERROR", (name, result["message"])
+        assert name not in REFUSED or result["status"] == "INVALID_INPUT"
 
 
 def test_checker_uses_mujoco_kinematics_for_mjcf(tmp_path):

@@ -14,7 +14,12 @@ the true solid (1 mm along one is deeper than 1 mm against it); contacts within 
 the true surface; each link_point within 2 mm of its link's collision surface and, placed
 by forward kinematics of base_pose + joint_positions, within 2 mm of its contact; joints
 inside their URDF limits, mimic joints consistent; no collision geometry deeper than 2 mm
-inside the object.
+inside the object. For an MJCF description also its couplings, as MuJoCo defines them:
+every active joint / tendon equality and every limited tendon's range, evaluated by
+MuJoCo's own engine (mj_fwdPosition: equality rows' efc_pos, ten_length) at the reported
+joint values, or, when MuJoCo refuses the file, from the XML read here (polynomials
+evaluated in full, fixed tendon lengths sum coef * q, values at qpos0 from pinocchio's
+MJCF parser); every hinge and slide joint must be reported.
 """
 
 from __future__ import annotations
@@ -37,11 +42,12 @@ PENETRATION_TOL = 2e-3  # [m]
 SURFACE_TOL = 2e-3      # [m] contact to the true surface
 LIMIT_TOL = 1e-6        # [rad] or [m]
 MIMIC_TOL = 1e-4        # [rad] or [m]
+COUPLING_TOL = 1e-4     # [rad] or [m] (tendon length: coef-weighted)
 SAMPLE_SPACING = 1.5e-3  # [m] collision-surface sample spacing
 
 SignedDistance = Callable[[np.ndarray], np.ndarray]
-CHECK_NAMES = ("wrench", "cone", "normal", "surface", "limits", "mimic", "link_point", "reach",
-               "penetration", "structure")
+CHECK_NAMES = ("wrench", "cone", "normal", "surface", "limits", "mimic", "coupling",
+               "link_point", "reach", "penetration", "structure")
 
 
 @dataclass
@@ -261,6 +267,10 @@ class _RobotGeometry:
             q[:7] = pin.SE3ToXYZQUAT(pin.SE3(base[:3, :3], base[:3, 3]))
         return q
 
+    def coupling_violations(self, joints: dict[str, float]) -> list[str]:
+        """A URDF's only couplings are its mimic joints (checked from `joints.mimic`)."""
+        return []
+
     def place(self, joints: dict[str, float], base: np.ndarray) -> _Placed:
         """Own forward kinematics: every joint set explicitly from the result; the root
         link at `base` (4x4, object frame)."""
@@ -312,6 +322,106 @@ class _PinocchioMjcfGeometry(_RobotGeometry):
                 if abs(lo) < 1e100 and abs(hi) < 1e100:
                     limits[self.model.names[jid]] = (lo, hi)
         self.joints = UrdfJoints(limits, {})
+        self.path = path
+        qpos0 = next((np.array(it.data(), float) for it in self.model.referenceConfigurations
+                      if it.key() == "qpos0"), pin.neutral(self.model))
+        self.refs = {self.model.names[j]: float(qpos0[self.model.joints[j].idx_q])
+                     for j in range(1, self.model.njoints) if self.model.joints[j].nq == 1}
+
+    def coupling_violations(self, joints: dict[str, float]) -> list[str]:
+        """The MJCF's couplings read from its XML (MuJoCo refuses the file)."""
+        missing = sorted(set(self.refs) - set(joints))
+        if missing:
+            return [f"joints {missing} missing from joint_positions"]
+        return _xml_coupling_violations(self.path, joints, self.refs)
+
+
+def _xml_elements(path: str) -> list:
+    root = ET.parse(path).getroot()
+    out = [root]
+    for inc in root.iter("include"):
+        out.append(ET.parse(Path(path).parent / inc.get("file", "")).getroot())
+    return out
+
+
+def _xml_defaults(elements: list) -> dict:
+    """{class: {tag: attributes}}, nested <default> classes inheriting their parent's."""
+    out: dict = {}
+
+    def walk(node, name, parent):
+        mine = {tag: dict(a) for tag, a in parent.items()}
+        for child in node:
+            if child.tag != "default":
+                mine.setdefault(child.tag, {}).update(child.attrib)
+        out[name] = mine
+        for child in node.findall("default"):
+            walk(child, child.get("class", "main"), mine)
+
+    for element in elements:
+        for top in element.findall("default"):
+            walk(top, top.get("class", "main"), out.get("main", {}))
+    return out
+
+
+def _xml_coupling_violations(path: str, joints: dict[str, float],
+                             refs: dict[str, float]) -> list[str]:
+    """MuJoCo's equality (joint, tendon) and tendon-limit relations, straight from the
+    XML: y - y0 = sum_k a_k (x - x0)^k (x absent: x = x0), a fixed tendon's length
+    sum coef * q, a limited tendon inside its range (autolimits: a range given limits it)."""
+    elements = _xml_elements(path)
+    defaults = _xml_defaults(elements)
+
+    def attrs(e, tag):
+        return {**defaults.get(e.get("class", "main"), {}).get(tag, {}), **e.attrib}
+
+    compiler = next((c for e in elements for c in e.iter("compiler")), None)
+    auto = compiler is None or compiler.get("autolimits", "true") == "true"
+    tendons = {}
+    for element in elements:
+        for section in element.iter("tendon"):
+            for t in section.findall("fixed"):
+                a = attrs(t, "tendon")
+                coef = [(j.get("joint"), float(j.get("coef", "1"))) for j in t.findall("joint")]
+                limited = a.get("limited", "auto")
+                on = limited == "true" or (limited == "auto" and auto and "range" in a)
+                tendons[t.get("name")] = (coef, on, [float(v) for v in
+                                                     a.get("range", "0 0").split()])
+    out = []
+
+    def length(name, values):
+        return sum(c * values.get(j, 0.0) for j, c in tendons[name][0])
+
+    for element in elements:
+        for section in element.iter("equality"):
+            for eq in section:
+                a = attrs(eq, "equality")
+                if a.get("active", "true") == "false" or eq.tag not in ("joint", "tendon"):
+                    continue
+                poly = [float(v) for v in a.get("polycoef", "0 1 0 0 0").split()]
+                poly += [0.0] * (5 - len(poly))
+                if eq.tag == "joint":
+                    y = joints.get(a["joint1"], 0.0) - refs.get(a["joint1"], 0.0)
+                    x = (joints.get(a["joint2"], 0.0) - refs.get(a["joint2"], 0.0)
+                         if a.get("joint2") else 0.0)
+                    what = f"joint {a['joint1']}"
+                else:
+                    if a["tendon1"] not in tendons or (a.get("tendon2")
+                                                       and a["tendon2"] not in tendons):
+                        out.append(f"equality on a tendon the checker cannot evaluate "
+                                   f"({a.get('tendon1')}, {a.get('tendon2')})")
+                        continue
+                    y = length(a["tendon1"], joints) - length(a["tendon1"], refs)
+                    x = (length(a["tendon2"], joints) - length(a["tendon2"], refs)
+                         if a.get("tendon2") else 0.0)
+                    what = f"tendon {a['tendon1']}"
+                residual = y - sum(c * x ** k for k, c in enumerate(poly[:5]))
+                if abs(residual) > COUPLING_TOL:
+                    out.append(f"{what} off its <equality> by {residual:.2e}")
+    for name, (coef, on, rng) in tendons.items():
+        value = length(name, joints)
+        if on and not rng[0] - COUPLING_TOL <= value <= rng[1] + COUPLING_TOL:
+            out.append(f"tendon {name} length {value:.4f} outside its range {rng}")
+    return out
 
 
 class _MujocoGeometry:
@@ -337,6 +447,51 @@ class _MujocoGeometry:
         self.samples = [self._geom_samples(g) for g in self.geoms]
         self.root = int(next(b for b in range(1, m.nbody) if m.body_parentid[b] == 0))
 
+    def _qpos(self, joints: dict[str, float]) -> np.ndarray:
+        mujoco, m = self.mj, self.m
+        qpos = np.array(m.qpos0, float)
+        for j in range(m.njnt):
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+            if name in joints and m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE,
+                                                    mujoco.mjtJoint.mjJNT_SLIDE):
+                qpos[m.jnt_qposadr[j]] = joints[name]
+            elif m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+                qpos[m.jnt_qposadr[j]:m.jnt_qposadr[j] + 7] = [0, 0, 0, 1, 0, 0, 0]
+        return qpos
+
+    def coupling_violations(self, joints: dict[str, float]) -> list[str]:
+        """MuJoCo's own evaluation at the reported joint values (mj_fwdPosition): the
+        residual (efc_pos) of every active joint / tendon equality row, and every limited
+        tendon's length against its range. Every hinge and slide joint must be reported."""
+        mujoco, m = self.mj, self.m
+        scalar = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
+        names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)
+                 if m.jnt_type[j] in scalar]
+        missing = sorted(n for n in names if n not in joints)
+        if missing:
+            return [f"joints {missing} missing from joint_positions"]
+        data = mujoco.MjData(m)
+        data.qpos[:] = self._qpos(joints)
+        mujoco.mj_fwdPosition(m, data)
+        out = []
+        kinds = {int(mujoco.mjtEq.mjEQ_JOINT): "joint", int(mujoco.mjtEq.mjEQ_TENDON): "tendon"}
+        for r in range(data.nefc):
+            if data.efc_type[r] != mujoco.mjtConstraint.mjCNSTR_EQUALITY:
+                continue
+            e = int(data.efc_id[r])
+            kind = kinds.get(int(m.eq_type[e]))
+            if kind is not None and abs(data.efc_pos[r]) > COUPLING_TOL:
+                obj = mujoco.mjtObj.mjOBJ_JOINT if kind == "joint" else mujoco.mjtObj.mjOBJ_TENDON
+                out.append(f"{kind} {mujoco.mj_id2name(m, obj, m.eq_obj1id[e])} off its "
+                           f"<equality> by {data.efc_pos[r]:.2e}")
+        for t in range(m.ntendon):
+            lo, hi = m.tendon_range[t]
+            if m.tendon_limited[t] and not lo - COUPLING_TOL <= data.ten_length[t] <= \
+                    hi + COUPLING_TOL:
+                out.append(f"tendon {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_TENDON, t)} "
+                           f"length {data.ten_length[t]:.4f} outside its range [{lo}, {hi}]")
+        return out
+
     def _geom_samples(self, g: int) -> np.ndarray:
         import coal
 
@@ -359,13 +514,7 @@ class _MujocoGeometry:
     def place(self, joints: dict[str, float], base: np.ndarray) -> _Placed:
         mujoco, m = self.mj, self.m
         data = mujoco.MjData(m)
-        for j in range(m.njnt):
-            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
-            if name in joints and m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE,
-                                                    mujoco.mjtJoint.mjJNT_SLIDE):
-                data.qpos[m.jnt_qposadr[j]] = joints[name]
-            elif m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
-                data.qpos[m.jnt_qposadr[j]:m.jnt_qposadr[j] + 7] = [0, 0, 0, 1, 0, 0, 0]
+        data.qpos[:] = self._qpos(joints)
         mujoco.mj_kinematics(m, data)
         root = _matrix(data.xmat[self.root].reshape(3, 3), data.xpos[self.root])
         to_object = base @ np.linalg.inv(root)
@@ -440,6 +589,8 @@ def check_result(result: dict, urdf_path: str, floating_base: bool, signed_dista
         if name in joints and leader in joints and abs(
                 joints[name] - (mult * joints[leader] + off)) > MIMIC_TOL:
             report.fail("mimic", f"joint {name}={joints[name]:.4f} != {mult} * {leader} + {off}")
+    for message in robot.coupling_violations(joints):
+        report.fail("coupling", message)
 
     # Own forward kinematics: every joint set explicitly from the result.
     pose = result["base_pose"]

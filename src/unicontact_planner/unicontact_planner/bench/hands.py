@@ -11,7 +11,10 @@ Descriptions (fetched at run time, never vendored; scenarios/third_party.py):
   changed.
 - pybullet 3.2.7's franka_panda/panda.urdf (arm + hand, OBJ meshes) with a floating base.
 Contact frames are detected (robots/fingers.py); K = min(3, number of contact frames):
-2 for parallel and one-jaw grippers, 3 for hands.
+2 for parallel and one-jaw grippers, 3 for hands. Joint couplings (MJCF equalities and
+tendons) are modelled by the loader (robots/couplings.py); a description whose couplings
+contradict its joint ranges is refused (RobotModelError, reported as `load_error`; its
+tasks end INVALID_INPUT). `--meshes` runs a subset of the objects.
 
 Every task is one of `bench meshes` (5 Open3D meshes x 4 wrenches x N x 6 / N x 3 clouds),
 through `batch.BatchRunner` (what `synthesize --batch` runs); every claimed success goes
@@ -100,6 +103,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default %(default)s)")
     parser.add_argument("--out-dir", default="bench_out/hands",
                         help="clouds, Markdown and JSON go here (default %(default)s)")
+    parser.add_argument("--meshes", default="",
+                        help="comma-separated subset of the bench meshes' objects to run "
+                             "(default: all; 8 tasks per hand and mesh)")
 
 
 def _percentile(values, q: float) -> float:
@@ -165,6 +171,13 @@ def run(args: argparse.Namespace) -> dict:
             load_errors[hand] = f"{type(exc).__name__}: {exc}"
             contacts[hand] = 2
     tasks, meshes = make_tasks(out, hands, seed)
+    chosen = [m.strip() for m in (getattr(args, "meshes", "") or "").split(",") if m.strip()]
+    unknown = sorted(set(chosen) - set(MESHES))
+    if unknown:
+        raise InvalidInput(f"--meshes: unknown {unknown}; the bench meshes are {list(MESHES)}")
+    if chosen:
+        tasks = [t for t in tasks if t["id"].split("/")[0] in chosen]
+        meshes = {name: mesh for name, mesh in meshes.items() if name in chosen}
     for task in tasks:
         hand = task["id"].split("/")[2]
         task["robot"], task["contacts"] = descriptions[hand], contacts[hand]
@@ -199,7 +212,7 @@ def run(args: argparse.Namespace) -> dict:
     internal = sum(h["internal_errors"] for h in per_hand.values())
     totals = [r["total_ms"] for r in records]
 
-    lines = [f"# Hands on held-out meshes ({', '.join(MESHES)}; seed {seed})", "",
+    lines = [f"# Hands on held-out meshes ({', '.join(meshes)}; seed {seed})", "",
              "| hand | K | n | SR | SR / bundled mean | internal errors | false succ. "
              "| total p50 [ms] | total p95 [ms] |", "|---|---|---|---|---|---|---|---|---|"]
     for hand, h in per_hand.items():
@@ -212,7 +225,8 @@ def run(args: argparse.Namespace) -> dict:
         lines.append(f"- {hand}: status {h['status']}")
         lines += [f"    - {m['count']} x {m['message']}" for m in h["top_failures"]]
     lines += [f"- {name}: unavailable ({why})" for name, why in unavailable.items()]
-    figures = {"seed": seed, "meshes": list(MESHES), "hands": per_hand,
+    lines += [f"- {name}: not loaded ({why[:300]})" for name, why in load_errors.items()]
+    figures = {"seed": seed, "meshes": list(meshes), "hands": per_hand,
                "bundled_mean_SR": bundled_mean, "internal_errors": internal,
                "unavailable": unavailable,
                "p50_ms": _percentile(totals, 50), "p95_ms": _percentile(totals, 95)}

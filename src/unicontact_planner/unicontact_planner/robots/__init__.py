@@ -15,6 +15,8 @@ API as agreed in robot_api.md, with these small additions (no deviations):
 - issue 20: RobotModel.convex_model (the convex bodies collision queries use),
   description_format ("urdf" | "mjcf"; urdf_path is then the MJCF file), excluded_pairs
   (link pairs the description never lets collide). All optional constructor fields.
+  MJCF couplings (robots/couplings.py) use the existing JointInfo fields: followers have
+  a leader/scaling/offset, joints they fix are locked.
 Data files: see robots/README.md (setup.py package_data glob: "robots/data/*").
 """
 

@@ -2,8 +2,9 @@
 
 Steps: read + check the description (URDF: resolve mesh paths, package:// and relative, as
 ROS does; MJCF: robots/mjcf.py), build the pinocchio model (free-flyer root for a floating
-base, URDF mimic joints as JointModelMimic) and the coal collision model, lock joints
-(MOVO torso/head) with buildReducedModel, make the meshes usable (outward-wound surfaces,
+base, URDF mimic joints and MJCF couplings as JointModelMimic) and the coal collision
+model, lock joints (MOVO torso/head, MJCF joints couplings leave no motion) with
+buildReducedModel, make the meshes usable (outward-wound surfaces,
 convex bodies for collision queries: robots/convex.py), pick the contact frames, sample
 the surfaces. Results are cached: models are immutable.
 """
@@ -21,8 +22,8 @@ from unicontact_perception.errors import RobotModelError, UnknownRobot
 from .catalog import RobotSpec, bundled_specs, read_sidecar, spec_from_sidecar
 from .convex import convex_geometry_model, prepared_collision_model
 from .fingers import detect_fingertips, leaf_contact_links
-from .mjcf import (build_mjcf, excluded_body_pairs, is_mjcf_file, loop_closures, mjcf_tree,
-                   reference_configuration)
+from .mjcf import (apply_couplings, build_mjcf, excluded_body_pairs, is_mjcf_file,
+                   loop_closures, mjcf_tree, reference_configuration)
 from .model import ContactSurface, JointInfo, LinkSamples, RobotModel
 from .samples import (SamplingConfig, contact_surface_points, dense_cloud, distal_centroid,
                       distal_direction, link_samples)
@@ -214,6 +215,13 @@ def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
         if model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer":
             floating = True     # the root body's own free joint
         tree = mjcf_tree(model, gmodel, source)
+        model, still, _ = apply_couplings(model, spec.urdf)
+        for joint, value in still.items():
+            if joint in locked and abs(locked[joint] - value) > 1e-9:
+                raise RobotModelError(f"MJCF {source}: joint '{joint}' is locked at "
+                                      f"{locked[joint]}, but its couplings hold it at "
+                                      f"{value}", joint=joint)
+            locked[joint] = value
         robot_label = spec.name
     else:
         root = parse_urdf(text, source)

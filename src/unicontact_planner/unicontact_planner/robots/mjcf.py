@@ -12,9 +12,11 @@ when the parser fails. After it, the joint limits are put right:
   without one is refused.
 Collision bodies are the geoms pinocchio classes as collision (contype or conaffinity
 non-zero); a mesh geom collides as its convex hull in MuJoCo, so it becomes one
-(robots/convex.py). Equality constraints and tendons are not modelled: joints are
-independent inside their ranges. The root body sits at the model's origin (its pos/quat
-in <worldbody> is dropped, as for a URDF root link); `base_pose` is that body's pose.
+(robots/convex.py). Joint couplings (linear joint and tendon equalities, tight fixed
+tendons, tendon ranges) become pinocchio mimic joints, locked joints and narrowed ranges
+(`apply_couplings`, robots/couplings.py). The root body sits at the model's origin (its
+pos/quat in <worldbody> is dropped, as for a URDF root link); `base_pose` is that body's
+pose.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import pinocchio as pin
 
 from unicontact_perception.errors import RobotModelError
 
+from .couplings import Couplings, JointSlot, resolve_couplings
 from .urdf_text import UrdfTree
 
 REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
@@ -278,3 +281,45 @@ def excluded_body_pairs(path: Path) -> set[frozenset[str]]:
                 out.add(frozenset((mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, a),
                                    mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b))))
     return out
+
+
+def apply_couplings(model: pin.Model, path: Path) -> tuple[pin.Model, dict[str, float],
+                                                            Couplings]:
+    """The model with the MJCF's joint couplings (robots/couplings.py): each follower a
+    pinocchio JointModelMimic of its leader (pinocchio.transformJointIntoMimic), leader
+    ranges narrowed, "qpos0" rebuilt for the smaller configuration. Returns (model, joints
+    left without motion {name: value} for the caller to lock, Couplings).
+    `model` must still have every MJCF joint as its own (no mimic yet)."""
+    source = str(path)
+    ref = reference_configuration(model)
+    joints = {}
+    for jid in range(1, model.njoints):
+        joint, name = model.joints[jid], model.names[jid]
+        if joint.shortname() in REVOLUTE + PRISMATIC:
+            i = joint.idx_q
+            joints[name] = JointSlot(name, jid, float(ref[i]) if ref is not None else 0.0,
+                                     float(model.lowerPositionLimit[i]),
+                                     float(model.upperPositionLimit[i]))
+    couplings = resolve_couplings(path, joints, source)
+    if not couplings.mimic and not couplings.ranges:
+        return model, dict(couplings.locked), couplings
+    old_q = {model.names[j]: (model.joints[j].idx_q, model.joints[j].nq)
+             for j in range(1, model.njoints)}
+    for m in couplings.mimic:
+        model = pin.transformJointIntoMimic(model, model.getJointId(m.leader),
+                                            model.getJointId(m.follower), m.scaling, m.offset)
+    lower = np.array(model.lowerPositionLimit, float)
+    upper = np.array(model.upperPositionLimit, float)
+    for name, (lo, hi) in couplings.ranges.items():
+        i = model.joints[model.getJointId(name)].idx_q
+        lower[i], upper[i] = lo, hi
+    model.lowerPositionLimit, model.upperPositionLimit = lower, upper
+    if ref is not None:
+        q0 = pin.neutral(model)
+        for jid in range(1, model.njoints):
+            joint = model.joints[jid]
+            if joint.shortname() != "JointModelMimic":
+                start, nq = old_q[model.names[jid]]
+                q0[joint.idx_q:joint.idx_q + joint.nq] = ref[start:start + nq]
+        model.referenceConfigurations["qpos0"] = q0
+    return model, dict(couplings.locked), couplings

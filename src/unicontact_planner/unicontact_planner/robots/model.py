@@ -2,8 +2,9 @@
 
 Frames: "world" is the frame the root link is placed in (the object frame in synthesis).
 Configurations q are pinocchio configurations [nq]; a floating base puts
-q[:7] = (x, y, z [m], qx, qy, qz, qw). Mimic joints are pinocchio `JointModelMimic`
-(no q or v entries of their own), so every q this class produces or reports satisfies them.
+q[:7] = (x, y, z [m], qx, qy, qz, qw). Mimic joints (URDF <mimic>, MJCF couplings) are
+pinocchio `JointModelMimic` (no q or v entries of their own), so every q this class
+produces or reports satisfies them.
 """
 
 from __future__ import annotations
