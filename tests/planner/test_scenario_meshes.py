@@ -215,11 +215,22 @@ def test_dev_and_heldout_cannot_overlap():
 
 
 def test_the_sets_drawn_do_not_overlap():
-    held, dropped = _heldout_or_skip()
-    dev, _ = M.object_set("dev", 0)
-    assert len(held) == M.HELDOUT_TARGET
+    """The first objects of each set (building all 48 held-out ones takes minutes; the
+    split itself is checked whole above): a dropped mesh is replaced by the next one, and
+    every object comes from its own side of the split."""
+    held, dropped = _heldout_or_skip(limit=8)
+    dev, _ = M.object_set("dev", 0, limit=8)
+    assert len(held) == 8 and len(dev) == 8
     assert not {o.name for o in held} & {o.name for o in dev}
     assert not {o.origin for o in held} & {o.origin for o in dev}
+    sources = M.split_sources()
+
+    def drawn_from(o):          # "random_urdfs/512/512.urdf -> mesh.obj": the URDF's path
+        return o.origin.split(" -> ")[0]
+
+    assert all(o.source == "robosuite" or drawn_from(o) in sources["heldout"] for o in held)
+    assert all(o.source != "robosuite" and drawn_from(o) not in sources["heldout"]
+               for o in dev)
     assert {o.source for o in dev} <= {"open3d", "ours", "pybullet"}
     assert all(o.name.startswith(("ours_", "random_urdf_0")) for o in dev)
     assert all(d["reason"] for d in dropped)
