@@ -27,9 +27,10 @@ from .ik import IKConfig, PotentialField
 from .initializers import make_initializer
 from .refine import RefineConfig, RegionSurfaces
 from .robots import RobotModel, load_robot
-from .stages import (PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage, bounded_cloud,
-                     feasible_region_sets, further_failure, iter_proposals, no_proposal_failure,
-                     penetration_limit, refine_stage)
+from .object_sdf import Obstacles
+from .stages import (ADAPT_REFINE, PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage,
+                     adapted_contacts, bounded_cloud, feasible_region_sets, further_failure,
+                     iter_proposals, no_proposal_failure, penetration_limit, refine_stage)
 
 MIN_REGIONS = 4    # coarsest segmentation tried when no region set is feasible
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
@@ -48,7 +49,9 @@ class SynthesisConfig:
     seed: int = 0
     max_region_sets: int = 64        # feasible sets tried, best margin first
     proposals_per_set: int = 3       # initializer proposals per region set
-    time_budget_s: float = 3.0       # refine + IK attempts stop after this [s]
+    max_attempts: int = 8            # refine + IK attempts per call: the work budget
+    adapt_rounds: int = 2            # per attempt: contacts moved to where the robot reaches
+    time_budget_s: float = 3.0       # the caller's cap: no attempt starts after this [s]
     max_points: int = 8192           # larger clouds are subsampled (seeded) to this many
     reject_points: int = 5_000_000   # larger clouds are refused as bad input
     smooth_neighbours: int = 16      # depth noise averaged over this many points (0: off)
@@ -64,6 +67,9 @@ class SynthesisConfig:
             raise InvalidInput(f"friction coefficient mu must be > 0, got {self.mu}")
         if not self.time_budget_s > 0:
             raise InvalidInput("time_budget_s must be > 0")
+        if self.max_attempts < 1 or self.adapt_rounds < 0:
+            raise InvalidInput("max_attempts must be >= 1 and adapt_rounds >= 0",
+                               max_attempts=self.max_attempts, adapt_rounds=self.adapt_rounds)
 
 
 @dataclass(frozen=True)
@@ -159,10 +165,21 @@ class ContactSynthesizer:
         return self._initializers[name]
 
     def synthesize(self, cloud: ObjectCloud, wrench, num_contacts: int | None = None,
-                   seed: int | None = None, init: str | None = None, mu: float | None = None
+                   seed: int | None = None, init: str | None = None, mu: float | None = None,
+                   obstacles: Obstacles | None = None, seed_q: np.ndarray | None = None
                    ) -> SynthesisResult:
         """Contacts, forces and a robot configuration producing `wrench` [6] ([N; N m],
-        object frame, torque about cloud.com) on `cloud`. Raises InvalidInput on bad input."""
+        object frame, torque about cloud.com) on `cloud`. obstacles: scene geometry (support
+        plane, scene points; object frame) the robot must stay clear of; seed_q: the
+        measured configuration [nq] of a fixed-base arm (a seed of its IK). Raises
+        InvalidInput on bad input.
+
+        Work: at most config.max_attempts refinements of proposals (best region sets
+        first), each followed by the batched IK and up to config.adapt_rounds rounds of
+        adaptation (the contacts moved to where the robot's best collision-free rows
+        reach, the forces re-solved there, the IK warm-started): the same input and seed
+        give the same result on any machine unless config.time_budget_s runs out first
+        (TIMED_OUT)."""
         timer = _Timer()
         K = self.config.num_contacts if num_contacts is None else int(num_contacts)
         seed = self.config.seed if seed is None else int(seed)
@@ -206,9 +223,10 @@ class ContactSynthesizer:
         potential = PotentialField(cloud.points, cloud.normals)
         furthest, message, attempts = "INFEASIBLE_WRENCH", "", 0
         deadline = timer.start + self.config.time_budget_s
+        limit = penetration_limit(noise)
         proposals = iter_proposals(initializer, cloud, regions, feasible_sets, w,
                                    self.config.proposals_per_set, rng)
-        while True:
+        while attempts < c.max_attempts:
             t = time.perf_counter()
             pair = next(proposals, None)
             t = timer.add("initialization", t)
@@ -219,25 +237,34 @@ class ContactSynthesizer:
                                      f"spent; furthest failure: {furthest} {message}",
                                      furthest, attempts, timer, base)
             attempts += 1
-            try:
-                refined = refine_stage(cloud, regions.labels, pair[1], w, mu, surfaces, c.refine)
-            except OptimizationFailed as exc:  # a QP the solver could not finish
-                timer.add("optimization", t)
-                furthest, message = further_failure(furthest, message, exc.status, str(exc))
-                continue
-            t = timer.add("optimization", t)
-            if not refined.success:
-                furthest, message = further_failure(furthest, message, refined.status,
-                                                    f"refinement stopped: {refined.stop_reason}")
-                continue
-            ik, failure = self._ik.solve(refined.positions, refined.normals, potential,
-                                         seed + attempts, deadline - time.perf_counter(),
-                                         penetration_limit(noise))
-            timer.add("ik", t)
-            if failure:
+            indices, warm = pair[1], ()
+            for round_ in range(c.adapt_rounds + 1):
+                t = time.perf_counter()
+                try:
+                    refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
+                                           c.refine if round_ == 0 else ADAPT_REFINE)
+                except OptimizationFailed as exc:  # a QP the solver could not finish
+                    timer.add("optimization", t)
+                    furthest, message = further_failure(furthest, message, exc.status, str(exc))
+                    break
+                t = timer.add("optimization", t)
+                if not refined.success:
+                    furthest, message = further_failure(
+                        furthest, message, refined.status,
+                        f"refinement stopped: {refined.stop_reason}")
+                    break
+                ik, failure = self._ik.solve(refined.positions, refined.normals, potential,
+                                             seed + attempts, deadline - time.perf_counter(),
+                                             limit, obstacles=obstacles, seed_q=seed_q,
+                                             warm=warm)
+                t = timer.add("ik", t)
+                if not failure:
+                    return self._success(refined, ik, regions.labels, attempts, timer, base)
                 furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION", failure)
-                continue
-            return self._success(refined, ik, regions.labels, attempts, timer, base)
+                indices = adapted_contacts(self.robot, ik, refined, surfaces, regions.labels)
+                if indices is None or time.perf_counter() > deadline:
+                    break
+                warm = (ik.q,)
         if attempts == 0:
             status, message, stage = no_proposal_failure(len(feasible_sets), init)
             return SynthesisResult(False, status, message, failed_stage=stage, attempts=0,

@@ -19,6 +19,7 @@ import functools
 import threading
 import time
 from dataclasses import replace
+from typing import Sequence
 
 import numpy as np
 
@@ -27,8 +28,11 @@ from unicontact_perception.object_cloud import ObjectCloud, smoothing
 from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
 from unicontact_perception.segmentation import Regions
 
-from .hand_templates import best_templates, hand_templates
-from .ik import IKConfig, PotentialField, push_out, solve_contact_ik
+from .hand_templates import hand_templates
+from .batch_ik import BatchCandidate, BatchContactIK, BatchIKConfig
+from .batch_seeds import fixed_seeds, floating_seeds
+from .ik import IKConfig, IKResult, PotentialField, default_collisions, push_out
+from .object_sdf import EnvironmentSDF, Obstacles, obstacle_depth, object_sdf, robot_reach
 from .initializers import make_initializer
 from .refine import RefineConfig, RefineResult, RegionSurfaces, refine
 from .robots import LinkSamples, RobotModel, load_robot
@@ -55,6 +59,19 @@ PIPELINE_IK = IKConfig(contact_exclusion_radius=0.003, penetration_tolerance=1.0
                        avoidance_weight=1.0, rank_by_penetration=True,
                        self_collision_rows=True,
                        max_attempts=4)
+
+# The batched search (batch_ik.py): floating hands optimise 64 rows (the hand's own pose
+# is free), fixed-base arms 96 (random arm starts converge less often); VERIFY_CANDIDATES
+# of the best rows are checked exactly.
+BATCH_IK = BatchIKConfig()
+BATCH_IK_ARM = BatchIKConfig(seeds=48, iterations=45, halving=((16, 16), (28, 4)),
+                             check_from=16)
+VERIFY_CANDIDATES = 3
+
+# Adaptation (pipeline.py): the refinement from contacts moved to where the robot reaches
+# keeps them near there (a small trust region), so they stay reachable.
+ADAPT_REFINE = RefineConfig(s0=0.003, s_max=0.005)
+ADAPT_SNAP = 0.01   # [m] a fingertip farther than this from its region's surface: no move
 
 # Which failure got furthest decides the status when nothing succeeds.
 FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
@@ -179,6 +196,28 @@ def iter_proposals(initializer, cloud: ObjectCloud, regions: Regions, feasible: 
             yield region_set, np.asarray(proposal, dtype=np.int64)
 
 
+def adapted_contacts(robot: RobotModel, ik: IKResult, refined: RefineResult,
+                     surfaces: RegionSurfaces, labels: np.ndarray) -> np.ndarray | None:
+    """Cloud indices [K] of the points, in each contact's own region, nearest to where the
+    failed IK's best row put the links' contact points (the paper's interleave: contacts
+    follow the robot); None when that row already reached them (its failure was a
+    collision, which moving onto the same points cannot fix), a link point is more than
+    ADAPT_SNAP off its region's surface, or nothing would move."""
+    if len(ik.assignment) != len(refined.contact_indices) or not np.all(
+            np.isfinite(ik.reach_error)) or ik.reach_error.max() < PIPELINE_IK.reach_tolerance:
+        return None
+    frames = [robot.contact_surfaces[name].frame_id for name in ik.assignment]
+    tips = robot.point_positions(ik.q, frames, ik.link_points)
+    out = []
+    for tip, index in zip(tips, refined.contact_indices):
+        moved = surfaces.nearest(int(labels[index]), tip)
+        if np.linalg.norm(surfaces.points[moved] - tip) > ADAPT_SNAP:
+            return None
+        out.append(moved)
+    out = np.asarray(out, dtype=np.int64)
+    return None if np.array_equal(out, refined.contact_indices) else out
+
+
 def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wrench, mu: float,
                  surfaces: RegionSurfaces | None = None,
                  config: RefineConfig | None = None) -> RefineResult:
@@ -189,44 +228,151 @@ def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wr
 
 
 class IKStage:
-    """Collision-free IK for one robot model, accepted as the pipeline accepts it."""
+    """Collision-free IK for one robot model, accepted as the pipeline accepts it.
 
-    def __init__(self, robot: RobotModel, config: IKConfig = PIPELINE_IK) -> None:
+    The batched search (batch_ik.BatchContactIK: BATCH_IK's seeds x iterations, fixed work)
+    proposes rows; the best VERIFY_CANDIDATES are checked exactly: pinocchio reach, the dense
+    robot surface against the cloud's potential field (penetration_limit), coal
+    self-collision, obstacles; a row that reaches but is a little inside or overlapping
+    gets the paper's null-space step as polish (ik.push_out: fingertips held, dense samples
+    pushed out, bodies separated) and is checked again.
+    """
+
+    def __init__(self, robot: RobotModel, config: IKConfig = PIPELINE_IK,
+                 batch: BatchIKConfig | None = None) -> None:
         self.robot, self.config = robot, config
         contact_ids = {s.frame_id for s in robot.contact_surfaces.values()}
         self._verify = LinkSamples(*link_samples(robot.model, robot.collision_model,
                                                  contact_ids, VERIFY_SAMPLING))
         self._templates = hand_templates(robot) if robot.floating_base else None
+        self.batch_config = batch or (BATCH_IK if robot.floating_base else BATCH_IK_ARM)
+        self._batch = BatchContactIK(robot, self.batch_config)
+        self._ignored = default_collisions(robot)
+        stride = max(1, config.avoidance_stride)
+        self._rank_samples = (robot.link_samples.frame_ids[::stride],
+                              robot.link_samples.points[::stride])
+        self._env_key: tuple | None = None
+        self._env: EnvironmentSDF | None = None
+
+    def environment(self, field: PotentialField, obstacles: Obstacles | None = None
+                    ) -> EnvironmentSDF:
+        """The grid signed distance of this cloud (and obstacles), built once per field."""
+        key = (id(field), id(obstacles))
+        if self._env_key != key or self._env is None:
+            grid = object_sdf(field)
+            box = None
+            if obstacles is not None and len(obstacles.points):
+                reach = robot_reach(self.robot)
+                box = (field.points.min(axis=0) - reach, field.points.max(axis=0) + reach)
+            self._env = EnvironmentSDF(grid, obstacles, box)
+            self._env_key = key
+        return self._env
 
     def solve(self, positions: np.ndarray, normals: np.ndarray, field: PotentialField,
               seed: int, time_left: float | None = None,
-              max_penetration: float = VERIFY_PENETRATION):
+              max_penetration: float = VERIFY_PENETRATION, *,
+              obstacles: Obstacles | None = None, seed_q: np.ndarray | None = None,
+              warm: Sequence[np.ndarray] = ()):
         """(IKResult, failure message or ''): '' = accepted. seed: the pipeline's
-        seed + attempt number; time_left [s]: what remains of the caller's budget (no new
-        IK attempt starts after it; the first always runs); max_penetration [m]: the
-        acceptance limit (penetration_limit of the cloud's noise). The result's
-        max_penetration is the dense surface's depth inside the cloud."""
-        seeds = (best_templates(self._templates, positions, normals)
-                 if self._templates is not None else [])
-        config = self.config
-        if time_left is not None:
-            config = replace(config, time_budget_s=max(min(config.time_budget_s, time_left),
-                                                       1e-3))
-        ik = solve_contact_ik(self.robot, positions, normals, config=config,
-                              rng=np.random.default_rng(seed), field=field, joint_seeds=seeds)
-        if not ik.success:
-            return ik, f"IK failed: {ik.failure_reason}: {ik.message}"
-        depth = self._penetration(ik.q, field)
-        if depth > max_penetration:  # clear the dense surface, contacts held
-            pushed = push_out(self.robot, ik, positions, normals, field, self._verify, config)
-            pushed_depth = self._penetration(pushed.q, field) if pushed is not None else np.inf
-            if pushed_depth < depth:  # a push-out can also end deeper; keep the better one
-                ik, depth = pushed, pushed_depth
-        ik = replace(ik, max_penetration=depth)
-        if depth > max_penetration:
-            return ik, (f"robot {depth * 1e3:.1f} mm inside the object (limit "
-                        f"{max_penetration * 1e3:.1f} mm)")
-        return ik, ""
+        seed + attempt number (seeds the filled-in batch rows); time_left [s]: the caller's
+        cap (the batch stops early past it; the result does not otherwise depend on time);
+        max_penetration [m]: the acceptance limit (penetration_limit of the cloud's noise);
+        obstacles: the scene to stay clear of; seed_q: the measured state (fixed-base
+        arms); warm: configurations [nq] to seed from (an earlier round's best). The
+        result's max_penetration is the dense surface's depth inside the cloud."""
+        start = time.perf_counter()
+        positions = np.asarray(positions, dtype=float)
+        normals = np.asarray(normals, dtype=float)
+        env = self.environment(field, obstacles)
+        rng = np.random.default_rng(seed)
+        count = self.batch_config.seeds
+        if self.robot.floating_base:
+            seeds = floating_seeds(self.robot, self._templates, positions, normals, field,
+                                   count, rng, body_samples=self._rank_samples, extra=warm)
+        else:
+            seeds = fixed_seeds(self.robot, positions, normals, count, rng, seed_q=seed_q,
+                                extra=warm)
+        deadline = None if time_left is None else start + max(time_left, 1e-3)
+        rows = self._batch.solve(positions, normals, env, seeds, deadline=deadline)
+        best: tuple | None = None
+        for row in rows[:VERIFY_CANDIDATES]:
+            rank, ik, failure = self._accept(row, positions, normals, field, env,
+                                             max_penetration, obstacles)
+            if not failure:
+                return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), ""
+            if best is None or rank > best[0]:
+                best = (rank, ik, failure)
+        if best is None:
+            return self._result(self.robot.neutral(), (), np.zeros((0, 3)), np.full(
+                len(positions), np.inf), np.nan, "unreachable", "no seed row", start), \
+                "IK failed: unreachable: no seed row"
+        _, ik, failure = best
+        return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), failure
+
+    def _accept(self, row: BatchCandidate, positions, normals, field, env, limit, obstacles):
+        """(rank, IKResult, failure message or '') of one batch row after the exact checks
+        and, where needed, the polish."""
+        robot, config = self.robot, self.config
+        frames = [robot.contact_surfaces[robot.contact_frames[a]].frame_id
+                  for a in row.assignment]
+        reach = np.linalg.norm(robot.point_positions(row.q, frames, row.link_points)
+                               - positions, axis=1)
+        names = tuple(robot.contact_frames[a] for a in row.assignment)
+        start = time.perf_counter()
+        if reach.max() >= config.reach_tolerance:
+            ik = self._result(row.q, names, row.link_points, reach, np.nan, "unreachable",
+                              f"contacts not reached: worst error {reach.max() * 1e3:.2f} mm",
+                              start)
+            return (0, -float(reach.max())), ik, f"IK failed: unreachable: {ik.message}"
+        q = row.q
+        depth, pairs, blocked = self._exact(q, field, obstacles)
+        if depth > limit or pairs or blocked > 0:
+            ik = self._result(q, names, row.link_points, reach, depth, None, "ok", start)
+            pushed = push_out(robot, ik, positions, normals, field, self._verify, config)
+            if pushed is not None:
+                d2, p2, b2 = self._exact(pushed.q, field, obstacles)
+                if (len(p2), max(d2 - limit, 0) + max(b2, 0)) < (len(pairs), max(
+                        depth - limit, 0) + max(blocked, 0)):
+                    q, depth, pairs, blocked = pushed.q, d2, p2, b2
+                    reach = pushed.reach_error
+        if depth > limit or blocked > 0:
+            where = (f"{depth * 1e3:.1f} mm inside the object (limit {limit * 1e3:.1f} mm)"
+                     if depth > limit else f"{blocked * 1e3:.1f} mm into the scene")
+            ik = self._result(q, names, row.link_points, reach, depth, "collision",
+                              f"robot {where}", start)
+            return (2, -max(depth - limit, blocked)), ik, f"robot {where}"
+        if pairs:
+            message = f"self-collision between {', '.join('/'.join(p) for p in pairs)}"
+            ik = self._result(q, names, row.link_points, reach, depth, "self_collision",
+                              message, start, pairs)
+            return (3, -len(pairs)), ik, f"IK failed: self_collision: {message}"
+        return (4, 0.0), self._result(q, names, row.link_points, reach, depth, None, "ok",
+                                      start), ""
+
+    def _exact(self, q, field, obstacles) -> tuple[float, tuple, float]:
+        """(dense depth in the cloud [m], self-colliding link pairs, depth into the
+        obstacles [m] (<= 0: clear))."""
+        world = self.robot.point_positions(q, self._verify.frame_ids, self._verify.points)
+        depth = field.penetration(world)
+        pairs = tuple(p for p in self.robot.self_collisions(q) if p not in self._ignored)
+        blocked = obstacle_depth(obstacles, world) if obstacles is not None else 0.0
+        return depth, pairs, blocked
+
+    def _result(self, q, names, link_points, reach, depth, reason, message, start,
+                pairs=()) -> IKResult:
+        position, orientation = self.robot.base_pose(q)
+        return IKResult(
+            success=reason is None, q=np.asarray(q, dtype=float),
+            base_position=np.asarray(position, dtype=float),
+            base_orientation_xyzw=np.asarray(orientation, dtype=float),
+            joint_positions=self.robot.joint_positions(q), assignment=tuple(names),
+            link_points=np.asarray(link_points, dtype=float).copy(),
+            reach_error=np.asarray(reach, dtype=float),
+            max_penetration=float(depth) if np.isfinite(depth) else float("nan"),
+            iterations=(self._batch.iterations_run, 0),
+            time_ms=(time.perf_counter() - start) * 1e3, failure_reason=reason,
+            attempts=1, self_collisions=tuple(pairs), stage_one_q=np.asarray(q, dtype=float),
+            message=message)
 
     def _penetration(self, q: np.ndarray, field: PotentialField) -> float:
         """Deepest point of the densely sampled robot surface inside the cloud [m]."""

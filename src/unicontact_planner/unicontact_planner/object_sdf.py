@@ -1,0 +1,288 @@
+"""Signed distance of the object (and the scene around it) on a grid, for the batched IK.
+
+Built once per cloud: the potential field's reading P(x) (potential_field.py: the distance
+behind the tangent plane of the nearest cloud point, with Hoppe's validity test on closed
+clouds) is evaluated on a regular grid over the cloud's box grown by `margin`, and stored as
+d = -P (positive outside, negative inside) with its central-difference gradient. Lookups are
+trilinear in torch, so B x L link samples cost one gather per corner.
+
+Single views: the plain reading of an open cloud puts every point behind the visible patch
+inside (P > 0 there): unseen space is not free space. Points beyond `reach` of the surface
+read as `reach` away (the potential field's truncation); outside the grid they read as
+`far` with zero gradient, which only the batch sees: the pipeline's acceptance re-checks
+every result with the exact potential field.
+
+Obstacles (a fixed-base arm on a table): a support plane n.x + c >= 0 (free side) and scene
+points; `EnvironmentSDF` is the minimum of the object's and the obstacles' distances.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from unicontact_perception.errors import InvalidInput
+
+from .potential_field import PotentialField
+
+DEFAULT_MARGIN = 0.015     # [m] grid beyond the cloud box: farther links read free
+MIN_SPACING = 2.0e-3       # [m]
+MAX_CELLS_PER_AXIS = 40    # finer grids cost more to build than the batch gains
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """Scene geometry to keep the robot clear of, in the object/cloud frame.
+
+    support_plane: (normal [3] unit, offset [m]) with n.x + offset >= 0 the free side, or
+    None. It stands for a table top: a slab `support_thickness` [m] thick below the plane,
+    within `support_radius` [m] (measured in the plane) of `support_centre` [3] [m] (the
+    object); elsewhere (under the table, beside it) it is no obstacle.
+    points: [M, 3] scene points (table, clutter) [m], empty for none; radius [m]: the
+    clearance each scene point claims around it.
+    """
+
+    support_plane: tuple[np.ndarray, float] | None = None
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    radius: float = 0.005
+    support_centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    support_radius: float = 0.4
+    support_thickness: float = 0.05
+
+    def plane_distance(self, world: np.ndarray) -> np.ndarray:
+        """Signed distance [L] [m] of world points [L, 3] to the support slab's top (< 0:
+        inside the slab); +inf outside the slab's footprint or below it."""
+        n, c = self.support_plane
+        height = world @ n + c
+        offset = world - self.support_centre
+        lateral = np.linalg.norm(offset - np.outer(offset @ n, n), axis=1)
+        inside = (lateral < self.support_radius) & (height > -self.support_thickness)
+        return np.where(inside, height, np.inf)
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points, dtype=float).reshape(-1, 3)
+        if not np.all(np.isfinite(pts)):
+            raise InvalidInput("obstacle points contain NaN/inf")
+        object.__setattr__(self, "points", pts)
+        if self.support_plane is not None:
+            n, c = self.support_plane
+            n = np.asarray(n, dtype=float).reshape(3)
+            norm = np.linalg.norm(n)
+            if not (np.isfinite(norm) and norm > 1e-9 and np.isfinite(c)):
+                raise InvalidInput("support plane needs a finite non-zero normal and offset",
+                                   plane=[*n.tolist(), c])
+            object.__setattr__(self, "support_plane", (n / norm, float(c) / norm))
+        if not self.radius >= 0:
+            raise InvalidInput(f"obstacle radius must be >= 0, got {self.radius}")
+        centre = np.asarray(self.support_centre, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(centre)) and self.support_radius > 0
+                and self.support_thickness > 0):
+            raise InvalidInput("support slab needs a finite centre and radius, thickness > 0")
+        object.__setattr__(self, "support_centre", centre)
+
+    @property
+    def empty(self) -> bool:
+        return self.support_plane is None and len(self.points) == 0
+
+
+class GridSDF:
+    """A scalar field on a regular grid with trilinear lookups of value and gradient.
+
+    origin [3] [m] (the grid's lowest corner), spacing [m], values [nx, ny, nz] [m];
+    `far` is what points outside the grid read (gradient zero there).
+    """
+
+    def __init__(self, origin: np.ndarray, spacing: float, values: np.ndarray, far: float,
+                 dtype: torch.dtype = torch.float64, device="cpu") -> None:
+        self.origin_np = np.asarray(origin, dtype=float)
+        self.spacing = float(spacing)
+        self.shape = tuple(int(s) for s in values.shape)
+        self.far = float(far)
+        gradient = np.stack(np.gradient(values, self.spacing), axis=0)       # [3, nx, ny, nz]
+        # grid_sample indexes (x, y, z) as (W, H, D): volumes stored as [1, C, nz, ny, nx];
+        # float32 lookups (the batch's precision need is far below a cell)
+        as_volume = lambda a: torch.as_tensor(  # noqa: E731
+            np.ascontiguousarray(a.transpose(0, 3, 2, 1))[None], dtype=torch.float32,
+            device=device)
+        self.values = as_volume(values[None])
+        self.gradients = as_volume(gradient)
+        self.origin = torch.as_tensor(self.origin_np, dtype=dtype, device=device)
+        self.upper = self.origin + torch.as_tensor(
+            (np.array(self.shape) - 1) * self.spacing, dtype=dtype, device=device)
+        self.scale = 2.0 / (self.upper - self.origin)
+
+    def _sample(self, volume: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
+        grid = ((flat - self.origin) * self.scale - 1.0).to(torch.float32).reshape(1, -1, 1, 1, 3)
+        out = torch.nn.functional.grid_sample(volume, grid, mode="bilinear",
+                                              padding_mode="border", align_corners=True)
+        return out.reshape(volume.shape[1], -1).T.to(flat.dtype)              # [N, C]
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        """d [...] at points x [..., 3] [m] (no gradient)."""
+        flat = x.reshape(-1, 3)
+        inside = ((flat >= self.origin) & (flat <= self.upper)).all(dim=-1)
+        d = self._sample(self.values, flat)[:, 0]
+        return torch.where(inside, d, torch.full_like(d, self.far)).reshape(x.shape[:-1])
+
+    def gradient(self, x: torch.Tensor) -> torch.Tensor:
+        """Gradient [..., 3] of d at x [..., 3] (zero outside the grid)."""
+        flat = x.reshape(-1, 3)
+        inside = ((flat >= self.origin) & (flat <= self.upper)).all(dim=-1)
+        grad = self._sample(self.gradients, flat)
+        return torch.where(inside[:, None], grad, torch.zeros_like(grad)).reshape(x.shape)
+
+    def query(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(d [...], gradient [..., 3]) at points x [..., 3] [m]."""
+        return self.value(x), self.gradient(x)
+
+    def near(self, centres: torch.Tensor, radii: torch.Tensor) -> torch.Tensor:
+        """[...] bool: whether spheres (centres [..., 3], radii [...]) [m] reach the grid."""
+        closest = torch.maximum(torch.minimum(centres, self.upper), self.origin)
+        return torch.linalg.norm(centres - closest, dim=-1) < radii
+
+
+def grid_spacing(extent: float) -> float:
+    """Cell size [m] for a box of largest side `extent` [m] (margins included)."""
+    return max(MIN_SPACING, extent / (MAX_CELLS_PER_AXIS - 1))
+
+
+def object_sdf(field: PotentialField, margin: float = DEFAULT_MARGIN,
+               dtype: torch.dtype = torch.float64, device="cpu") -> GridSDF:
+    """The object's signed distance (module doc) from its potential field."""
+    lower = field.points.min(axis=0) - margin
+    upper = field.points.max(axis=0) + margin
+    spacing = grid_spacing(float(np.max(upper - lower)))
+    counts = np.maximum(np.ceil((upper - lower) / spacing).astype(int) + 1, 2)
+    axes = [lower[k] + spacing * np.arange(counts[k]) for k in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    values = -field.evaluate(grid).potential.reshape(counts)
+    return GridSDF(lower, spacing, values, far=field.reach, dtype=dtype, device=device)
+
+
+def scene_sdf(obstacles: Obstacles, around: tuple[np.ndarray, np.ndarray],
+              spacing: float = 0.01, dtype: torch.dtype = torch.float64,
+              device="cpu") -> GridSDF | None:
+    """Distance [m] to the nearest scene point less obstacles.radius, on a grid over the box
+    `around` (lower [3], upper [3]) [m]; None without scene points in that box."""
+    from scipy.spatial import cKDTree
+
+    lower, upper = (np.asarray(a, dtype=float) for a in around)
+    pts = obstacles.points
+    pts = pts[np.all((pts >= lower - obstacles.radius) & (pts <= upper + obstacles.radius),
+                     axis=1)]
+    if len(pts) == 0:
+        return None
+    counts = np.maximum(np.ceil((upper - lower) / spacing).astype(int) + 1, 2)
+    axes = [lower[k] + spacing * np.arange(counts[k]) for k in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    distance = cKDTree(pts).query(grid)[0] - obstacles.radius
+    far = float(np.max(upper - lower))
+    return GridSDF(lower, spacing, distance.reshape(counts), far=far, dtype=dtype,
+                   device=device)
+
+
+class EnvironmentSDF:
+    """min(object distance, support-plane distance, scene distance) and the gradient of the
+    minimum (module doc). `scene` covers the box `scene_box` (lower, upper) [m]."""
+
+    def __init__(self, object_field: GridSDF, obstacles: Obstacles | None = None,
+                 scene_box: tuple[np.ndarray, np.ndarray] | None = None,
+                 dtype: torch.dtype = torch.float64, device="cpu") -> None:
+        self.object = object_field
+        self.plane = None
+        self.scene = None
+        if obstacles is not None and not obstacles.empty:
+            if obstacles.support_plane is not None:
+                n, c = obstacles.support_plane
+                self.plane = (torch.as_tensor(n, dtype=dtype, device=device), float(c))
+                self.plane_centre = torch.as_tensor(obstacles.support_centre, dtype=dtype,
+                                                    device=device)
+                self.plane_radius = float(obstacles.support_radius)
+                self.plane_thickness = float(obstacles.support_thickness)
+            if len(obstacles.points) and scene_box is not None:
+                self.scene = scene_sdf(obstacles, scene_box, dtype=dtype, device=device)
+
+    @property
+    def has_obstacles(self) -> bool:
+        return self.plane is not None or self.scene is not None
+
+    def _plane_distance(self, x: torch.Tensor) -> torch.Tensor:
+        """The support slab's reading (Obstacles.plane_distance) in torch."""
+        n, c = self.plane
+        height = x @ n + c
+        offset = x - self.plane_centre
+        lateral = torch.linalg.norm(offset - (offset @ n)[..., None] * n, dim=-1)
+        inside = (lateral < self.plane_radius) & (height > -self.plane_thickness)
+        return torch.where(inside, height, torch.full_like(height, 1e3))
+
+    def near(self, centres: torch.Tensor, radii: torch.Tensor) -> torch.Tensor:
+        """[...] bool: spheres (centres [..., 3], radii [...]) [m] that may read < 0 here."""
+        out = self.object.near(centres, radii)
+        if self.plane is not None:
+            n, c = self.plane
+            height = centres @ n + c
+            offset = centres - self.plane_centre
+            lateral = torch.linalg.norm(offset - height[..., None] * n + c * n, dim=-1)
+            out = out | ((height < radii) & (height > -self.plane_thickness - radii)
+                         & (lateral < self.plane_radius + radii))
+        if self.scene is not None:
+            out = out | self.scene.near(centres, radii)
+        return out
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        """d [...] at x [..., 3] [m]: the smallest of the object's and the obstacles'."""
+        return self._which(x)[0]
+
+    def _which(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(d [...], source [...]: 0 object, 1 plane, 2 scene)."""
+        d = self.object.value(x)
+        source = torch.zeros(d.shape, dtype=torch.long, device=d.device)
+        if self.plane is not None:
+            dp = self._plane_distance(x)
+            source = torch.where(dp < d, 1, source)
+            d = torch.minimum(d, dp)
+        if self.scene is not None:
+            ds = self.scene.value(x)
+            source = torch.where(ds < d, 2, source)
+            d = torch.minimum(d, ds)
+        return d, source
+
+    def query(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(d [...], gradient [..., 3]) at x [..., 3] [m], the gradient of the minimum."""
+        d, source = self._which(x)
+        return d, self.gradient(x, source)
+
+    def gradient(self, x: torch.Tensor, source: torch.Tensor | None = None) -> torch.Tensor:
+        """Gradient [..., 3] of the minimum at x (source from `_which`, else recomputed)."""
+        if source is None:
+            source = self._which(x)[1]
+        grad = self.object.gradient(x)
+        if self.plane is not None:
+            grad = torch.where((source == 1)[..., None], self.plane[0].expand_as(grad), grad)
+        if self.scene is not None and bool((source == 2).any()):
+            grad = torch.where((source == 2)[..., None], self.scene.gradient(x), grad)
+        return grad
+
+
+def obstacle_depth(obstacles: Obstacles, world: np.ndarray) -> float:
+    """Deepest of world points [L, 3] [m] behind the support plane or within the scene
+    points' radius [m] (<= 0: all clear), exact (no grid)."""
+    from scipy.spatial import cKDTree
+
+    depth = -np.inf
+    if obstacles.support_plane is not None:
+        depth = max(depth, float(np.max(-obstacles.plane_distance(world))))
+    if len(obstacles.points):
+        distance = cKDTree(obstacles.points).query(world)[0]
+        depth = max(depth, float(np.max(obstacles.radius - distance)))
+    return depth
+
+
+def robot_reach(robot) -> float:
+    """Half the diagonal of the box around the robot's link samples at its mid
+    configuration [m] (how far from the object a link may be while it touches)."""
+    world = robot.point_positions(robot.mid_configuration(), robot.link_samples.frame_ids,
+                                  robot.link_samples.points)
+    return float(0.5 * np.linalg.norm(np.ptp(world, axis=0)))

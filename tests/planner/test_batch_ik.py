@@ -1,0 +1,134 @@
+"""The batched contact IK (batch_ik.py, stages.IKStage) checked against independent geometry:
+pinocchio forward kinematics for the reach, exact signed distances of the objects for the
+penetration, coal for self-collision, the URDF limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from unicontact_planner.batch_ik import fit_spheres
+from unicontact_planner.bench.ik import reachable_sphere_case
+from unicontact_planner.ik import PotentialField, default_collisions, solve_contact_ik
+from unicontact_planner.robots import load_robot
+from unicontact_planner.stages import PIPELINE_IK, IKStage, VERIFY_PENETRATION
+
+TRUE_DEPTH_LIMIT = 2e-3   # interfaces.md §2: no robot geometry deeper than this [m]
+
+
+def _dense_world(robot, stage, q):
+    return robot.point_positions(q, stage._verify.frame_ids, stage._verify.points)
+
+
+def _reach(robot, ik, contacts):
+    frames = [robot.contact_surfaces[name].frame_id for name in ik.assignment]
+    tips = robot.point_positions(ik.q, frames, ik.link_points)
+    return np.linalg.norm(tips - contacts, axis=1)
+
+
+def _within_limits(robot, q):
+    return bool(np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9))
+
+
+@pytest.mark.parametrize("name,K", [("allegro", 3), ("kinova_kg3", 3), ("panda_hand", 2)])
+def test_reachable_contacts_are_reached_clear_of_the_true_object(name, K):
+    robot = load_robot(name)
+    stage = IKStage(robot)
+    rng = np.random.default_rng(0)
+    solved = 0
+    for trial in range(4):
+        case = reachable_sphere_case(robot, K, rng)
+        field = PotentialField(case.cloud_points, case.cloud_normals)
+        ik, failure = stage.solve(case.contacts, case.normals, field, seed=trial)
+        if failure:
+            continue
+        solved += 1
+        assert _reach(robot, ik, case.contacts).max() < 1e-3
+        assert _within_limits(robot, ik.q)
+        depth = -case.signed_distance(_dense_world(robot, stage, ik.q)).min()
+        assert depth < TRUE_DEPTH_LIMIT
+        ignored = default_collisions(robot)
+        assert not [p for p in robot.self_collisions(ik.q) if p not in ignored]
+    assert solved >= 3
+
+
+def test_same_input_gives_the_same_rows_and_a_deadline_only_stops_early():
+    robot = load_robot("allegro")
+    stage = IKStage(robot)
+    case = reachable_sphere_case(robot, 3, np.random.default_rng(5))
+    field = PotentialField(case.cloud_points, case.cloud_normals)
+    first, failure_a = stage.solve(case.contacts, case.normals, field, seed=3)
+    second, failure_b = stage.solve(case.contacts, case.normals, field, seed=3)
+    assert failure_a == failure_b
+    np.testing.assert_array_equal(first.q, second.q)
+    cut, _ = stage.solve(case.contacts, case.normals, field, seed=3, time_left=0.0)
+    assert cut.iterations[0] == 1 < first.iterations[0]
+
+
+def test_every_row_stays_within_the_joint_limits():
+    robot = load_robot("kinova_kg3")
+    stage = IKStage(robot)
+    case = reachable_sphere_case(robot, 3, np.random.default_rng(7))
+    field = PotentialField(case.cloud_points, case.cloud_normals)
+    env = stage.environment(field)
+    from unicontact_planner.batch_seeds import floating_seeds
+    seeds = floating_seeds(robot, stage._templates, case.contacts, case.normals, field, 32,
+                           np.random.default_rng(0))
+    rows = stage._batch.solve(case.contacts, case.normals, env, seeds)
+    assert rows and all(_within_limits(robot, row.q) for row in rows)
+
+
+def test_self_collision_spheres_lie_inside_the_link():
+    rng = np.random.default_rng(0)
+    half = np.array([0.03, 0.01, 0.008])
+    faces = []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            p = rng.uniform(-half, half, size=(400, 3))
+            p[:, axis] = sign * half[axis]
+            faces.append(p)
+    points = np.concatenate(faces)
+    centres, radii = fit_spheres(points, 3)
+    inside_depth = np.min(half - np.abs(centres), axis=1)     # distance to the nearest face
+    assert np.all(radii <= inside_depth + 5e-4)     # samples ~1.5 mm apart on each face
+    assert np.all(radii > 0.4 * half.min()) and radii.max() > 0.85 * half.min()
+
+
+def _cup_case():
+    """A cup (7 mm wall) and three contacts pinching its wall from inside and outside."""
+    ring = trimesh.creation.annulus(r_min=0.033, r_max=0.040, height=0.072, sections=64)
+    ring.apply_translation([0, 0, 0.004])
+    base = trimesh.creation.cylinder(radius=0.040, height=0.008, sections=64)
+    base.apply_translation([0, 0, -0.036])
+    mesh = trimesh.util.concatenate([ring, base])
+    points, face = trimesh.sample.sample_surface_even(mesh, 3000, seed=0)
+    normals = -mesh.face_normals[face]
+    contacts = np.array([[0.040, 0.0, 0.02], [0.033, 0.0, 0.02], [0.0, 0.040, 0.02]])
+    inward = np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, -1.0, 0]])
+    return mesh, points, normals, contacts, inward
+
+
+def test_a_hand_reaching_into_a_concave_object_is_solved_where_the_paper_ik_fails():
+    mesh, points, normals, contacts, inward = _cup_case()
+    import open3d as o3d
+
+    from unicontact_planner.bench.meshes import mesh_signed_distance
+
+    sdf = mesh_signed_distance(o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.faces)))
+
+    def true_depth(world):     # the cup is watertight; sdf < 0 inside
+        return float(-np.min(sdf(world)))
+
+    robot = load_robot("allegro")
+    stage = IKStage(robot)
+    field = PotentialField(points, normals)
+    paper = solve_contact_ik(robot, contacts, inward, config=PIPELINE_IK, field=field,
+                             rng=np.random.default_rng(0))
+    assert not paper.success or true_depth(_dense_world(robot, stage, paper.q)) > 2e-3
+    ik, failure = stage.solve(contacts, inward, field, seed=0)
+    assert not failure, failure
+    assert _reach(robot, ik, contacts).max() < 1e-3
+    assert true_depth(_dense_world(robot, stage, ik.q)) < VERIFY_PENETRATION
+    assert _within_limits(robot, ik.q)

@@ -1,0 +1,139 @@
+"""Batched torch kinematics (batch_kinematics.py) against pinocchio and finite differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import torch
+
+from unicontact_planner.batch_kinematics import BatchKinematics
+from unicontact_planner.robots import load_robot
+
+ROBOTS = ("allegro", "panda_hand", "kinova_kg3", "movo_right", "m_allegro")
+
+
+def _random_qs(robot, rng, n):
+    qs = []
+    for _ in range(n):
+        q = robot.random_configuration(rng)
+        if robot.floating_base:
+            quat = rng.normal(size=4)
+            q = robot.with_base_pose(q, rng.uniform(-0.2, 0.2, 3), quat / np.linalg.norm(quat))
+        qs.append(q)
+    return np.stack(qs)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_frame_placements_and_round_trip_match_pinocchio(name):
+    robot = load_robot(name)
+    kin = BatchKinematics(robot)
+    rng = np.random.default_rng(0)
+    qs = _random_qs(robot, rng, 16)
+    config = kin.from_pinocchio(qs)
+    np.testing.assert_allclose(kin.to_pinocchio(config)[:, robot.floating_base * 7:],
+                               qs[:, robot.floating_base * 7:], atol=1e-12)
+    poses = kin.forward(config)
+    frames = np.arange(robot.model.nframes)
+    joints, local = kin.frame_points(frames, np.zeros((len(frames), 3)))
+    origins = kin.points(poses, joints, local).numpy()
+    data = robot.model.createData()
+    for b, q in enumerate(qs):
+        pin.framesForwardKinematics(robot.model, data, q)
+        want = np.stack([data.oMf[int(f)].translation for f in frames])
+        assert np.abs(origins[b] - want).max() < 1e-9
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_point_jacobians_match_pinocchio_and_finite_differences(name):
+    robot = load_robot(name)
+    kin = BatchKinematics(robot)
+    rng = np.random.default_rng(1)
+    qs = _random_qs(robot, rng, 4)
+    samples = robot.link_samples
+    pick = rng.choice(len(samples.points), 40, replace=False)
+    joints, local = kin.frame_points(samples.frame_ids[pick], samples.points[pick])
+    config = kin.from_pinocchio(qs)
+    poses = kin.forward(config)
+    world = kin.points(poses, joints, local)
+    jac = kin.jacobian(poses, joints, world, config.base_t).numpy()
+    # joint columns: pinocchio's LOCAL_WORLD_ALIGNED point Jacobians
+    off = kin.base_offset
+    for b, q in enumerate(qs):
+        J = robot.point_jacobians(q, samples.frame_ids[pick], samples.points[pick])
+        assert np.abs(jac[b, :, :, off:] - J[:, :, off:]).max() < 1e-9
+    # every column (base ones too) by central differences of retract
+    eps = 1e-6
+    for c in range(kin.nv):
+        step = torch.zeros(config.batch, kin.nv, dtype=torch.float64)
+        step[:, c] = eps
+        plus = kin.points(kin.forward(kin.retract(config, step)), joints, local)
+        minus = kin.points(kin.forward(kin.retract(config, -step)), joints, local)
+        fd = ((plus - minus) / (2 * eps)).numpy()
+        # joints sitting on a limit are clipped by retract: skip those columns
+        theta = config.theta.numpy()
+        if c >= off:
+            lo, hi = kin.theta_lower[c - off].item(), kin.theta_upper[c - off].item()
+            ok = (theta[:, c - off] > lo + 2 * eps) & (theta[:, c - off] < hi - 2 * eps)
+        else:
+            ok = np.ones(len(theta), bool)
+        assert np.abs(fd[ok] - jac[ok][..., c]).max() < 1e-6
+
+
+@pytest.mark.parametrize("name", ("allegro", "movo_right"))
+def test_direction_jacobians_match_finite_differences(name):
+    robot = load_robot(name)
+    kin = BatchKinematics(robot)
+    rng = np.random.default_rng(2)
+    config = kin.from_pinocchio(_random_qs(robot, rng, 3))
+    surface = robot.contact_surfaces[robot.contact_frames[0]]
+    joints, _ = kin.frame_points([surface.frame_id] * 5, surface.points[:5])
+    local = kin.frame_directions([surface.frame_id] * 5, surface.normals[:5])
+    poses = kin.forward(config)
+    dirs = kin.directions(poses, joints, local)
+    jac = kin.direction_jacobian(poses, joints, dirs).numpy()
+    eps = 1e-6
+    for c in range(kin.nv):
+        step = torch.zeros(config.batch, kin.nv, dtype=torch.float64)
+        step[:, c] = eps
+        plus = kin.directions(kin.forward(kin.retract(config, step)), joints, local)
+        minus = kin.directions(kin.forward(kin.retract(config, -step)), joints, local)
+        fd = ((plus - minus) / (2 * eps)).numpy()
+        assert np.abs(fd - jac[..., c]).max() < 1e-6
+
+
+def test_rotation_exp_matches_scipy_row_by_row():
+    from scipy.spatial.transform import Rotation
+
+    from unicontact_planner.batch_kinematics import rotation_exp
+
+    rng = np.random.default_rng(3)
+    w = rng.normal(size=(50, 3)) * rng.uniform(0, 3, size=(50, 1))
+    w[0] = 0.0
+    w[1] = [1e-12, 0, 0]
+    got = rotation_exp(torch.as_tensor(w)).numpy()
+    np.testing.assert_allclose(got, Rotation.from_rotvec(w).as_matrix(), atol=1e-12)
+
+
+def test_retract_moves_each_row_by_its_own_step():
+    robot = load_robot("allegro")
+    kin = BatchKinematics(robot)
+    rng = np.random.default_rng(4)
+    qs = _random_qs(robot, rng, 8)
+    config = kin.from_pinocchio(qs)
+    step = torch.as_tensor(rng.normal(scale=0.2, size=(8, kin.nv)))
+    moved = kin.to_pinocchio(kin.retract(config, step))
+    for b in range(8):
+        # pinocchio's integrate takes the base twist in the local frame: convert ours
+        R = config.base_R[b].numpy()
+        dq = step[b].numpy().copy()
+        dq[0:3] = R.T @ dq[0:3]
+        dq[3:6] = R.T @ dq[3:6]
+        # our translation and rotation are applied separately (not a screw motion):
+        q_rot = pin.integrate(robot.model, qs[b], np.concatenate([np.zeros(3), dq[3:]]))
+        q_rot[:3] = qs[b][:3] + step[b].numpy()[:3]
+        want = robot.clamp(q_rot)
+        assert np.abs(moved[b, :3] - want[:3]).max() < 1e-9
+        assert min(np.abs(moved[b, 3:7] - want[3:7]).max(),
+                   np.abs(moved[b, 3:7] + want[3:7]).max()) < 1e-9
+        assert np.abs(moved[b, 7:] - want[7:]).max() < 1e-9

@@ -1,0 +1,96 @@
+"""The batched IK's signed distance grid (object_sdf.py) against exact SDFs of primitives."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from helpers.clouds import box_cloud, sphere_cloud
+
+from unicontact_planner.bench.objects import make_object
+from unicontact_planner.object_sdf import (EnvironmentSDF, Obstacles, object_sdf,
+                                           obstacle_depth)
+from unicontact_planner.potential_field import PotentialField
+
+RADIUS, CENTRE = 0.035, np.array([0.01, -0.02, 0.03])
+
+
+def test_sphere_distance_and_gradient_match_the_exact_sdf_near_the_surface():
+    points, normals = sphere_cloud(4096, radius=RADIUS, center=CENTRE, rng=0)
+    grid = object_sdf(PotentialField(points, normals))
+    rng = np.random.default_rng(1)
+    directions = rng.normal(size=(4000, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    exact = rng.uniform(-0.008, 0.008, size=4000)           # signed distance, > 0 outside
+    query = CENTRE + directions * (RADIUS + exact)[:, None]
+    d, grad = grid.query(torch.as_tensor(query))
+    d, grad = d.numpy(), grad.numpy()
+    assert grid.spacing < 4e-3
+    assert np.abs(d - exact).max() < 1.0e-3
+    assert np.sign(d[np.abs(exact) > 1e-3]).tolist() == np.sign(exact[np.abs(exact) > 1e-3]).tolist()
+    cosine = np.einsum("ij,ij->i", grad, directions) / np.linalg.norm(grad, axis=1)
+    assert np.percentile(cosine, 5) > 0.98       # the outward radial direction
+
+
+def test_box_faces_read_their_distance_and_far_points_read_free():
+    size = np.array([0.08, 0.06, 0.05])
+    points, normals = box_cloud(4096, size=tuple(size), center=tuple(CENTRE), rng=0)
+    grid = object_sdf(PotentialField(points, normals))
+    rng = np.random.default_rng(2)
+    # points over the middle of each face (>= 1 cm from its edges), 0-6 mm off it
+    query, exact = [], []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            q = CENTRE + rng.uniform(-1, 1, size=(300, 3)) * (size / 2 - 0.01)
+            offset = rng.uniform(-0.006, 0.006, size=300)
+            q[:, axis] = CENTRE[axis] + sign * (size[axis] / 2 + offset)
+            query.append(q)
+            exact.append(offset)
+    query, exact = np.concatenate(query), np.concatenate(exact)
+    d = grid.value(torch.as_tensor(query)).numpy()
+    assert np.abs(d - exact).max() < 0.6e-3      # planes are exact under trilinear lookups
+    far = CENTRE + np.array([[0.3, 0.0, 0.0], [0.0, -0.4, 0.2]])
+    assert np.all(grid.value(torch.as_tensor(far)).numpy() == grid.far)
+    assert np.all(grid.gradient(torch.as_tensor(far)).numpy() == 0.0)
+
+
+def test_single_view_reads_behind_the_visible_surface_as_inside():
+    obj = make_object("sphere", 3)
+    view = obj.partial_cloud(2048, seed=0)
+    field = PotentialField(view.points, view.normals)
+    assert not field.closed
+    grid = object_sdf(field)
+    rng = np.random.default_rng(3)
+    idx = rng.choice(len(view.points), 400)
+    behind = view.points[idx] + 0.004 * view.normals[idx]     # 4 mm behind the seen surface
+    ahead = view.points[idx] - 0.004 * view.normals[idx]      # 4 mm in front of it
+    assert np.mean(grid.value(torch.as_tensor(behind)).numpy() < 0) > 0.97
+    assert np.mean(grid.value(torch.as_tensor(ahead)).numpy() > 0) > 0.97
+
+
+def test_support_slab_and_scene_points_are_obstacles_only_where_they_are():
+    points, normals = sphere_cloud(2048, radius=RADIUS, center=CENTRE, rng=0)
+    field = PotentialField(points, normals)
+    table = CENTRE[2] - RADIUS
+    scene = np.array([[CENTRE[0] + 0.10, CENTRE[1], table + 0.02]])
+    obstacles = Obstacles(support_plane=(np.array([0.0, 0.0, 2.0]), -2.0 * table),
+                          points=scene, radius=0.01, support_centre=CENTRE,
+                          support_radius=0.3, support_thickness=0.04)
+    env = EnvironmentSDF(object_sdf(field), obstacles,
+                         (CENTRE - 0.4, CENTRE + 0.4))
+    probe = np.array([
+        [CENTRE[0] + 0.15, CENTRE[1], table - 0.01],    # 1 cm into the table top
+        [CENTRE[0] + 0.15, CENTRE[1], table + 0.05],    # 5 cm above it
+        [CENTRE[0] + 0.15, CENTRE[1], table - 0.10],    # under the slab: free
+        [CENTRE[0] + 0.50, CENTRE[1], table - 0.01],    # beyond the table's radius: free
+        scene[0] + [0.0, 0.0, 0.015],                   # 5 mm off the scene point's ball
+    ])
+    exact = np.array([-0.01, np.nan, np.inf, np.inf, 0.005])
+    d, grad = env.query(torch.as_tensor(probe))
+    d = d.numpy()
+    assert abs(d[0] - exact[0]) < 1e-9 and np.allclose(grad.numpy()[0], [0, 0, 1])
+    # free points read at least the object's truncation distance (its field's reach)
+    reach = field.reach
+    assert d[1] >= reach - 1e-9 and d[2] >= reach - 1e-9 and d[3] >= reach - 1e-9
+    assert abs(d[4] - exact[4]) < 0.004          # scene distances on a 1 cm grid
+    depth = obstacle_depth(obstacles, probe)
+    assert abs(depth - 0.01) < 1e-9              # the deepest: 1 cm into the table top
