@@ -132,3 +132,47 @@ def test_a_hand_reaching_into_a_concave_object_is_solved_where_the_paper_ik_fail
     assert _reach(robot, ik, contacts).max() < 1e-3
     assert true_depth(_dense_world(robot, stage, ik.q)) < VERIFY_PENETRATION
     assert _within_limits(robot, ik.q)
+
+
+def test_adaptation_moves_a_contact_to_its_regions_point_nearest_the_clear_row():
+    from helpers.clouds import sphere_cloud
+
+    from unicontact_planner.ik import IKResult
+    from unicontact_planner.refine import RegionSurfaces
+    from unicontact_planner.stages import ADAPT_SNAP, adapted_contacts
+
+    robot = load_robot("panda_hand")
+    radius = 0.03
+    points, normals = sphere_cloud(2048, radius=radius, center=np.zeros(3), rng=0)
+    labels = (points[:, 0] > 0).astype(np.int64)            # regions x <= 0 and x > 0
+    surfaces = RegionSurfaces(points, normals, labels)
+    name = robot.contact_frames[0]
+    frame = robot.contact_surfaces[name].frame_id
+    link_point = robot.contact_surfaces[name].points[0]
+    spot = np.array([1.0, 0.2, 0.1]) / np.linalg.norm([1.0, 0.2, 0.1]) * (radius + 0.003)
+    q0 = robot.with_base_pose(robot.mid_configuration(), np.zeros(3), [0, 0, 0, 1])
+    tip0 = robot.point_positions(q0, [frame], link_point[None])[0]
+
+    def placed(offset):        # the hand moved so its link point sits at spot + offset
+        return robot.with_base_pose(q0, spot + offset - tip0, [0, 0, 0, 1])
+
+    region = np.flatnonzero(labels == 1)
+    start = int(region[np.argmax(np.linalg.norm(points[region] - spot, axis=1))])
+
+    class Refined:
+        contact_indices = np.array([start])
+
+    def failed(q):
+        return IKResult(False, q, np.zeros(3), np.array([0, 0, 0, 1.0]), {}, (name,),
+                        link_point[None], np.array([np.inf]), np.nan, (0, 0), 0.0,
+                        "unreachable", 1, (), q, "", clear_q=q,
+                        clear_link_points=link_point[None], clear_assignment=(name,))
+
+    moved = adapted_contacts(robot, failed(placed(np.zeros(3))), Refined, surfaces, labels)
+    nearest = region[np.argmin(np.linalg.norm(points[region] - spot, axis=1))]
+    assert moved is not None and moved.tolist() == [nearest]
+    far = placed(spot / np.linalg.norm(spot) * (ADAPT_SNAP + 0.01))
+    assert adapted_contacts(robot, failed(far), Refined, surfaces, labels) is None
+    no_row = failed(placed(np.zeros(3)))
+    object.__setattr__(no_row, "clear_q", None)
+    assert adapted_contacts(robot, no_row, Refined, surfaces, labels) is None

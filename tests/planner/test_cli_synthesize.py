@@ -82,7 +82,9 @@ def test_batch_runs_every_line_and_bad_tasks_become_failures(sphere_npy, tmp_pat
     ]
     tasks_path, out = tmp_path / "tasks.jsonl", tmp_path / "results.jsonl"
     tasks_path.write_text("\n".join(json.dumps(t) for t in tasks) + "\nnot json\n")
-    done = _unicontact("synthesize", "--batch", str(tasks_path), "--out", str(out))
+    # a generous wall-clock cap: the work budget decides, however loaded the machine
+    done = _unicontact("synthesize", "--batch", str(tasks_path), "--out", str(out),
+                       "--time-budget", "60")
     assert done.returncode == 0, done.stderr
     results = [json.loads(line) for line in out.read_text().splitlines()]
     assert [r["id"] for r in results] == ["good", "unknown-robot", "no-wrench", 4]

@@ -188,17 +188,19 @@ def test_self_contacts_match_the_analytic_sphere_overlap_and_its_rate():
         assert -A[i, k] == pytest.approx(rate, abs=2e-4)
 
 
-def test_ik_stage_starts_no_attempt_after_the_callers_budget():
+def test_ik_stage_work_is_fixed_and_the_callers_deadline_only_cuts_it():
     from unicontact_planner.stages import IKStage
 
     robot = load_robot("allegro")
     stage = IKStage(robot)
     points, normals = sphere_cloud(1024, radius=0.03, center=np.zeros(3), rng=0)
     field = PotentialField(points, normals)
-    # contacts 40 cm apart: no attempt can reach them, so every allowed attempt is made
+    # contacts 40 cm apart: no row can reach them, so the batch runs all its iterations
     contacts = np.array([[0.2, 0.0, 0.0], [-0.2, 0.0, 0.0], [0.0, 0.2, 0.0]])
     inward = -contacts / np.linalg.norm(contacts, axis=1, keepdims=True)
     unlimited, failure = stage.solve(contacts, inward, field, seed=0)
-    assert failure and unlimited.attempts == stage.config.max_attempts
+    assert failure and unlimited.iterations[0] == stage.batch_config.iterations
+    again, _ = stage.solve(contacts, inward, field, seed=0)
+    np.testing.assert_array_equal(unlimited.q, again.q)     # same input, same answer
     limited, failure = stage.solve(contacts, inward, field, seed=0, time_left=0.0)
-    assert failure and limited.attempts == 1
+    assert failure and limited.iterations[0] == 1

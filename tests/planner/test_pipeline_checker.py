@@ -35,7 +35,8 @@ def subset():
 def test_no_false_successes_on_bench_subset(subset, hand):
     robot = load_robot(hand)
     K = CONTACTS_PER_HAND[hand]
-    synth = ContactSynthesizer(robot, SynthesisConfig(num_contacts=K, time_budget_s=1.5))
+    # the work budget decides; the wall-clock cap only guards against a hang
+    synth = ContactSynthesizer(robot, SynthesisConfig(num_contacts=K, time_budget_s=60.0))
     claimed, rejected = 0, []
     for task in subset:
         result = synth.synthesize(task.cloud, task.wrench, seed=task.seed)

@@ -68,8 +68,8 @@ class BatchIKConfig:
     realign_from: int = 6
     sample_stride: int = 2                # every n-th link sample (the exact check counts all)
     pose_iterations: int = 12             # rows with a hand pose target go there first
-    check_from: int = 10                  # from this iteration on, every check_every ...
-    check_every: int = 5
+    check_from: int = 6                   # from this iteration on, every check_every ...
+    check_every: int = 3
     enough: int = 2                       # ... stop once this many rows are feasible
     reach_tolerance: float = 1e-3         # a row "reaches" below this
     penetration_tolerance: float = 1e-3   # a row is "clear" below this depth

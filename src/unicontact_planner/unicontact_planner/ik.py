@@ -80,6 +80,12 @@ class IKResult:
     self_collisions: tuple[tuple[str, str], ...]
     stage_one_q: np.ndarray
     message: str
+    # batched search only: the configuration [nq] and link points [K, 3] of its best row
+    # that is clear of the object but short of the contacts (what the pipeline's
+    # adaptation moves the contacts to), or None
+    clear_q: np.ndarray | None = None
+    clear_link_points: np.ndarray | None = None
+    clear_assignment: tuple[str, ...] = ()
 
     def raise_for_failure(self) -> None:
         if not self.success:

@@ -62,7 +62,7 @@ class IKConfig:
     random_seeds: int = 2                  # extra random joint seeds (fixed-base arms)
     rank_by_penetration: bool = False      # floating hands: placed-hand depth in the ranking
     check_self_collision: bool = True
-    time_budget_s: float = 2.0
+    time_budget_s: float = float("inf")   # a cap only: max_attempts is the work [s]
 
     def __post_init__(self) -> None:
         positive = ("reach_tolerance", "stage_one_tolerance", "damping", "max_reach_step",

@@ -264,7 +264,7 @@ class ContactSynthesizer:
                 indices = adapted_contacts(self.robot, ik, refined, surfaces, regions.labels)
                 if indices is None or time.perf_counter() > deadline:
                     break
-                warm = (ik.q,)
+                warm = (ik.clear_q,)
         if attempts == 0:
             status, message, stage = no_proposal_failure(len(feasible_sets), init)
             return SynthesisResult(False, status, message, failed_stage=stage, attempts=0,

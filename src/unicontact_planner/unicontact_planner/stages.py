@@ -71,7 +71,7 @@ VERIFY_CANDIDATES = 3
 # Adaptation (pipeline.py): the refinement from contacts moved to where the robot reaches
 # keeps them near there (a small trust region), so they stay reachable.
 ADAPT_REFINE = RefineConfig(s0=0.003, s_max=0.005)
-ADAPT_SNAP = 0.01   # [m] a fingertip farther than this from its region's surface: no move
+ADAPT_SNAP = 0.015  # [m] a fingertip farther than this from its region's surface: no move
 
 # Which failure got furthest decides the status when nothing succeeds.
 FAILURE_ORDER = ("INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED", "NO_IK_SOLUTION")
@@ -199,15 +199,13 @@ def iter_proposals(initializer, cloud: ObjectCloud, regions: Regions, feasible: 
 def adapted_contacts(robot: RobotModel, ik: IKResult, refined: RefineResult,
                      surfaces: RegionSurfaces, labels: np.ndarray) -> np.ndarray | None:
     """Cloud indices [K] of the points, in each contact's own region, nearest to where the
-    failed IK's best row put the links' contact points (the paper's interleave: contacts
-    follow the robot); None when that row already reached them (its failure was a
-    collision, which moving onto the same points cannot fix), a link point is more than
-    ADAPT_SNAP off its region's surface, or nothing would move."""
-    if len(ik.assignment) != len(refined.contact_indices) or not np.all(
-            np.isfinite(ik.reach_error)) or ik.reach_error.max() < PIPELINE_IK.reach_tolerance:
+    failed IK's best collision-free row (IKResult.clear_q) put the links' contact points
+    (the paper's interleave: the contacts follow the robot); None without such a row, when
+    a link point is more than ADAPT_SNAP off its region's surface, or nothing would move."""
+    if ik.clear_q is None or len(ik.clear_assignment) != len(refined.contact_indices):
         return None
-    frames = [robot.contact_surfaces[name].frame_id for name in ik.assignment]
-    tips = robot.point_positions(ik.q, frames, ik.link_points)
+    frames = [robot.contact_surfaces[name].frame_id for name in ik.clear_assignment]
+    tips = robot.point_positions(ik.clear_q, frames, ik.clear_link_points)
     out = []
     for tip, index in zip(tips, refined.contact_indices):
         moved = surfaces.nearest(int(labels[index]), tip)
@@ -307,6 +305,13 @@ class IKStage:
                 len(positions), np.inf), np.nan, "unreachable", "no seed row", start), \
                 "IK failed: unreachable: no seed row"
         _, ik, failure = best
+        clear = [r for r in rows if r.penetration < self.batch_config.penetration_tolerance
+                 and r.self_overlap <= 0]
+        if clear:
+            row = min(clear, key=lambda r: float(r.reach_error.max()))
+            ik = replace(ik, clear_q=row.q, clear_link_points=row.link_points,
+                         clear_assignment=tuple(self.robot.contact_frames[a]
+                                                for a in row.assignment))
         return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), failure
 
     def _accept(self, row: BatchCandidate, positions, normals, field, env, limit, obstacles):
