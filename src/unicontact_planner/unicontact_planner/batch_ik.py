@@ -229,7 +229,7 @@ class BatchContactIK:
         self.sphere_joints, self.sphere_points = kin.frame_points(self.sphere_frames, centres)
         # pairs of links the exact check tests (robot._collision_pairs: not adjacent, not
         # overlapping at rest nor in most random configurations)
-        objs = robot.collision_model.geometryObjects
+        objs = robot.convex_model.geometryObjects      # the bodies _collision_pairs indexes
         link_pairs = {frozenset((objs[a].parentFrame, objs[b].parentFrame))
                       for a, b in robot._collision_pairs(True)}
         ia, ib = [], []
