@@ -176,3 +176,18 @@ def test_adaptation_moves_a_contact_to_its_regions_point_nearest_the_clear_row()
     no_row = failed(placed(np.zeros(3)))
     object.__setattr__(no_row, "clear_q", None)
     assert adapted_contacts(robot, no_row, Refined, surfaces, labels) is None
+
+
+def test_batched_rigid_fit_equals_the_fit_one_set_at_a_time():
+    from unicontact_planner.ik_seeds import kabsch, kabsch_batch
+
+    rng = np.random.default_rng(0)
+    src, src_dirs = rng.normal(size=(20, 3, 3)), rng.normal(size=(20, 3, 3))
+    dst, dst_dirs = rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
+    R, t, residual = kabsch_batch(src, dst, src_dirs, dst_dirs, 0.05)
+    for a in range(20):
+        R1, t1, r1 = kabsch(src[a], dst, np.ones(3), src_dirs[a], dst_dirs, 0.05)
+        np.testing.assert_allclose(R[a], R1, atol=1e-12)
+        np.testing.assert_allclose(t[a], t1, atol=1e-12)
+        assert residual[a] == pytest.approx(r1, abs=1e-12)
+        assert np.linalg.det(R[a]) == pytest.approx(1.0)

@@ -205,7 +205,6 @@ class BatchContactIK:
         contact_ids = [s.frame_id for s in self.surfaces]
         self.sample_on_contact_link = torch.as_tensor(np.isin(self.sample_frames, contact_ids),
                                                       device=kin.device)
-        self.sphere_joints_t = None
         self.surface_tips = np.array([s.tip_index for s in self.surfaces])
         self._build_spheres()
 
@@ -227,6 +226,7 @@ class BatchContactIK:
         self.sphere_radii = kin.tensor(np.concatenate(radii) if radii else np.zeros(0))
         self.sphere_frames = np.array(owner, dtype=int)
         self.sphere_joints, self.sphere_points = kin.frame_points(self.sphere_frames, centres)
+        self.sphere_joints_t = torch.as_tensor(self.sphere_joints, device=kin.device)
         # pairs of links the exact check tests (robot._collision_pairs: not adjacent, not
         # overlapping at rest nor in most random configurations)
         objs = robot.convex_model.geometryObjects      # the bodies _collision_pairs indexes
@@ -301,31 +301,63 @@ class BatchContactIK:
         # by 1.5 when it fell (damps the oscillation of competing terms near convergence)
         trust = torch.ones(B, dtype=kin.dtype, device=kin.device)
         last_merit = torch.full((B,), np.inf, dtype=kin.dtype, device=kin.device)
-        for it in range(cfg.iterations):
+        it, pruned = 0, set()
+        while True:
             B = state.batch
             poses = kin.forward(state)
             if posing and it < cfg.pose_iterations:
                 H, g = self._pose_system(poses, state, pose_joints, pose_local, pose_targets)
                 state = kin.retract(state, self._step(H, g, state, trust))
+                it += 1
                 continue
-            local_pts = self.surface_points[assign, link_idx]                   # [B, K, 3]
-            local_nrm = self.surface_normals[assign, link_idx]
             if (cfg.realign_from <= it < cfg.iterations - cfg.realign_until
-                    and (it - cfg.realign_from) % cfg.realign_every == 0):
+                    and (it - cfg.realign_from) % cfg.realign_every == 0 and it not in pruned):
                 link_idx = self._realign(poses, assign, target_normals, link_idx)
-                local_pts = self.surface_points[assign, link_idx]
-                local_nrm = self.surface_normals[assign, link_idx]
                 need = None
             if need is None:
                 need = self._sample_clearance(assign, link_idx, B, n_samples)   # [B, L]
+            local_pts = self.surface_points[assign, link_idx]                   # [B, K, 3]
+            local_nrm = self.surface_normals[assign, link_idx]
             tip_world = kin.points(poses, contact_joint, local_pts)             # [B, K, 3]
-            pad_world = kin.directions(poses, contact_joint, local_nrm)
+            error = tip_world - targets                                         # [B, K, 3]
+            reach = torch.linalg.norm(error, dim=-1)                            # [B, K]
+            b_idx, l_idx, world, d = self._near_samples(poses, env, need, cfg)
+            need_near = need[b_idx, l_idx]
+            violation = need_near - d
+            # depth below the contact-link floor counts from that floor (a touching pad: 0)
+            depth = torch.zeros(B, dtype=kin.dtype, device=kin.device)
+            if len(b_idx):
+                depth = depth.scatter_reduce(0, b_idx, (need_near.clamp(max=0.0) - d)
+                                             .clamp(min=0.0), reduce="amax")
+            centres = gap = dist = None
+            overlap = torch.zeros(B, dtype=kin.dtype, device=kin.device)
+            if len(self.pair_a):
+                centres = kin.points(poses, self.sphere_joints_t, self.sphere_points)
+                gap = centres[:, self.pair_a] - centres[:, self.pair_b]         # [B, P, 3]
+                dist = torch.linalg.norm(gap, dim=-1)
+                pair_overlap = self.sphere_radii[self.pair_a] + self.sphere_radii[self.pair_b] - dist
+                overlap = pair_overlap.amax(dim=1).clamp(min=0.0)
+            # decisions on the current state: stop, or keep the best rows
+            finished = it >= cfg.iterations or (
+                deadline is not None and it > 0 and time.perf_counter() > deadline)
+            checking = it >= cfg.check_from and (it - cfg.check_from) % cfg.check_every == 0
+            if finished or (checking and int(self._feasible(reach, depth, overlap, cfg).sum())
+                            >= cfg.enough):
+                break
+            if it in halving and it not in pruned and B > halving[it]:
+                pruned.add(it)
+                rank = reach.max(dim=1).values + 2.0 * depth + overlap
+                keep = torch.argsort(rank, stable=True)[:halving[it]]
+                state, assign, link_idx = state.index(keep), assign[keep], link_idx[keep]
+                contact_joint, need = contact_joint[keep], need[keep]
+                trust, last_merit = trust[keep], last_merit[keep]
+                if posing:
+                    pose_targets = pose_targets[keep]
+                continue                                     # the kept rows, evaluated anew
             H = torch.zeros(B, kin.nv, kin.nv, dtype=kin.dtype, device=kin.device)
             g = torch.zeros(B, kin.nv, dtype=kin.dtype, device=kin.device)
             # reach (3 rows per contact), errors capped per step
-            error = tip_world - targets                                         # [B, K, 3]
-            norms = torch.linalg.norm(error, dim=-1, keepdim=True)
-            capped = error * torch.clamp(cfg.reach_cap / norms.clamp(min=1e-12), max=1.0)
+            capped = error * torch.clamp(cfg.reach_cap / reach.clamp(min=1e-12), max=1.0)[..., None]
             J_t = kin.jacobian(poses, contact_joint, tip_world, state.base_t)   # [B, K, 3, nv]
             Jr = J_t.reshape(B, 3 * K, kin.nv)
             H += Jr.transpose(1, 2) @ Jr
@@ -334,6 +366,7 @@ class BatchContactIK:
             # pad orientation, decaying after pad_iterations
             w_pad = cfg.pad_weight * (0.5 ** max(0, it - cfg.pad_iterations))
             if w_pad > 1e-6:
+                pad_world = kin.directions(poses, contact_joint, local_nrm)
                 J_n = kin.direction_jacobian(poses, contact_joint, pad_world).reshape(B, 3 * K,
                                                                                     kin.nv)
                 e_n = (pad_world - target_normals).reshape(B, 3 * K)
@@ -343,59 +376,34 @@ class BatchContactIK:
             w_pen = cfg.penetration_weight + (cfg.penetration_weight_final
                                               - cfg.penetration_weight) * it / max(
                                                   1, cfg.iterations - 1)
-            b_idx, l_idx, world, d = self._near_samples(poses, env, need, cfg)
-            violation = need[b_idx, l_idx] - d
             active = violation > 0
             if active.any():
-                b_idx, l_idx, world = b_idx[active], l_idx[active], world[active]
-                rows = self._rows(poses, state, b_idx, sample_joint_of[l_idx], world,
-                                  env.gradient(world))
+                rows_b, rows_l, rows_x = b_idx[active], l_idx[active], world[active]
+                rows = self._rows(poses, state, rows_b, sample_joint_of[rows_l], rows_x,
+                                  env.gradient(rows_x))
                 # residual w (need - d): d(residual)/dq = -w grad . J
-                self._accumulate(H, g, b_idx, -w_pen * rows, w_pen * violation[active])
-                merit = merit.index_add(0, b_idx, violation[active] ** 2)
-            # self-collision spheres
-            if len(self.pair_a):
-                centres = kin.points(poses, torch.as_tensor(self.sphere_joints,
-                                                            device=kin.device),
-                                     self.sphere_points)                        # [B, S, 3]
-                gap = centres[:, self.pair_a] - centres[:, self.pair_b]         # [B, P, 3]
-                dist = torch.linalg.norm(gap, dim=-1)
-                overlap = (self.sphere_radii[self.pair_a] + self.sphere_radii[self.pair_b]
-                           + cfg.self_margin - dist)
-                hit = overlap > 0
+                self._accumulate(H, g, rows_b, -w_pen * rows, w_pen * violation[active])
+                merit = merit.index_add(0, rows_b, violation[active] ** 2)
+            # self-collision spheres (kept self_margin apart)
+            if centres is not None:
+                with_margin = pair_overlap + cfg.self_margin
+                hit = with_margin > 0
                 if hit.any():
-                    b_idx, p_idx = torch.nonzero(hit, as_tuple=True)
-                    u = gap[b_idx, p_idx] / dist[b_idx, p_idx].clamp(min=1e-9)[:, None]
-                    sa, sb = self.pair_a[p_idx], self.pair_b[p_idx]
-                    sj = torch.as_tensor(self.sphere_joints, device=kin.device)
-                    ra = self._rows(poses, state, b_idx, sj[sa], centres[b_idx, sa], u)
-                    rb = self._rows(poses, state, b_idx, sj[sb], centres[b_idx, sb], u)
+                    hb, hp = torch.nonzero(hit, as_tuple=True)
+                    u = gap[hb, hp] / dist[hb, hp].clamp(min=1e-9)[:, None]
+                    sa, sb = self.pair_a[hp], self.pair_b[hp]
+                    ra = self._rows(poses, state, hb, self.sphere_joints_t[sa], centres[hb, sa], u)
+                    rb = self._rows(poses, state, hb, self.sphere_joints_t[sb], centres[hb, sb], u)
                     # residual w (r_a + r_b + m - |c_a - c_b|): gradient -w u.(J_a - J_b)
-                    self._accumulate(H, g, b_idx, -cfg.self_weight * (ra - rb),
-                                     cfg.self_weight * overlap[b_idx, p_idx])
+                    self._accumulate(H, g, hb, -cfg.self_weight * (ra - rb),
+                                     cfg.self_weight * with_margin[hb, hp])
             trust = torch.where(merit > last_merit, 0.5 * trust, torch.clamp(1.5 * trust, max=1.0))
             trust = trust.clamp(min=1.0 / 64)
             last_merit = merit
-            step = self._step(H, g, state, trust, merit)
-            state = kin.retract(state, step)
-            done = it + 1
-            if deadline is not None and time.perf_counter() > deadline:
-                break
-            checking = done >= cfg.check_from and done % cfg.check_every == 0
-            if done in halving or checking:
-                reach, depth, overlap = self._evaluate(state, assign, link_idx, targets, env)
-                if checking and int(self._feasible(reach, depth, overlap, cfg).sum()) >= cfg.enough:
-                    break
-                if done in halving and state.batch > halving[done]:
-                    merit = reach.max(dim=1).values + 2.0 * depth + overlap
-                    keep = torch.argsort(merit, stable=True)[:halving[done]]
-                    state, assign, link_idx = state.index(keep), assign[keep], link_idx[keep]
-                    contact_joint, need = contact_joint[keep], need[keep]
-                    trust, last_merit = trust[keep], last_merit[keep]
-                    if posing:
-                        pose_targets = pose_targets[keep]
-        self.iterations_run = done
-        return self._candidates(state, assign, link_idx, targets, env)
+            state = kin.retract(state, self._step(H, g, state, trust, merit))
+            it += 1
+        self.iterations_run = it
+        return self._candidates(state, assign, link_idx, reach, depth, overlap)
 
     def _pose_system(self, poses, state, joints, local, targets):
         """Normal equations (H [B, nv, nv], g [B, nv]) of the hand-pose phase: the hand's
@@ -514,31 +522,10 @@ class BatchContactIK:
         ratio = (step.abs() / limits).amax(dim=1).clamp(min=1.0)
         return step / ratio[:, None]
 
-    def _evaluate(self, state, assign, link_idx, targets, env):
-        """(reach error [B, K], deepest counted sample [B], worst sphere overlap [B])."""
-        kin = self.kin
-        poses = kin.forward(state)
-        joints = torch.as_tensor(self.surface_joint, device=kin.device)[assign]
-        tip_world = kin.points(poses, joints, self.surface_points[assign, link_idx])
-        reach = torch.linalg.norm(tip_world - targets, dim=-1)
-        need = self._sample_clearance(assign, link_idx, state.batch, len(self.sample_joints))
-        b_idx, l_idx, _, d = self._near_samples(poses, env, need, self.config)
-        # depth below the contact-link floor counts from that floor (a touching pad is 0)
-        floor = need[b_idx, l_idx].clamp(max=0.0)
-        depth = torch.zeros(state.batch, dtype=kin.dtype, device=kin.device)
-        if len(b_idx):
-            depth = depth.scatter_reduce(0, b_idx, (floor - d).clamp(min=0.0), reduce="amax")
-        overlap = torch.zeros(state.batch, dtype=kin.dtype, device=kin.device)
-        if len(self.pair_a):
-            centres = kin.points(poses, torch.as_tensor(self.sphere_joints, device=kin.device),
-                                 self.sphere_points)
-            dist = torch.linalg.norm(centres[:, self.pair_a] - centres[:, self.pair_b], dim=-1)
-            over = self.sphere_radii[self.pair_a] + self.sphere_radii[self.pair_b] - dist
-            overlap = over.amax(dim=1).clamp(min=0.0)
-        return reach, depth, overlap
-
-    def _candidates(self, state, assign, link_idx, targets, env) -> list[BatchCandidate]:
-        reach, depth, overlap = self._evaluate(state, assign, link_idx, targets, env)
+    def _candidates(self, state, assign, link_idx, reach, depth, overlap
+                    ) -> list[BatchCandidate]:
+        """The rows as BatchCandidates, best merit first (reach error [B, K], depth [B] and
+        sphere overlap [B] of the final state)."""
         merit = reach.max(dim=1).values + 2.0 * depth + overlap
         order = torch.argsort(merit, stable=True).cpu().numpy()
         qs = self.kin.to_pinocchio(state)

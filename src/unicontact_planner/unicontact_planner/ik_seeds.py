@@ -94,6 +94,33 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray,
     return R, t, float(np.sqrt(res2))
 
 
+def kabsch_batch(src: np.ndarray, dst: np.ndarray, src_dirs: np.ndarray | None = None,
+                 dst_dirs: np.ndarray | None = None, dir_scale: float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`kabsch` with unit weights for A point sets at once: src [A, K, 3] onto one dst
+    [K, 3] (directions src_dirs [A, K, 3] onto dst_dirs [K, 3]). Returns R [A, 3, 3],
+    t [A, 3] and the rms residuals [A] [m]."""
+    K = src.shape[1]
+    cs, cd = src.mean(axis=1), dst.mean(axis=0)
+    H = np.einsum("aki,kj->aij", src - cs[:, None], dst - cd) / K
+    if src_dirs is not None and dir_scale > 0:
+        H = H + dir_scale ** 2 / K * np.einsum("aki,kj->aij", src_dirs, dst_dirs)
+    U, _, Vt = np.linalg.svd(H)
+    V = np.swapaxes(Vt, 1, 2)
+    sign = np.sign(np.linalg.det(V @ np.swapaxes(U, 1, 2)))
+    sign[sign == 0] = 1.0
+    D = np.tile(np.eye(3), (len(src), 1, 1))
+    D[:, 2, 2] = sign
+    R = V @ D @ np.swapaxes(U, 1, 2)
+    t = cd - np.einsum("aij,aj->ai", R, cs)
+    moved = np.einsum("aij,akj->aki", R, src) + t[:, None]
+    res2 = np.mean(np.sum((moved - dst) ** 2, axis=2), axis=1)
+    if src_dirs is not None and dir_scale > 0:
+        turned = np.einsum("aij,akj->aki", R, src_dirs)
+        res2 = res2 + dir_scale ** 2 * np.mean(np.sum((turned - dst_dirs) ** 2, axis=2), axis=1)
+    return R, t, np.sqrt(res2)
+
+
 def approach_directions(contacts: np.ndarray, normals: np.ndarray,
                         object_centroid: np.ndarray) -> list[np.ndarray]:
     """Directions u (the fingers point along u, the palm sits at -u) worth seeding."""
@@ -167,11 +194,11 @@ def floating_candidates(robot, kin: PointKinematics, joint_seeds: list[np.ndarra
         reach = float(np.linalg.norm(tips0.mean(axis=0) - palm0))
         cost = np.linalg.norm(contacts[:, None, :] - tips0[None, :, :], axis=2)
         cost = cost + pad_scale * (1.0 - normals @ pads0.T)
-        rigid = []
-        for sigma in _assignments(K, F, max_permutations, cost):
-            sel = list(sigma)
-            R, t, res = kabsch(tips0[sel], contacts, np.ones(K), pads0[sel], normals, pad_scale)
-            rigid.append((res, sigma, R, t, q_joints))
+        sigmas = _assignments(K, F, max_permutations, cost)
+        sel = np.array(sigmas, dtype=int)                                   # [A, K]
+        Rs, ts, residuals = kabsch_batch(tips0[sel], contacts, pads0[sel], normals, pad_scale)
+        rigid = [(float(res), sigma, R, t, q_joints)
+                 for res, sigma, R, t in zip(residuals, sigmas, Rs, ts)]
         rigid.sort(key=lambda f: f[0])
         fits += rigid
         for _, sigma, _, _, _ in rigid[:2]:
@@ -190,9 +217,12 @@ def floating_candidates(robot, kin: PointKinematics, joint_seeds: list[np.ndarra
         head = [(res + PENETRATION_WEIGHT * field.penetration(bodies[id(qj)] @ R.T + t),
                  sigma, R, t, qj) for res, sigma, R, t, qj in fits[:reranked]]
         fits = sorted(head, key=lambda f: f[0]) + fits[reranked:]
-    return [Candidate(res, tuple(sigma),
-                      robot.with_base_pose(qj, t, Rotation.from_matrix(R).as_quat()))
-            for res, sigma, R, t, qj in fits[:limit]]
+    chosen = fits[:limit]
+    if not chosen:
+        return []
+    quats = Rotation.from_matrix(np.stack([f[2] for f in chosen])).as_quat()
+    return [Candidate(res, tuple(sigma), robot.with_base_pose(qj, t, quat))
+            for (res, sigma, R, t, qj), quat in zip(chosen, quats)]
 
 
 def roll_axis(contacts: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

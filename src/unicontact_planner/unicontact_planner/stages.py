@@ -22,6 +22,7 @@ from dataclasses import replace
 from typing import Sequence
 
 import numpy as np
+import torch
 
 from unicontact_perception.errors import InvalidInput
 from unicontact_perception.object_cloud import ObjectCloud, smoothing
@@ -225,6 +226,21 @@ def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wr
                   np.asarray(wrench, dtype=float), cloud.com, cfg, surfaces=surfaces)
 
 
+class GridPenetration:
+    """The potential field's `points` and `penetration(query)` read from the batch's grid
+    (object_sdf.EnvironmentSDF): the seed ranking of ik_seeds.floating_candidates at a
+    fraction of the exact field's cost."""
+
+    def __init__(self, env: EnvironmentSDF, field: PotentialField) -> None:
+        self.env, self.points = env, field.points
+
+    def penetration(self, query: np.ndarray) -> float:
+        if len(query) == 0:
+            return 0.0
+        d = self.env.value(torch.as_tensor(np.asarray(query, dtype=float)))
+        return max(0.0, float(-d.min()))
+
+
 class IKStage:
     """Collision-free IK for one robot model, accepted as the pipeline accepts it.
 
@@ -285,17 +301,18 @@ class IKStage:
         rng = np.random.default_rng(seed)
         count = self.batch_config.seeds
         if self.robot.floating_base:
-            seeds = floating_seeds(self.robot, self._templates, positions, normals, field,
-                                   count, rng, body_samples=self._rank_samples, extra=warm)
+            seeds = floating_seeds(self.robot, self._templates, positions, normals,
+                                   GridPenetration(env, field), count, rng,
+                                   body_samples=self._rank_samples, extra=warm)
         else:
             seeds = fixed_seeds(self.robot, positions, normals, count, rng, seed_q=seed_q,
                                 extra=warm)
         deadline = None if time_left is None else start + max(time_left, 1e-3)
         rows = self._batch.solve(positions, normals, env, seeds, deadline=deadline)
         best: tuple | None = None
-        for row in rows[:VERIFY_CANDIDATES]:
+        for i, row in enumerate(rows[:VERIFY_CANDIDATES]):
             rank, ik, failure = self._accept(row, positions, normals, field, env,
-                                             max_penetration, obstacles)
+                                             max_penetration, obstacles, polish=i < 2)
             if not failure:
                 return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), ""
             if best is None or rank > best[0]:
@@ -314,9 +331,11 @@ class IKStage:
                                                 for a in row.assignment))
         return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), failure
 
-    def _accept(self, row: BatchCandidate, positions, normals, field, env, limit, obstacles):
+    def _accept(self, row: BatchCandidate, positions, normals, field, env, limit, obstacles,
+                polish: bool = True):
         """(rank, IKResult, failure message or '') of one batch row after the exact checks
-        and, where needed, the polish."""
+        and, where needed and `polish`, the polish (only the best row gets it: the next
+        rows are the alternatives, not more work on the same configuration)."""
         robot, config = self.robot, self.config
         frames = [robot.contact_surfaces[robot.contact_frames[a]].frame_id
                   for a in row.assignment]
@@ -331,7 +350,7 @@ class IKStage:
             return (0, -float(reach.max())), ik, f"IK failed: unreachable: {ik.message}"
         q = row.q
         depth, pairs, blocked = self._exact(q, field, obstacles)
-        if depth > limit or pairs or blocked > 0:
+        if polish and (depth > limit or pairs or blocked > 0):
             ik = self._result(q, names, row.link_points, reach, depth, None, "ok", start)
             pushed = push_out(robot, ik, positions, normals, field, self._verify, config)
             if pushed is not None:
