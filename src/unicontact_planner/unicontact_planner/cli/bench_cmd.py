@@ -24,6 +24,7 @@ BENCHES = {
     "ik": "unicontact_planner.bench.ik",
     "table1": "unicontact_planner.bench.table1",
     "meshes": "unicontact_planner.bench.meshes",
+    "field": "unicontact_planner.bench.field",
     "ros": "unicontact_planner.bench.ros_roundtrip",
 }
 
