@@ -191,3 +191,45 @@ def test_batched_rigid_fit_equals_the_fit_one_set_at_a_time():
         np.testing.assert_allclose(t[a], t1, atol=1e-12)
         assert residual[a] == pytest.approx(r1, abs=1e-12)
         assert np.linalg.det(R[a]) == pytest.approx(1.0)
+
+
+def _box_distance(points: np.ndarray, centre, size) -> np.ndarray:
+    """Exact signed distance [m] of points [L, 3] to an axis-aligned box."""
+    d = np.abs(points - np.asarray(centre)) - np.asarray(size) / 2
+    return np.linalg.norm(np.maximum(d, 0.0), axis=1) + np.minimum(d.max(axis=1), 0.0)
+
+
+@pytest.mark.slow
+def test_movo_arm_lifts_a_box_on_a_table_clear_of_the_box_and_the_table():
+    """A fixed-base arm (MOVO right arm and KG-3) on a box standing on a table: the
+    synthesis, told of the table as the support plane, returns a result that the
+    independent checker (own FK, dense samples of the URDF's collision geometry) accepts
+    against the true box and a 3 cm table top around it: no link enters either, so the arm
+    does not reach up through the table."""
+    from helpers.clouds import box_cloud
+    from helpers.physical_checks import check_result
+    from unicontact_perception.object_cloud import ObjectCloud
+    from unicontact_planner.object_sdf import Obstacles
+    from unicontact_planner.pipeline import ContactSynthesizer, SynthesisConfig
+
+    robot = load_robot("movo_right")
+    centre, width = np.array([0.75, -0.2, 0.78]), 0.06
+    points, normals = box_cloud(2048, size=(width,) * 3, center=tuple(centre), rng=0)
+    cloud = ObjectCloud(points, normals, "base_link", centre)
+    table_top = centre[2] - width / 2
+    obstacles = Obstacles(support_plane=(np.array([0.0, 0.0, 1.0]), -table_top),
+                          support_centre=centre)
+    synth = ContactSynthesizer(robot, SynthesisConfig(num_contacts=2, time_budget_s=120.0))
+    wrench = np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0])       # lift 5 N
+    result = synth.synthesize(cloud, wrench, obstacles=obstacles)
+    assert result.success, result.message
+    slab_centre = np.array([centre[0], centre[1], table_top - 0.015])
+    slab_size = (0.6, 0.6, 0.03)
+
+    def box_and_table(x):
+        return np.minimum(_box_distance(x, centre, (width,) * 3),
+                          _box_distance(x, slab_centre, slab_size))
+
+    report = check_result(result.to_json(), robot.urdf_path, False, box_and_table,
+                          com=centre, num_contacts=2)
+    assert report.ok, report.failures      # its depth check covers the box and the table

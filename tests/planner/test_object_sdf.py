@@ -94,3 +94,54 @@ def test_support_slab_and_scene_points_are_obstacles_only_where_they_are():
     assert abs(d[4] - exact[4]) < 0.004          # scene distances on a 1 cm grid
     depth = obstacle_depth(obstacles, probe)
     assert abs(depth - 0.01) < 1e-9              # the deepest: 1 cm into the table top
+
+
+def _disc_surface(radius: float, thickness: float, spacing: float) -> np.ndarray:
+    """Dense samples [S, 3] of a solid disc's surface (top at z = 0, axis z, centre 0)."""
+    ring = np.arange(0.0, 2 * np.pi, spacing / radius)
+    rings = []
+    for r in np.arange(0.0, radius + 1e-12, spacing):
+        angles = ring if r > 0 else np.zeros(1)
+        rings.append(np.c_[r * np.cos(angles), r * np.sin(angles)])
+    cap = np.concatenate(rings)
+    side_z = np.arange(-thickness, 1e-12, spacing)
+    side = np.array([[radius * np.cos(a), radius * np.sin(a), z] for a in ring for z in side_z])
+    return np.concatenate([np.c_[cap, np.zeros(len(cap))], np.c_[cap, np.full(len(cap), -thickness)],
+                           side])
+
+
+def test_support_disc_reads_its_exact_signed_distance_and_gradient():
+    """The table top is a solid disc: its signed distance against the distance to densely
+    sampled surface points (sign from the containment test), its gradient against finite
+    differences, and an arm below the table is pushed out, not through."""
+    radius, thickness = 0.2, 0.1
+    obstacles = Obstacles(support_plane=(np.array([0.0, 0.0, 1.0]), 0.0),
+                          support_centre=np.zeros(3), support_radius=radius,
+                          support_thickness=thickness)
+    points, normals = sphere_cloud(512, radius=0.03, center=(0.0, 0.0, 0.03), rng=0)
+    env = EnvironmentSDF(object_sdf(PotentialField(points, normals)), obstacles)
+    rng = np.random.default_rng(5)
+    probe = rng.uniform([-0.3, -0.3, -0.2], [0.3, 0.3, 0.1], size=(400, 3))
+    probe = probe[np.linalg.norm(probe - [0, 0, 0.03], axis=1) > 0.08]   # away from the object
+    spacing = 1.0e-3
+    surface = _disc_surface(radius, thickness, spacing)
+    from scipy.spatial import cKDTree
+    unsigned = cKDTree(surface).query(probe)[0]
+    inside = (np.linalg.norm(probe[:, :2], axis=1) < radius) & (probe[:, 2] < 0) & (
+        probe[:, 2] > -thickness)
+    exact = np.where(inside, -unsigned, unsigned)
+    disc = obstacles.plane_distance(probe)
+    assert np.abs(disc - exact).max() < spacing
+    assert np.sign(disc[np.abs(exact) > spacing]).tolist() == np.sign(
+        exact[np.abs(exact) > spacing]).tolist()
+    x = torch.as_tensor(probe)
+    grad = env._plane_gradient(x).numpy()
+    step = 1e-6
+    numeric = np.stack([(obstacles.plane_distance(probe + step * e)
+                         - obstacles.plane_distance(probe - step * e)) / (2 * step)
+                        for e in np.eye(3)], axis=1)
+    assert np.abs(grad - numeric).max() < 1e-5
+    # a point in the disc's lower half, near the axis, is pushed down, out of the bottom
+    below = torch.tensor([[0.01, 0.0, -0.08]], dtype=torch.float64)
+    assert np.allclose(env._plane_gradient(below).numpy(), [[0, 0, -1]])
+    assert abs(obstacle_depth(obstacles, below.numpy()) - 0.02) < 1e-12

@@ -16,14 +16,19 @@ import numpy as np
 from unicontact_perception.errors import InvalidInput, UniContactError
 from unicontact_perception.object_cloud import load_object_cloud
 
-from .pipeline import ContactSynthesizer, SynthesisConfig, failure_result
+from .pipeline import DEFAULT_TIME_CAP_S, ContactSynthesizer, SynthesisConfig, failure_result
 
 REQUIRED_KEYS = ("cloud", "wrench", "robot", "contacts")
 
 
 class BatchRunner:
-    def __init__(self, time_budget_s: float = 3.0) -> None:
-        self.time_budget_s = time_budget_s
+    """Runs task dicts (interfaces.md §2 batch keys) with one synthesizer per robot.
+
+    time_budget_s: each task's wall-clock cap [s] (0 or inf: none); the pipeline's work
+    budget decides the result below it."""
+
+    def __init__(self, time_budget_s: float = DEFAULT_TIME_CAP_S) -> None:
+        self.time_budget_s = float(time_budget_s) if time_budget_s > 0 else float("inf")
         self._synthesizers: dict[tuple, ContactSynthesizer] = {}
 
     def synthesizer(self, robot: str, contact_frames: list[str] | None) -> ContactSynthesizer:

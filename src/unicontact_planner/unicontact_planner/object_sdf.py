@@ -32,14 +32,29 @@ MIN_SPACING = 2.0e-3       # [m]
 MAX_CELLS_PER_AXIS = 40    # finer grids cost more to build than the batch gains
 
 
+def disc_distance(height, lateral, radius: float, thickness: float):
+    """Signed distance [m] of points at `height` above a disc's top face and `lateral` from
+    its axis to the solid disc (top at height 0, bottom at -thickness, `radius` [m]); numpy
+    or torch arrays alike."""
+    lib = torch if isinstance(height, torch.Tensor) else np
+    vertical = abs(height + 0.5 * thickness) - 0.5 * thickness
+    radial = lateral - radius
+    zero = 0.0 * vertical
+    inside = lib.minimum(lib.maximum(vertical, radial), zero)
+    outside = lib.sqrt(lib.maximum(vertical, zero) ** 2 + lib.maximum(radial, zero) ** 2)
+    return inside + outside
+
+
 @dataclass(frozen=True)
 class Obstacles:
     """Scene geometry to keep the robot clear of, in the object/cloud frame.
 
     support_plane: (normal [3] unit, offset [m]) with n.x + offset >= 0 the free side, or
-    None. It stands for a table top: a slab `support_thickness` [m] thick below the plane,
-    within `support_radius` [m] (measured in the plane) of `support_centre` [3] [m] (the
-    object); elsewhere (under the table, beside it) it is no obstacle.
+    None. It stands for a table top: a solid disc `support_thickness` [m] thick below the
+    plane and `support_radius` [m] in radius (measured in the plane) around
+    `support_centre` [3] [m] (the object), read as the disc's exact signed distance, so a
+    link inside it is pushed out the nearest way (up, down or sideways) and an arm cannot
+    reach up through the table; beyond the disc it is no obstacle.
     points: [M, 3] scene points (table, clutter) [m], empty for none; radius [m]: the
     clearance each scene point claims around it.
     """
@@ -49,17 +64,15 @@ class Obstacles:
     radius: float = 0.005
     support_centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
     support_radius: float = 0.4
-    support_thickness: float = 0.05
+    support_thickness: float = 0.25
 
     def plane_distance(self, world: np.ndarray) -> np.ndarray:
-        """Signed distance [L] [m] of world points [L, 3] to the support slab's top (< 0:
-        inside the slab); +inf outside the slab's footprint or below it."""
+        """Signed distance [L] [m] of world points [L, 3] to the support disc (< 0: inside)."""
         n, c = self.support_plane
         height = world @ n + c
         offset = world - self.support_centre
         lateral = np.linalg.norm(offset - np.outer(offset @ n, n), axis=1)
-        inside = (lateral < self.support_radius) & (height > -self.support_thickness)
-        return np.where(inside, height, np.inf)
+        return disc_distance(height, lateral, self.support_radius, self.support_thickness)
 
     def __post_init__(self) -> None:
         pts = np.asarray(self.points, dtype=float).reshape(-1, 3)
@@ -208,25 +221,41 @@ class EnvironmentSDF:
     def has_obstacles(self) -> bool:
         return self.plane is not None or self.scene is not None
 
-    def _plane_distance(self, x: torch.Tensor) -> torch.Tensor:
-        """The support slab's reading (Obstacles.plane_distance) in torch."""
+    def _plane_geometry(self, x: torch.Tensor
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(height above the disc's top [...], distance from its axis [...], unit direction
+        away from the axis [..., 3]) of points x [..., 3] [m]."""
         n, c = self.plane
         height = x @ n + c
         offset = x - self.plane_centre
-        lateral = torch.linalg.norm(offset - (offset @ n)[..., None] * n, dim=-1)
-        inside = (lateral < self.plane_radius) & (height > -self.plane_thickness)
-        return torch.where(inside, height, torch.full_like(height, 1e3))
+        radial = offset - (offset @ n)[..., None] * n
+        lateral = torch.linalg.norm(radial, dim=-1)
+        return height, lateral, radial / lateral.clamp_min(1e-12)[..., None]
+
+    def _plane_distance(self, x: torch.Tensor) -> torch.Tensor:
+        """The support disc's signed distance (Obstacles.plane_distance) in torch."""
+        height, lateral, _ = self._plane_geometry(x)
+        return disc_distance(height, lateral, self.plane_radius, self.plane_thickness)
+
+    def _plane_gradient(self, x: torch.Tensor) -> torch.Tensor:
+        """Gradient [..., 3] of the disc's signed distance at x [..., 3] [m]."""
+        height, lateral, away = self._plane_geometry(x)
+        n = self.plane[0].expand_as(away)
+        half = 0.5 * self.plane_thickness
+        vertical = (height + half).abs() - half
+        radial = lateral - self.plane_radius
+        up = torch.where((height + half >= 0)[..., None], n, -n)
+        excess = torch.stack([vertical.clamp_min(0), radial.clamp_min(0)], dim=-1)
+        norm = torch.linalg.norm(excess, dim=-1, keepdim=True)
+        outside = (excess[..., :1] * up + excess[..., 1:] * away) / norm.clamp_min(1e-12)
+        inside = torch.where((vertical >= radial)[..., None], up, away)
+        return torch.where(norm > 0, outside, inside)
 
     def near(self, centres: torch.Tensor, radii: torch.Tensor) -> torch.Tensor:
         """[...] bool: spheres (centres [..., 3], radii [...]) [m] that may read < 0 here."""
         out = self.object.near(centres, radii)
         if self.plane is not None:
-            n, c = self.plane
-            height = centres @ n + c
-            offset = centres - self.plane_centre
-            lateral = torch.linalg.norm(offset - height[..., None] * n + c * n, dim=-1)
-            out = out | ((height < radii) & (height > -self.plane_thickness - radii)
-                         & (lateral < self.plane_radius + radii))
+            out = out | (self._plane_distance(centres) < radii)
         if self.scene is not None:
             out = out | self.scene.near(centres, radii)
         return out
@@ -260,7 +289,7 @@ class EnvironmentSDF:
             source = self._which(x)[1]
         grad = self.object.gradient(x)
         if self.plane is not None:
-            grad = torch.where((source == 1)[..., None], self.plane[0].expand_as(grad), grad)
+            grad = torch.where((source == 1)[..., None], self._plane_gradient(x), grad)
         if self.scene is not None and bool((source == 2).any()):
             grad = torch.where((source == 2)[..., None], self.scene.gradient(x), grad)
         return grad

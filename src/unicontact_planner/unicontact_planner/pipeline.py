@@ -38,6 +38,12 @@ __all__ = ["ContactSynthesizer", "SynthesisConfig", "SynthesisResult", "ContactR
            "failure_result", "PIPELINE_IK", "VERIFY_PENETRATION", "VERIFY_SAMPLING", "STAGES"]
 
 
+# The work budget (max_attempts, the IK's seeds x iterations) decides the outcome; the
+# wall-clock cap only bounds a caller's wait, so by default it is far above what the work
+# budget needs on a slow machine.
+DEFAULT_TIME_CAP_S = 60.0
+
+
 @dataclass(frozen=True)
 class SynthesisConfig:
     """Pipeline settings; the stage configs below keep their own defaults when None."""
@@ -51,7 +57,7 @@ class SynthesisConfig:
     proposals_per_set: int = 3       # initializer proposals per region set
     max_attempts: int = 8            # refine + IK attempts per call: the work budget
     adapt_rounds: int = 2            # per attempt: contacts moved to where the robot reaches
-    time_budget_s: float = 3.0       # the caller's cap: no attempt starts after this [s]
+    time_budget_s: float = DEFAULT_TIME_CAP_S  # the caller's cap: no attempt starts after it [s]
     max_points: int = 8192           # larger clouds are subsampled (seeded) to this many
     reject_points: int = 5_000_000   # larger clouds are refused as bad input
     smooth_neighbours: int = 16      # depth noise averaged over this many points (0: off)

@@ -6,9 +6,11 @@ runs its loop over these, and the distributed nodes call them one service at a t
                      margin first, one shared seeded rng (so the first P proposals are the
                      ones the in-process loop draws first, whatever P is)
   refine_stage       refine() with the pipeline's RefineConfig (mu)
-  IKStage            solve_contact_ik with PIPELINE_IK, the hand templates as joint seeds
-                     and the dense-surface penetration check (VERIFY_SAMPLING /
-                     penetration_limit, after push_out) the pipeline accepts results with
+  IKStage            the batched search (batch_ik, BATCH_IK / BATCH_IK_ARM work), the
+                     exact checks the pipeline accepts results with (dense surface against
+                     the cloud, VERIFY_SAMPLING / penetration_limit; coal self-collision;
+                     obstacles) and the paper's null-space step (push_out) as polish; a
+                     fixed-base arm falls back to the paper's IK (solve_contact_ik)
   further_failure    which of two failures got further down the pipeline (the status
                      reported when nothing succeeds)
 """
@@ -32,7 +34,8 @@ from unicontact_perception.segmentation import Regions
 from .hand_templates import hand_templates
 from .batch_ik import BatchCandidate, BatchContactIK, BatchIKConfig
 from .batch_seeds import fixed_seeds, floating_seeds
-from .ik import IKConfig, IKResult, PotentialField, default_collisions, push_out
+from .ik import (IKConfig, IKResult, PotentialField, default_collisions, push_out,
+                 solve_contact_ik)
 from .object_sdf import EnvironmentSDF, Obstacles, obstacle_depth, object_sdf, robot_reach
 from .initializers import make_initializer
 from .refine import RefineConfig, RefineResult, RegionSurfaces, refine
@@ -317,6 +320,13 @@ class IKStage:
                 return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), ""
             if best is None or rank > best[0]:
                 best = (rank, ik, failure)
+        if not self.robot.floating_base:
+            rank, ik, failure = self._paper_ik(positions, normals, field, rng, seed_q, rows,
+                                               max_penetration, obstacles, deadline)
+            if not failure:
+                return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), ""
+            if best is None or rank > best[0]:
+                best = (rank, ik, failure)
         if best is None:
             return self._result(self.robot.neutral(), (), np.zeros((0, 3)), np.full(
                 len(positions), np.inf), np.nan, "unreachable", "no seed row", start), \
@@ -330,6 +340,29 @@ class IKStage:
                          clear_assignment=tuple(self.robot.contact_frames[a]
                                                 for a in row.assignment))
         return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), failure
+
+    def _paper_ik(self, positions, normals, field, rng, seed_q, rows, limit, obstacles,
+                  deadline):
+        """(rank, IKResult, failure message or '') of the paper's two-stage IK (ik.py), a
+        fixed-base arm's fallback when no batch row passes: an arm's reach is a long path
+        through its joint space that the batch's short local search from arm starts can
+        miss, and the paper's many random restarts find it. Seeded with the batch's best
+        rows and the measured state; checked exactly as a batch row is."""
+        config = self.config
+        if deadline is not None:
+            config = replace(config, time_budget_s=max(deadline - time.perf_counter(), 1e-3))
+        ik = solve_contact_ik(self.robot, positions, normals, config=config, seed_q=seed_q,
+                              rng=rng, field=field,
+                              joint_seeds=[r.q for r in rows[:VERIFY_CANDIDATES]])
+        if not ik.success:
+            reach = float(np.max(ik.reach_error)) if len(ik.reach_error) else np.inf
+            return (0, -reach), ik, f"IK failed: {ik.failure_reason}: {ik.message}"
+        row = BatchCandidate(q=ik.q, assignment=tuple(self.robot.contact_frames.index(name)
+                                                      for name in ik.assignment),
+                             link_points=ik.link_points, link_normals=np.zeros_like(
+                                 ik.link_points), reach_error=ik.reach_error,
+                             penetration=np.nan, self_overlap=0.0, merit=0.0)
+        return self._accept(row, positions, normals, field, None, limit, obstacles)
 
     def _accept(self, row: BatchCandidate, positions, normals, field, env, limit, obstacles,
                 polish: bool = True):

@@ -228,8 +228,7 @@ def run_tasks(tasks: list[dict], results_path: Path, time_budget: float | None) 
     """Every task through one BatchRunner; results.jsonl lines as `synthesize --batch`."""
     from ..batch import BatchRunner
 
-    budget = 3.0 if time_budget is None else (math.inf if time_budget <= 0 else time_budget)
-    runner = BatchRunner() if time_budget is None else BatchRunner(time_budget_s=budget)
+    runner = BatchRunner() if time_budget is None else BatchRunner(time_budget_s=time_budget)
     start = time.perf_counter()
     with results_path.open("w") as out:
         for i, task in enumerate(tasks, start=1):

@@ -27,7 +27,6 @@ BENCHES = {
     "table1": "unicontact_planner.bench.table1",
     "meshes": "unicontact_planner.bench.meshes",
     "hands": "unicontact_planner.bench.hands",
-    "field": "unicontact_planner.bench.field",
     "ros": "unicontact_planner.bench.ros_roundtrip",
 }
 

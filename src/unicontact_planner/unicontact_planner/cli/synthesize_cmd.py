@@ -39,7 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--json", metavar="OUT", help="write the result JSON to OUT")
     p.add_argument("--batch", metavar="TASKS.jsonl", help="run every task line of a JSONL file")
     p.add_argument("--out", metavar="RESULTS.jsonl", help="batch results (one line per task)")
-    p.add_argument("--time-budget", type=float, default=3.0, help="seconds per task (default 3)")
+    p.add_argument("--time-budget", type=float, default=None,
+                   help="wall-clock cap per task [s] (default 60, pipeline.DEFAULT_TIME_CAP_S; "
+                        "0 = none; the work budget, not the clock, decides the result below it)")
     tasks = p.add_argument_group("task instead of --wrench")
     tasks.add_argument("--task", choices=("lift", "push", "pull", "turn"))
     tasks.add_argument("--mass", type=float, help="lift: mass [kg]")
@@ -94,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..batch import BatchRunner
 
-    runner = BatchRunner(time_budget_s=args.time_budget)
+    runner = BatchRunner() if args.time_budget is None else BatchRunner(args.time_budget)
     if args.batch:
         if not args.out:
             print("error: --batch needs --out RESULTS.jsonl", file=sys.stderr)
