@@ -62,8 +62,26 @@ def test_same_input_gives_the_same_rows_and_a_deadline_only_stops_early():
     second, failure_b = stage.solve(case.contacts, case.normals, field, seed=3)
     assert failure_a == failure_b
     np.testing.assert_array_equal(first.q, second.q)
-    cut, _ = stage.solve(case.contacts, case.normals, field, seed=3, time_left=0.0)
-    assert cut.iterations[0] == 1 < first.iterations[0]
+    # the batch itself: the same seeds give the same rows; a deadline only cuts it short
+    import time
+
+    from unicontact_planner.batch_seeds import floating_seeds
+    from unicontact_planner.stages import GridPenetration
+
+    env = stage.environment(field)
+
+    def rows(deadline=None):
+        seeds = floating_seeds(robot, stage._templates, case.contacts, case.normals,
+                               GridPenetration(env, field), 32, np.random.default_rng(3),
+                               body_samples=stage._rank_samples)
+        return stage._batch.solve(case.contacts, case.normals, env, seeds, deadline=deadline)
+
+    rows_a, rows_b = rows(), rows()
+    full = stage._batch.iterations_run
+    for a, b in zip(rows_a, rows_b, strict=True):
+        np.testing.assert_array_equal(a.q, b.q)
+    rows(deadline=time.perf_counter())
+    assert stage._batch.iterations_run == 1 < full
 
 
 def test_every_row_stays_within_the_joint_limits():

@@ -199,8 +199,8 @@ def test_ik_stage_work_is_fixed_and_the_callers_deadline_only_cuts_it():
     contacts = np.array([[0.2, 0.0, 0.0], [-0.2, 0.0, 0.0], [0.0, 0.2, 0.0]])
     inward = -contacts / np.linalg.norm(contacts, axis=1, keepdims=True)
     unlimited, failure = stage.solve(contacts, inward, field, seed=0)
-    assert failure and unlimited.iterations[0] == stage.batch_config.iterations
+    assert failure and stage._batch.iterations_run == stage.batch_config.iterations
     again, _ = stage.solve(contacts, inward, field, seed=0)
     np.testing.assert_array_equal(unlimited.q, again.q)     # same input, same answer
     limited, failure = stage.solve(contacts, inward, field, seed=0, time_left=0.0)
-    assert failure and limited.iterations[0] == 1
+    assert failure and stage._batch.iterations_run == 1

@@ -149,6 +149,7 @@ class BatchContactIK:
                  dtype: torch.dtype = torch.float64, device: str = "cpu") -> None:
         torch.set_num_threads(TORCH_THREADS)
         self.robot, self.config = robot, config
+        self.iterations_run = 0           # of the last solve
         self.kin = BatchKinematics(robot, dtype=dtype, device=device)
         kin = self.kin
         samples = robot.link_samples

@@ -55,7 +55,7 @@ class SynthesisConfig:
     seed: int = 0
     max_region_sets: int = 64        # feasible sets tried, best margin first
     proposals_per_set: int = 3       # initializer proposals per region set
-    max_attempts: int = 8            # refine + IK attempts per call: the work budget
+    max_attempts: int = 24            # refine + IK attempts per call: the work budget
     adapt_rounds: int = 2            # per attempt: contacts moved to where the robot reaches
     time_budget_s: float = DEFAULT_TIME_CAP_S  # the caller's cap: no attempt starts after it [s]
     max_points: int = 8192           # larger clouds are subsampled (seeded) to this many

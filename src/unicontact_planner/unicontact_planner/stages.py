@@ -31,7 +31,7 @@ from unicontact_perception.object_cloud import ObjectCloud, smoothing
 from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
 from unicontact_perception.segmentation import Regions
 
-from .hand_templates import hand_templates
+from .hand_templates import best_templates, hand_templates
 from .batch_ik import BatchCandidate, BatchContactIK, BatchIKConfig
 from .batch_seeds import fixed_seeds, floating_seeds
 from .ik import (IKConfig, IKResult, PotentialField, default_collisions, push_out,
@@ -247,12 +247,16 @@ class GridPenetration:
 class IKStage:
     """Collision-free IK for one robot model, accepted as the pipeline accepts it.
 
-    The batched search (batch_ik.BatchContactIK: BATCH_IK's seeds x iterations, fixed work)
-    proposes rows; the best VERIFY_CANDIDATES are checked exactly: pinocchio reach, the dense
-    robot surface against the cloud's potential field (penetration_limit), coal
-    self-collision, obstacles; a row that reaches but is a little inside or overlapping
-    gets the paper's null-space step as polish (ik.push_out: fingertips held, dense samples
-    pushed out, bodies separated) and is checked again.
+    Two solvers in turn, each result checked exactly (pinocchio reach, the dense robot
+    surface against the cloud's potential field (penetration_limit), coal self-collision,
+    obstacles), a result that reaches but is a little inside or overlapping polished by
+    the paper's null-space step (ik.push_out: fingertips held, dense samples pushed out,
+    bodies separated) and checked again:
+      1. the paper's two-stage IK (ik.solve_contact_ik), seeded with the hand templates:
+         cheap, and on convex objects it solves most attempts (docs/benchmarks.md);
+      2. when it fails, the batched search (batch_ik.BatchContactIK: BATCH_IK's seeds x
+         iterations, fixed work), whose best VERIFY_CANDIDATES rows are checked: it
+         solves the attempts the first cannot (concave objects, tight clearances).
     """
 
     def __init__(self, robot: RobotModel, config: IKConfig = PIPELINE_IK,
@@ -302,6 +306,13 @@ class IKStage:
         normals = np.asarray(normals, dtype=float)
         env = self.environment(field, obstacles)
         rng = np.random.default_rng(seed)
+        deadline = None if time_left is None else start + max(time_left, 1e-3)
+        joint_seeds = (best_templates(self._templates, positions, normals)
+                       if self._templates is not None else [])
+        best = self._paper_ik(positions, normals, field, rng, seed_q, joint_seeds,
+                              max_penetration, obstacles, deadline)
+        if not best[2]:
+            return replace(best[1], time_ms=(time.perf_counter() - start) * 1e3), ""
         count = self.batch_config.seeds
         if self.robot.floating_base:
             seeds = floating_seeds(self.robot, self._templates, positions, normals,
@@ -310,27 +321,14 @@ class IKStage:
         else:
             seeds = fixed_seeds(self.robot, positions, normals, count, rng, seed_q=seed_q,
                                 extra=warm)
-        deadline = None if time_left is None else start + max(time_left, 1e-3)
         rows = self._batch.solve(positions, normals, env, seeds, deadline=deadline)
-        best: tuple | None = None
         for i, row in enumerate(rows[:VERIFY_CANDIDATES]):
             rank, ik, failure = self._accept(row, positions, normals, field, env,
                                              max_penetration, obstacles, polish=i < 2)
             if not failure:
                 return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), ""
-            if best is None or rank > best[0]:
+            if rank > best[0]:
                 best = (rank, ik, failure)
-        if not self.robot.floating_base:
-            rank, ik, failure = self._paper_ik(positions, normals, field, rng, seed_q, rows,
-                                               max_penetration, obstacles, deadline)
-            if not failure:
-                return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), ""
-            if best is None or rank > best[0]:
-                best = (rank, ik, failure)
-        if best is None:
-            return self._result(self.robot.neutral(), (), np.zeros((0, 3)), np.full(
-                len(positions), np.inf), np.nan, "unreachable", "no seed row", start), \
-                "IK failed: unreachable: no seed row"
         _, ik, failure = best
         clear = [r for r in rows if r.penetration < self.batch_config.penetration_tolerance
                  and r.self_overlap <= 0]
@@ -341,19 +339,16 @@ class IKStage:
                                                 for a in row.assignment))
         return replace(ik, time_ms=(time.perf_counter() - start) * 1e3), failure
 
-    def _paper_ik(self, positions, normals, field, rng, seed_q, rows, limit, obstacles,
-                  deadline):
-        """(rank, IKResult, failure message or '') of the paper's two-stage IK (ik.py), a
-        fixed-base arm's fallback when no batch row passes: an arm's reach is a long path
-        through its joint space that the batch's short local search from arm starts can
-        miss, and the paper's many random restarts find it. Seeded with the batch's best
-        rows and the measured state; checked exactly as a batch row is."""
+    def _paper_ik(self, positions, normals, field, rng, seed_q, joint_seeds, limit,
+                  obstacles, deadline):
+        """(rank, IKResult, failure message or '') of the paper's two-stage IK (ik.py),
+        seeded with `joint_seeds` (hand templates) and the measured state, checked exactly
+        as a batch row is (with the polish)."""
         config = self.config
         if deadline is not None:
             config = replace(config, time_budget_s=max(deadline - time.perf_counter(), 1e-3))
         ik = solve_contact_ik(self.robot, positions, normals, config=config, seed_q=seed_q,
-                              rng=rng, field=field,
-                              joint_seeds=[r.q for r in rows[:VERIFY_CANDIDATES]])
+                              rng=rng, field=field, joint_seeds=joint_seeds)
         if not ik.success:
             reach = float(np.max(ik.reach_error)) if len(ik.reach_error) else np.inf
             return (0, -reach), ik, f"IK failed: {ik.failure_reason}: {ik.message}"
