@@ -8,6 +8,9 @@ initializer proposals (one point per region) -> refinement (§3.3, eqs. 2-3) -> 
 IK (§3.4) -> accept, or take the next proposal / region set, within a time budget.
 Expected failures (infeasible wrench, no IK, time out) come back as a result with a
 status; only malformed input raises (InvalidInput and friends).
+Deadline (issue #23): `synthesize(..., deadline=)` takes a perception.deadline.Deadline
+(default: time_budget_s from the call); every stage checks it, and the Timeout the first
+stage past it raises becomes a TIMED_OUT result whose failed_stage names that stage.
 """
 
 from __future__ import annotations
@@ -17,8 +20,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from unicontact_perception.errors import (InvalidInput, OptimizationFailed, UniContactError,
-                                          status_of)
+from unicontact_perception.deadline import Deadline
+from unicontact_perception.errors import (InvalidInput, OptimizationFailed, Timeout,
+                                          UniContactError, status_of)
+from unicontact_perception.limits import check_contacts
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.region_sets import RegionSetConfig
 from unicontact_perception.segmentation import SegmentationConfig, segment
@@ -55,9 +60,9 @@ class SynthesisConfig:
     seed: int = 0
     max_region_sets: int = 64        # feasible sets tried, best margin first
     proposals_per_set: int = 3       # initializer proposals per region set
-    max_attempts: int = 24            # refine + IK attempts per call: the work budget
+    max_attempts: int = 24           # refine + IK attempts per call: the work budget
     adapt_rounds: int = 2            # per attempt: contacts moved to where the robot reaches
-    time_budget_s: float = DEFAULT_TIME_CAP_S  # the caller's cap: no attempt starts after it [s]
+    time_budget_s: float = DEFAULT_TIME_CAP_S  # the caller's cap, from the call's start [s]
     max_points: int = 8192           # larger clouds are subsampled (seeded) to this many
     reject_points: int = 5_000_000   # larger clouds are refused as bad input
     smooth_neighbours: int = 16      # depth noise averaged over this many points (0: off)
@@ -172,21 +177,34 @@ class ContactSynthesizer:
 
     def synthesize(self, cloud: ObjectCloud, wrench, num_contacts: int | None = None,
                    seed: int | None = None, init: str | None = None, mu: float | None = None,
-                   obstacles: Obstacles | None = None, seed_q: np.ndarray | None = None
-                   ) -> SynthesisResult:
+                   obstacles: Obstacles | None = None, seed_q: np.ndarray | None = None,
+                   deadline: Deadline | None = None) -> SynthesisResult:
         """Contacts, forces and a robot configuration producing `wrench` [6] ([N; N m],
         object frame, torque about cloud.com) on `cloud`. obstacles: scene geometry (support
         plane, scene points; object frame) the robot must stay clear of; seed_q: the
-        measured configuration [nq] of a fixed-base arm (a seed of its IK). Raises
-        InvalidInput on bad input.
+        measured configuration [nq] of a fixed-base arm (a seed of its IK); deadline: when
+        to stop (default: config.time_budget_s from now); past it the result is TIMED_OUT
+        with failed_stage = the stage that noticed. Raises InvalidInput on bad input.
 
         Work: at most config.max_attempts refinements of proposals (best region sets
-        first), each followed by the batched IK and up to config.adapt_rounds rounds of
-        adaptation (the contacts moved to where the robot's best collision-free rows
-        reach, the forces re-solved there, the IK warm-started): the same input and seed
-        give the same result on any machine unless config.time_budget_s runs out first
-        (TIMED_OUT)."""
+        first), each followed by the IK and up to config.adapt_rounds rounds of adaptation
+        (the contacts moved to where the robot's best collision-free rows reach, the forces
+        re-solved there, the IK warm-started): the same input and seed give the same result
+        on any machine unless the deadline comes first (TIMED_OUT)."""
         timer = _Timer()
+        deadline = deadline or Deadline.after(self.config.time_budget_s)
+        try:
+            return self._synthesize(timer, deadline, cloud, wrench, num_contacts, seed, init, mu,
+                                    obstacles, seed_q)
+        except Timeout as exc:
+            w = np.asarray(wrench, dtype=np.float64).reshape(-1)
+            return SynthesisResult(False, "TIMED_OUT", str(exc), robot=self._robot_label,
+                                   failed_stage=str(exc.details.get("stage", "")),
+                                   timing_ms=timer.totals(), wrench_target=w,
+                                   mu=self.config.mu if mu is None else float(mu))
+
+    def _synthesize(self, timer, deadline, cloud, wrench, num_contacts, seed, init, mu,
+                    obstacles, seed_q) -> SynthesisResult:
         K = self.config.num_contacts if num_contacts is None else int(num_contacts)
         seed = self.config.seed if seed is None else int(seed)
         mu = self.config.mu if mu is None else float(mu)
@@ -195,6 +213,7 @@ class ContactSynthesizer:
             raise InvalidInput(f"target wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()}")
         if K < 1:
             raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
+        check_contacts(K, len(self.robot.contact_frames))  # issue #23 bounds (limits.py)
         t = time.perf_counter()
         cloud, noise = bounded_cloud(cloud, self.config, seed)
         timer.add("segmentation", t)
@@ -210,10 +229,10 @@ class ContactSynthesizer:
         num_regions = seg_cfg.num_regions
         while True:
             t = time.perf_counter()
-            regions = segment(cloud, replace(seg_cfg, num_regions=num_regions))
+            regions = segment(cloud, replace(seg_cfg, num_regions=num_regions), deadline)
             t = timer.add("segmentation", t)
             feasible_sets = feasible_region_sets(cloud, regions, w, K, mu, seed,
-                                                 c.max_region_sets, c.region_sets)
+                                                 c.max_region_sets, c.region_sets, deadline)
             t = timer.add("region_sets", t)
             if feasible_sets or num_regions <= max(K, MIN_REGIONS):
                 break
@@ -228,18 +247,17 @@ class ContactSynthesizer:
         surfaces = RegionSurfaces(cloud.points, cloud.normals, regions.labels)
         potential = PotentialField(cloud.points, cloud.normals)
         furthest, message, attempts = "INFEASIBLE_WRENCH", "", 0
-        deadline = timer.start + self.config.time_budget_s
         limit = penetration_limit(noise)
         proposals = iter_proposals(initializer, cloud, regions, feasible_sets, w,
-                                   self.config.proposals_per_set, rng)
+                                   self.config.proposals_per_set, rng, deadline)
         while attempts < c.max_attempts:
             t = time.perf_counter()
             pair = next(proposals, None)
             t = timer.add("initialization", t)
             if pair is None:
                 break
-            if time.perf_counter() > deadline:
-                return self._failure("TIMED_OUT", f"time budget {self.config.time_budget_s} s "
+            if deadline.expired():
+                return self._failure("TIMED_OUT", f"time budget {deadline.budget_s:g} s "
                                      f"spent; furthest failure: {furthest} {message}",
                                      furthest, attempts, timer, base)
             attempts += 1
@@ -248,7 +266,8 @@ class ContactSynthesizer:
                 t = time.perf_counter()
                 try:
                     refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
-                                           c.refine if round_ == 0 else ADAPT_REFINE)
+                                           c.refine if round_ == 0 else ADAPT_REFINE,
+                                           deadline)
                 except OptimizationFailed as exc:  # a QP the solver could not finish
                     timer.add("optimization", t)
                     furthest, message = further_failure(furthest, message, exc.status, str(exc))
@@ -260,7 +279,7 @@ class ContactSynthesizer:
                         f"refinement stopped: {refined.stop_reason}")
                     break
                 ik, failure = self._ik.solve(refined.positions, refined.normals, potential,
-                                             seed + attempts, deadline - time.perf_counter(),
+                                             seed + attempts, deadline.remaining(),
                                              limit, obstacles=obstacles, seed_q=seed_q,
                                              warm=warm)
                 t = timer.add("ik", t)
@@ -268,7 +287,7 @@ class ContactSynthesizer:
                     return self._success(refined, ik, regions.labels, attempts, timer, base)
                 furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION", failure)
                 indices = adapted_contacts(self.robot, ik, refined, surfaces, regions.labels)
-                if indices is None or time.perf_counter() > deadline:
+                if indices is None or deadline.expired():
                     break
                 warm = (ik.clear_q,)
         if attempts == 0:

@@ -28,6 +28,8 @@ BENCHES = {
     "meshes": "unicontact_planner.bench.meshes",
     "hands": "unicontact_planner.bench.hands",
     "ros": "unicontact_planner.bench.ros_roundtrip",
+    "faults": "unicontact_bringup.fault_bench",
+    "env": "unicontact_bringup.env_bench",
 }
 
 
