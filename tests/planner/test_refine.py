@@ -11,7 +11,7 @@ from unicontact_perception.errors import InvalidInput
 from unicontact_perception.wrench import (cone_violation, friction_cone_edges, net_wrench,
                                           tangent_basis)
 from unicontact_planner.bench import refine as bench
-from unicontact_planner.refine import (RefineConfig, RegionSurfaces, refine,
+from unicontact_planner.refine import (RefineConfig, RegionSurfaces, contact_cone_mu, refine,
                                        solve_contact_forces)
 from unicontact_planner.refine_config import characteristic_length
 
@@ -36,21 +36,27 @@ def labelled_cloud(kind, n=1500, seed=0):
 
 
 def feasible_instance(rng, kind, K, config):
-    """Contacts in K distinct regions and a wrench their in-cone forces produce."""
+    """Contacts in K distinct regions and a wrench forces in their planning cones produce
+    (each contact's: mu_plan, narrower where the cloud leaves its normal uncertain)."""
     p, n, labels = labelled_cloud(kind, seed=int(rng.integers(1000)))
     regions = rng.choice(np.unique(labels), size=K, replace=False)
-    idx = np.array([rng.choice(np.flatnonzero(labels == r)) for r in regions])
+    surfaces = RegionSurfaces(p, n, labels)
+    usable = np.array([np.isfinite(contact_cone_mu(config, surfaces.normal_uncertainty(i)))
+                       for i in range(len(p))])
+    idx = np.array([rng.choice(np.flatnonzero((labels == r) & usable)) for r in regions])
     coeffs = rng.uniform(0.0, 1.0, (K, config.num_edges))
-    f_local = coeffs @ friction_cone_edges(config.mu, config.num_edges)
+    f_local = np.stack([c @ friction_cone_edges(contact_cone_mu(config, surfaces.normal_uncertainty(i)),
+                                                config.num_edges) for c, i in zip(coeffs, idx)])
     f_local *= np.maximum(1.0, (config.eta + 0.1) / f_local[:, 2])[:, None]
     world = np.einsum("kij,kj->ki", tangent_basis(n[idx]), f_local)
     return p, n, labels, idx, net_wrench(p[idx], world, np.zeros(3))
 
 
 def assert_valid_forces(result_forces, normals, config):
+    """Inside the planning cone (so the true one with its margin), eta <= f_n <= f_max."""
     fn = np.einsum("ij,ij->i", result_forces, normals)
-    assert np.max(cone_violation(result_forces, normals, config.mu)) <= 1e-12
-    assert np.all(fn >= config.eta_opt - 1e-12) and np.all(fn <= config.f_max + 1e-12)
+    assert np.max(cone_violation(result_forces, normals, config.mu_plan)) <= 1e-12
+    assert np.all(fn >= config.eta - 1e-12) and np.all(fn <= config.f_max + 1e-12)
 
 
 def within_tolerance(res):
@@ -72,18 +78,18 @@ def test_force_qp_agrees_with_cvxpy_on_100_random_cases():
         if case % 3 == 0:
             w = np.concatenate([rng.normal(scale=5, size=3), rng.normal(scale=0.2, size=3)])
         else:
-            f_local = rng.uniform(0, 1, (K, 8)) @ friction_cone_edges(config.mu, 8)
+            f_local = rng.uniform(0, 1, (K, 8)) @ friction_cone_edges(config.mu_plan, 8)
             f_local[:, :] *= np.maximum(1.0, 0.6 / f_local[:, 2])[:, None]
             w = net_wrench(p, np.einsum("kij,kj->ki", tangent_basis(n), f_local), com)
         ours = solve_contact_forces(p, n, w, com, config)
         Gm = ref.grasp_matrix(p, tangent_basis(n), com)
         weights = config.weights(characteristic_length(p, com, config))
-        value, _ = ref.residual_qp(Gm, w, weights, config.mu, 8, config.eta, config.f_max)
+        value, _ = ref.residual_qp(Gm, w, weights, config.mu_plan, 8, config.eta, config.f_max)
         worst_residual = max(worst_residual, abs(ours.residual.weighted - value))
         assert_valid_forces(ours.forces, n, config)
         if case % 3 != 0:
             assert ours.feasible and ours.minimal and within_tolerance(ours.residual)
-            f_value, f_ref = ref.min_force_qp(Gm, w, config.mu, 8, config.eta, config.f_max)
+            f_value, f_ref = ref.min_force_qp(Gm, w, config.mu_plan, 8, config.eta, config.f_max)
             worst_force = max(worst_force, np.max(np.abs(ours.forces_local.ravel() - f_ref)))
             assert np.sum(ours.forces_local ** 2) == pytest.approx(f_value, abs=1e-6)
         else:  # a random wrench: usually out of reach, and then reported so
@@ -106,9 +112,9 @@ def test_polyhedral_residual_is_bounded_below_by_the_circular_cone_socp():
         ours = solve_contact_forces(p, n, w, com, config)
         weights = config.weights(characteristic_length(p, com, config))
         socp = ref.circular_cone_residual(ref.grasp_matrix(p, tangent_basis(n), com), w, weights,
-                                          config.mu, config.eta, config.f_max)
+                                          config.mu_plan, config.eta, config.f_max)
         inner = ref.circular_cone_residual(ref.grasp_matrix(p, tangent_basis(n), com), w, weights,
-                                           config.mu * np.cos(np.pi / 8), config.eta, config.f_max)
+                                           config.mu_plan * np.cos(np.pi / 8), config.eta, config.f_max)
         # true cone ⊇ polyhedral cone ⊇ the circular cone of its inner radius
         assert socp - 1e-7 <= ours.residual.weighted <= inner + 1e-7
         gaps += inner > socp + 1e-4
@@ -137,8 +143,9 @@ def test_feasible_instances_converge_inside_the_true_cone(kind):
 
 
 def test_position_step_recovers_a_perturbed_box_pinch():
-    # w = 0 with a squeeze (eta): the line between the two contacts must lie in both cones,
-    # |offset| <= 0.1 m * mu. Start 30 mm offset (tilt 0.3 > mu = 0.2): forces alone fail.
+    # w = 0 with a squeeze (eta): the line between the two contacts must lie in both
+    # planning cones, |offset| <= 0.1 m * mu_plan. Start 30 mm offset (tilt 0.3 > mu = 0.2):
+    # forces alone fail.
     p, n = box_cloud(3000, BOX, rng=3)
     labels = face_labels(n)
     plus = np.flatnonzero(labels == 1)   # +x face, inward normal -x
@@ -150,7 +157,7 @@ def test_position_step_recovers_a_perturbed_box_pinch():
     assert r.residual_before.weighted > 0.05
     assert r.success and within_tolerance(r.residual_after), r
     offset = np.linalg.norm((r.positions[0] - r.positions[1])[1:])
-    assert offset <= 0.1 * 0.2 + 1e-9
+    assert offset <= 0.1 * config.mu_plan + 1e-9
     assert r.optimization_distance > 0.002
     assert np.array_equal(labels[r.contact_indices], [1, 0])
     assert_valid_forces(r.forces, r.normals, config)
@@ -185,7 +192,8 @@ def test_infeasible_instances_are_reported_infeasible():
     config = RefineConfig(f_max=20.0)
     r = refine(p, n, labels, idx, pull_up, np.zeros(3), config)
     assert not r.success and r.stop_reason == "infeasible" and r.status == "INFEASIBLE_WRENCH"
-    assert r.residual_after.force == pytest.approx(5.0, abs=1e-6)
+    # ... and each contact still presses by the minimum normal force
+    assert r.residual_after.force == pytest.approx(5.0 + 2 * config.eta, abs=1e-6)
     assert_valid_forces(r.forces, r.normals, config)
     # a wrench beyond f_max can never be reached: never "solved" with out-of-cone forces
     rng = np.random.default_rng(13)
@@ -196,7 +204,7 @@ def test_infeasible_instances_are_reported_infeasible():
         assert_valid_forces(r.forces, r.normals, config)
 
 
-# --- error tolerance: margins and force closure ----------------------------------------
+# --- friction margin (the paper's error tolerance): margins and force closure ----------
 
 def _box_contacts(p, labels, targets):
     out = []
@@ -206,14 +214,14 @@ def _box_contacts(p, labels, targets):
     return np.array(out)
 
 
-def test_error_tolerance_mode_certifies_force_closure_for_zero_wrench():
+def test_friction_margin_certifies_force_closure_for_zero_wrench():
     p, n = box_cloud(3000, BOX, rng=5)
     labels = face_labels(n)
     idx = _box_contacts(p, labels, [(1, [0.05, 0.015, 0.01]), (1, [0.05, -0.015, -0.01]),
                                     (0, [-0.05, 0.012, -0.01]), (0, [-0.05, -0.012, 0.01])])
     labels = labels.copy()
     labels[idx] = [11, 12, 13, 14]  # one region each (single points: the contacts stay put)
-    config = RefineConfig(error_tolerance=True, tolerance_mu_scale=0.7, tolerance_eta=1.0)
+    config = RefineConfig(friction_margin=0.3, eta=1.0)
     r = refine(p, n, labels, idx, np.zeros(6), np.zeros(3), config)
     assert r.success and within_tolerance(r.residual_after)
     fn = np.einsum("ij,ij->i", r.forces, r.normals)
@@ -233,7 +241,7 @@ def test_margin_is_zero_without_force_closure_and_the_lp_agrees():
     # two antipodal contacts on a sphere cannot resist torque about the line through them
     p = np.array([[0.0, 0.0, 0.05], [0.0, 0.0, -0.05]])
     n = -p / 0.05
-    config = RefineConfig(error_tolerance=True)
+    config = RefineConfig()
     sol = solve_contact_forces(p, n, np.zeros(6), np.zeros(3), config)
     assert sol.feasible and sol.wrench_margin == 0.0
     Gm = ref.grasp_matrix(p, tangent_basis(n), np.zeros(3))
@@ -243,7 +251,7 @@ def test_margin_is_zero_without_force_closure_and_the_lp_agrees():
 
 def test_margin_certifies_a_ball_around_a_nonzero_target():
     rng = np.random.default_rng(15)
-    config = RefineConfig(error_tolerance=True, f_max=50.0)
+    config = RefineConfig(f_max=50.0)
     p, n, labels, idx, w = feasible_instance(rng, "sphere", 4, RefineConfig(mu=0.3, eta=1.2))
     sol = solve_contact_forces(p[idx], n[idx], w, np.zeros(3), config)
     assert sol.feasible and sol.wrench_margin > 0.0
@@ -302,9 +310,10 @@ def test_bench_module_reports_the_contract_figures():
 def test_two_contact_lift_needs_and_gets_the_continuous_polish():
     """Two point contacts lifting a sphere: the contacts' chord must pass through the com's
     vertical to ~0.1 mm, which no pair of 2 mm spaced cloud points does. The discrete loop
-    alone stops above tolerance; with the polish the wrench is met, every contact stays in
-    the tangent plane of its cloud point within polish_radius, and the forces (checked by
-    an independent wrench sum and cone test) produce the target."""
+    alone stops above tolerance; with the polish the wrench is met, every contact stays
+    within polish_radius of its cloud point ON the sphere (the patch's curvature: not on
+    the tangent plane) with the sphere's true normal there, and the forces (checked by an
+    independent wrench sum and cone test about that true normal) produce the target."""
     p, n = sphere_cloud(2048, 0.03, rng=3)
     labels = octant_labels(p)
     i, j = int(np.argmax(p[:, 0])), int(np.argmin(p[:, 0]))
@@ -318,11 +327,20 @@ def test_two_contact_lift_needs_and_gets_the_continuous_polish():
     achieved = net_wrench(result.positions, result.forces, np.zeros(3))
     assert np.linalg.norm(achieved[:3] - wrench[:3]) < 1e-4
     assert np.linalg.norm(achieved[3:] - wrench[3:]) < 1e-5
-    assert np.max(cone_violation(result.forces, result.normals, config.mu)) <= 1e-12
+    assert np.max(cone_violation(result.forces, result.normals, config.mu_plan)) <= 1e-12
     base = p[result.contact_indices]
     offset = result.positions - base
-    assert np.max(np.linalg.norm(offset, axis=1)) <= config.polish_radius + 1e-12
-    assert np.max(np.abs(np.einsum("ij,ij->i", offset, n[result.contact_indices]))) < 1e-12
+    slid = np.linalg.norm(offset, axis=1)
+    assert 1e-4 < np.max(slid) <= config.polish_radius * 1.01
+    radius = np.linalg.norm(result.positions, axis=1)
+    true_normal = -result.positions / radius[:, None]
+    print("off sphere", np.abs(radius - 0.03), "slid", slid, "normal err deg",
+          np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", true_normal, result.normals), -1, 1))),
+          "tangent-plane height", np.einsum("ij,ij->i", offset, n[result.contact_indices]))
+    assert np.max(np.abs(radius - 0.03)) < 2e-5                # on the sphere, not its tangent plane
+    angle = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", true_normal, result.normals), -1, 1)))
+    assert np.max(angle) < 0.5                                  # the normal where it ends
+    assert np.max(cone_violation(result.forces, true_normal, config.mu)) <= 1e-12
 
 
 def two_plates(half: float = 0.02, spacing: float = 0.004):

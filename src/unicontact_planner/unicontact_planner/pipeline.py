@@ -22,10 +22,12 @@ from unicontact_perception.errors import (InvalidInput, OptimizationFailed, UniC
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.region_sets import RegionSetConfig
 from unicontact_perception.segmentation import SegmentationConfig, segment
+from unicontact_perception.wrench import cone_margin_deg
 
 from .ik import IKConfig, PotentialField
 from .initializers import make_initializer
 from .refine import RefineConfig, RegionSurfaces
+from .refine_config import DEFAULT_FRICTION_MARGIN, planning_mu
 from .robots import RobotModel, load_robot
 from .stages import (PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage, bounded_cloud,
                      feasible_region_sets, further_failure, iter_proposals, no_proposal_failure,
@@ -43,6 +45,7 @@ class SynthesisConfig:
 
     num_contacts: int = 3            # K
     mu: float = 0.5                  # friction coefficient every returned force obeys
+    friction_margin: float = DEFAULT_FRICTION_MARGIN  # plans use mu x (1 - margin)
     num_regions: int = 16            # S
     init: str = "heuristic"          # initializer name (initializers.py)
     seed: int = 0
@@ -62,6 +65,7 @@ class SynthesisConfig:
             raise InvalidInput(f"number of contacts K must be an integer >= 1, got {self.num_contacts}")
         if not (np.isfinite(self.mu) and self.mu > 0):
             raise InvalidInput(f"friction coefficient mu must be > 0, got {self.mu}")
+        planning_mu(self.mu, self.friction_margin)   # InvalidInput outside [0, 0.9]
         if not self.time_budget_s > 0:
             raise InvalidInput("time_budget_s must be > 0")
 
@@ -69,11 +73,14 @@ class SynthesisConfig:
 @dataclass(frozen=True)
 class ContactResult:
     position: np.ndarray    # [3] m, object frame
-    normal: np.ndarray      # [3] inward unit
+    normal: np.ndarray      # [3] inward unit: the surface's at `position`
     force: np.ndarray       # [3] N, applied by the robot
     link: str
     link_point: np.ndarray  # [3] m, in the link frame
     region: int
+    # Angle [deg] between the force and the boundary of the true-mu cone about `normal`
+    # (>= 0 inside); None: computed from the result's mu (wrench.cone_margin_deg).
+    friction_margin_deg: float | None = None
 
 
 @dataclass(frozen=True)
@@ -113,7 +120,10 @@ class SynthesisResult:
             "joint_positions": {k: float(v) for k, v in self.joint_positions.items()},
             "contacts": [{"position": c.position.tolist(), "normal": c.normal.tolist(),
                           "force": c.force.tolist(), "link": c.link,
-                          "link_point": c.link_point.tolist(), "region": int(c.region)}
+                          "link_point": c.link_point.tolist(), "region": int(c.region),
+                          "friction_margin_deg": float(
+                              c.friction_margin_deg if c.friction_margin_deg is not None
+                              else cone_margin_deg(c.force, c.normal, self.mu))}
                          for c in self.contacts],
             "wrench_target": [float(v) for v in self.wrench_target],
             "wrench_achieved": [float(v) for v in self.wrench_achieved],
@@ -159,14 +169,18 @@ class ContactSynthesizer:
         return self._initializers[name]
 
     def synthesize(self, cloud: ObjectCloud, wrench, num_contacts: int | None = None,
-                   seed: int | None = None, init: str | None = None, mu: float | None = None
-                   ) -> SynthesisResult:
+                   seed: int | None = None, init: str | None = None, mu: float | None = None,
+                   friction_margin: float | None = None) -> SynthesisResult:
         """Contacts, forces and a robot configuration producing `wrench` [6] ([N; N m],
-        object frame, torque about cloud.com) on `cloud`. Raises InvalidInput on bad input."""
+        object frame, torque about cloud.com) on `cloud`; forces planned in the cones of
+        mu x (1 - friction_margin) (defaults: the config's). Raises InvalidInput on bad
+        input."""
         timer = _Timer()
         K = self.config.num_contacts if num_contacts is None else int(num_contacts)
         seed = self.config.seed if seed is None else int(seed)
         mu = self.config.mu if mu is None else float(mu)
+        margin = self.config.friction_margin if friction_margin is None else float(friction_margin)
+        mu_plan = planning_mu(mu, margin)
         w = np.asarray(wrench, dtype=np.float64).reshape(-1)
         if w.shape != (6,) or not np.all(np.isfinite(w)):
             raise InvalidInput(f"target wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()}")
@@ -189,7 +203,7 @@ class ContactSynthesizer:
             t = time.perf_counter()
             regions = segment(cloud, replace(seg_cfg, num_regions=num_regions))
             t = timer.add("segmentation", t)
-            feasible_sets = feasible_region_sets(cloud, regions, w, K, mu, seed,
+            feasible_sets = feasible_region_sets(cloud, regions, w, K, mu_plan, seed,
                                                  c.max_region_sets, c.region_sets)
             t = timer.add("region_sets", t)
             if feasible_sets or num_regions <= max(K, MIN_REGIONS):
@@ -198,7 +212,8 @@ class ContactSynthesizer:
         if not feasible_sets:
             return SynthesisResult(False, "INFEASIBLE_WRENCH",
                                    f"no set of {K} contact regions can produce the wrench "
-                                   f"(S={regions.num_regions}, mu={mu})", failed_stage="region_sets",
+                                   f"(S={regions.num_regions}, mu={mu}, friction margin {margin})",
+                                   failed_stage="region_sets",
                                    timing_ms=timer.totals(), **base)
 
         rng = np.random.default_rng(seed)
@@ -220,7 +235,8 @@ class ContactSynthesizer:
                                      furthest, attempts, timer, base)
             attempts += 1
             try:
-                refined = refine_stage(cloud, regions.labels, pair[1], w, mu, surfaces, c.refine)
+                refined = refine_stage(cloud, regions.labels, pair[1], w, mu, surfaces, c.refine,
+                                       friction_margin=margin)
             except OptimizationFailed as exc:  # a QP the solver could not finish
                 timer.add("optimization", t)
                 furthest, message = further_failure(furthest, message, exc.status, str(exc))
@@ -249,7 +265,9 @@ class ContactSynthesizer:
         contacts = tuple(
             ContactResult(position=refined.positions[i], normal=refined.normals[i],
                           force=refined.forces[i], link=ik.assignment[i],
-                          link_point=ik.link_points[i], region=int(labels[refined.contact_indices[i]]))
+                          link_point=ik.link_points[i], region=int(labels[refined.contact_indices[i]]),
+                          friction_margin_deg=cone_margin_deg(refined.forces[i], refined.normals[i],
+                                                              base["mu"]))
             for i in range(len(refined.contact_indices)))
         return SynthesisResult(
             True, "SUCCESS", "", base_position=ik.base_position,

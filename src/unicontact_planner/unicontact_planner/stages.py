@@ -5,7 +5,7 @@ runs its loop over these, and the distributed nodes call them one service at a t
   ProposalStage      decide_region_sets + initializer.propose over the feasible sets, best
                      margin first, one shared seeded rng (so the first P proposals are the
                      ones the in-process loop draws first, whatever P is)
-  refine_stage       refine() with the pipeline's RefineConfig (mu)
+  refine_stage       refine() with the pipeline's RefineConfig (mu, friction margin)
   IKStage            solve_contact_ik with PIPELINE_IK, the hand templates as joint seeds
                      and the dense-surface penetration check (VERIFY_SAMPLING /
                      penetration_limit, after push_out) the pipeline accepts results with
@@ -31,6 +31,7 @@ from .hand_templates import best_templates, hand_templates
 from .ik import IKConfig, PotentialField, push_out, solve_contact_ik
 from .initializers import make_initializer
 from .refine import RefineConfig, RefineResult, RegionSurfaces, refine
+from .refine_config import DEFAULT_FRICTION_MARGIN, planning_mu
 from .robots import LinkSamples, RobotModel, load_robot
 from .robots.catalog import bundled_specs
 from .robots.samples import SamplingConfig, link_samples
@@ -139,15 +140,17 @@ class ProposalStage:
             return self._initializers[key]
 
     def propose(self, cloud: ObjectCloud, regions: Regions, wrench: np.ndarray, robot: str,
-                K: int, mu: float, seed: int, init: str, max_proposals: int):
+                K: int, mu: float, seed: int, init: str, max_proposals: int,
+                friction_margin: float = DEFAULT_FRICTION_MARGIN):
         """([(RegionSet, proposal [K] cloud indices)] in trial order, number of feasible
-        sets, {region_sets, initialization} [ms]). At most max_proposals pairs."""
+        sets (at mu x (1 - friction_margin)), {region_sets, initialization} [ms]). At most
+        max_proposals pairs."""
         if K < 1:
             raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
         initializer = self.initializer(init, robot)
         t0 = time.perf_counter()
-        feasible = feasible_region_sets(cloud, regions, wrench, K, mu, seed,
-                                        self.max_region_sets)
+        feasible = feasible_region_sets(cloud, regions, wrench, K, planning_mu(mu, friction_margin),
+                                        seed, self.max_region_sets)
         t1 = time.perf_counter()
         out = []
         for pair in iter_proposals(initializer, cloud, regions, feasible, wrench,
@@ -163,7 +166,8 @@ class ProposalStage:
 def feasible_region_sets(cloud: ObjectCloud, regions: Regions, wrench: np.ndarray, K: int,
                          mu: float, seed: int, max_sets: int,
                          config: RegionSetConfig | None = None) -> list:
-    """The feasible RegionSets of K regions (eq. 1), best margin first, at most max_sets."""
+    """The feasible RegionSets of K regions (eq. 1) at friction coefficient `mu` (callers
+    pass the planning one, mu x (1 - margin)), best margin first, at most max_sets."""
     set_cfg = replace(config or RegionSetConfig(), num_contacts=K, mu=mu, seed=seed)
     decisions = decide_region_sets(cloud, regions, wrench, set_cfg, com=cloud.com)
     return [s for s in decisions.top(max_sets) if s.feasible]
@@ -181,9 +185,14 @@ def iter_proposals(initializer, cloud: ObjectCloud, regions: Regions, feasible: 
 
 def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wrench, mu: float,
                  surfaces: RegionSurfaces | None = None,
-                 config: RefineConfig | None = None) -> RefineResult:
-    """The pipeline's refinement of one proposal (raises OptimizationFailed like refine)."""
+                 config: RefineConfig | None = None,
+                 friction_margin: float | None = None) -> RefineResult:
+    """The pipeline's refinement of one proposal (raises OptimizationFailed like refine):
+    true friction coefficient `mu`, forces in the cones of mu x (1 - friction_margin)
+    (None: the config's margin)."""
     cfg = replace(config or RefineConfig(), mu=mu)
+    if friction_margin is not None:
+        cfg = replace(cfg, friction_margin=float(friction_margin))
     return refine(cloud.points, cloud.normals, labels, np.asarray(indices, dtype=np.int64),
                   np.asarray(wrench, dtype=float), cloud.com, cfg, surfaces=surfaces)
 

@@ -10,11 +10,14 @@ Wrenches (object frame, about the centre of mass): lift 0.3 kg, push 3 N horizon
 twist 0.05 N m and lift 0.2 kg plus 0.02 N m, about seeded random directions.
 
 Every task goes through `batch.BatchRunner` (what `synthesize --batch` runs); every
-claimed success through bench/checks.py with the mesh's signed distance (Open3D
+claimed success through bench/checks.py with the mesh itself (true normals) and its
+signed distance (Open3D
 RaycastingScene; the sign is the majority of 5 rays: one ray through an edge or vertex
 of a polytope miscounts, which read a point 4.8 mm outside an icosahedron as inside).
 Figures per hand: SR (verified), false successes, SR for N x 6 and N x 3 clouds, status
-counts, total time p50 / p95 [ms]; writes meshes.md and meshes.json to --out-dir.
+counts, total time p50 / p95 [ms], and sim SR (claimed successes MuJoCo holds / tasks,
+simcheck.bench_sim: each task line carries its mesh, written as .obj); writes meshes.md
+and meshes.json to --out-dir.
 
 Top-level imports stay light (argparse/stdlib): `unicontact --help` imports this module.
 """
@@ -85,6 +88,7 @@ def mesh_signed_distance(mesh):
 def make_tasks(out: Path, hands: list[str], seed: int) -> tuple[list[dict], dict]:
     """Batch task dictionaries (interfaces.md §2) and {mesh name: mesh}; writes the clouds."""
     import numpy as np
+    import open3d as o3d
 
     rng = np.random.default_rng(seed)
     tasks, meshes = [], {}
@@ -93,6 +97,7 @@ def make_tasks(out: Path, hands: list[str], seed: int) -> tuple[list[dict], dict
         points, normals = sample_surface(mesh, NUM_POINTS, rng)
         np.save(out / f"{name}_6.npy", np.hstack([points, normals]))
         np.save(out / f"{name}_3.npy", points)
+        o3d.io.write_triangle_mesh(str(out / f"{name}.obj"), mesh)
         h = rng.normal(size=2)
         h /= np.linalg.norm(h)
         axis = rng.normal(size=3)
@@ -106,7 +111,8 @@ def make_tasks(out: Path, hands: list[str], seed: int) -> tuple[list[dict], dict
                     tasks.append({"id": f"{name}/{task_name}/{hand}/{columns}",
                                   "cloud": str(out / f"{name}_{columns}.npy"),
                                   "wrench": [float(x) for x in wrench], "robot": hand,
-                                  "contacts": CONTACTS_PER_HAND.get(hand, 3), "seed": seed})
+                                  "contacts": CONTACTS_PER_HAND.get(hand, 3), "seed": seed,
+                                  "mesh": str(out / f"{name}.obj")})
     return tasks, meshes
 
 
@@ -117,7 +123,7 @@ def run(args: argparse.Namespace) -> dict:
 
     from ..batch import BatchRunner
     from ..robots import load_robot
-    from .checks import check_result
+    from .checks import TriangleSurface, check_result
 
     hands = [h.strip() for h in args.hands.split(",") if h.strip()]
     if not hands:
@@ -127,21 +133,27 @@ def run(args: argparse.Namespace) -> dict:
     seed = int(getattr(args, "seed", 0) or 0)
     tasks, meshes = make_tasks(out, hands, seed)
     sdfs = {name: mesh_signed_distance(mesh) for name, mesh in meshes.items()}
+    surfaces = {name: TriangleSurface(np.asarray(mesh.vertices), np.asarray(mesh.triangles))
+                for name, mesh in meshes.items()}
     runner = BatchRunner()
-    records = []
+    records, results = [], []
     for task in tasks:
         result = runner.run_task(task)
+        results.append(result)
         mesh_name, task_name, hand, columns = task["id"].split("/")
         failures = []
         if result["success"]:
             robot = load_robot(hand)
             failures = check_result(result, robot.urdf_path, robot.floating_base,
-                                    sdfs[mesh_name], num_contacts=task["contacts"]).failures
+                                    sdfs[mesh_name], num_contacts=task["contacts"],
+                                    surface=surfaces[mesh_name]).failures
         records.append({"id": task["id"], "hand": hand, "columns": int(columns),
                         "status": result["status"], "claimed": bool(result["success"]),
                         "verified": bool(result["success"]) and not failures,
                         "failures": failures, "total_ms": result["timing_ms"]["total"],
                         "message": result.get("message", "")[:200]})
+    from ..simcheck import bench_sim
+    sim = bench_sim(results, tasks)
     per_hand = {}
     for hand in hands:
         mine = [r for r in records if r["hand"] == hand]
@@ -156,13 +168,15 @@ def run(args: argparse.Namespace) -> dict:
                                                    if r["columns"] == 3])),
             "total_ms_p50": float(np.percentile([r["total_ms"] for r in mine], 50)),
             "total_ms_p95": float(np.percentile([r["total_ms"] for r in mine], 95)),
-            "n": len(mine), "status": status}
+            "n": len(mine), "status": status, "sim_SR": sim[hand]["sim_SR"],
+            "sim_held": sim[hand]["sim_held"], "sim_n": sim[hand]["sim_n"]}
     totals = [r["total_ms"] for r in records]
     lines = [f"# Held-out meshes ({', '.join(MESHES)}; seed {seed})", "",
-             "| hand | n | SR | false succ. | SR N x 6 | SR N x 3 | total p50 [ms] "
-             "| total p95 [ms] |", "|---|---|---|---|---|---|---|---|"]
+             "| hand | n | SR | sim SR | false succ. | SR N x 6 | SR N x 3 | total p50 [ms] "
+             "| total p95 [ms] |", "|---|---|---|---|---|---|---|---|---|"]
     for hand, h in per_hand.items():
-        lines.append(f"| {hand} | {h['n']} | {h['SR']:.2f} | {h['false_successes']} | "
+        lines.append(f"| {hand} | {h['n']} | {h['SR']:.2f} | {h['sim_SR']:.2f} | "
+                     f"{h['false_successes']} | "
                      f"{h['SR_normals_given']:.2f} | {h['SR_normals_estimated']:.2f} | "
                      f"{h['total_ms_p50']:.1f} | {h['total_ms_p95']:.1f} |")
     lines += [""] + [f"- {hand}: status {h['status']}" for hand, h in per_hand.items()]

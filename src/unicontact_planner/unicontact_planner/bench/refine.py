@@ -143,7 +143,7 @@ def make_cases(seed: int, num_cases: int, num_points: int, num_regions: int, f_m
         truth = np.array([int(rng.choice(np.flatnonzero(labels == r))) for r in regions])
         com = np.zeros(3)
         weights = config.weights(characteristic_length(points, com, config))
-        wrench = boundary_wrench(points[truth], normals[truth], com, config.mu, config.num_edges,
+        wrench = boundary_wrench(points[truth], normals[truth], com, config.mu_plan, config.num_edges,
                                  f_max, weights, rng)
         proposal = perturbed_proposal(points, labels, truth, rng, near, far)
         cases.append((name, points, normals, labels, proposal, truth, wrench, com))

@@ -21,13 +21,16 @@ from unicontact_msgs.srv import RefineContacts
 from unicontact_perception.errors import ERROR_CODES, status_of
 
 from ..refine import RegionSurfaces
+from ..refine_config import DEFAULT_FRICTION_MARGIN
 from ..ros_conversions import (fill_refined_contacts, request_wrench_and_mu,
                                segmented_object_from_msg64)
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node)
 from ..stages import refine_stage
 
-PARAMS = {"diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0)}
+PARAMS = {"diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0),
+          "friction_margin": Param(DEFAULT_FRICTION_MARGIN, "forces planned in the cones of "
+                                   "mu x (1 - margin)", 0.0, 0.9)}
 
 
 def _decode(msg):
@@ -53,7 +56,8 @@ class RefinementNode(Node):
             cloud, regions, surfaces = self.objects.get(request.object)
             w, mu = request_wrench_and_mu(request.target_wrench, request.friction_coefficient)
             indices = np.asarray(request.point_indices, dtype=np.int64)
-            refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces)
+            refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
+                                   friction_margin=self.p["friction_margin"])
             fill_refined_contacts(response.contacts, refined, regions.labels, w, cloud.com, mu,
                                   cloud.frame)
             response.point_indices = [int(i) for i in refined.contact_indices]

@@ -37,6 +37,9 @@ PARAMS = {
                   choices=("heuristic", "random", "network")),
     "time_budget_s": Param(_D.time_budget_s, "default refine + IK budget per request [s]", 0.05, 600.0),
     "num_regions": Param(_D.num_regions, "S, contact regions", 1, 62),
+    "friction_margin": Param(_D.friction_margin, "forces planned in the cones of mu x (1 - margin) "
+                             "(in_process; distributed: the inference / refinement nodes' own)",
+                             0.0, 0.9),
     "max_region_sets": Param(_D.max_region_sets, "feasible region sets tried", 1, 10000),
     "proposals_per_set": Param(_D.proposals_per_set, "initializer proposals per region set", 1, 1000),
     "max_points": Param(_D.max_points, "larger clouds are subsampled to this many", 16, 1_000_000),
@@ -63,6 +66,7 @@ class SynthesisNode(Node):
         self.p = declare_parameters(self, PARAMS)
         self.config = SynthesisConfig(init=self.p["init"], time_budget_s=self.p["time_budget_s"],
                                       num_regions=self.p["num_regions"],
+                                      friction_margin=self.p["friction_margin"],
                                       max_region_sets=self.p["max_region_sets"],
                                       proposals_per_set=self.p["proposals_per_set"],
                                       max_points=self.p["max_points"])
