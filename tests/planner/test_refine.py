@@ -1,6 +1,7 @@
 """Refinement (paper §3.3): force QP vs cvxpy, position-force steps, infeasibility, margins."""
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -294,6 +295,10 @@ def test_bad_inputs_raise_invalid_input():
         RefineConfig(s0=1e-5)
     with pytest.raises(InvalidInput, match="mu"):
         RefineConfig(mu=-1.0)
+    for margin in (-0.1, 0.95, float("nan")):
+        with pytest.raises(InvalidInput, match="friction_margin"):
+            RefineConfig(friction_margin=margin)
+    assert RefineConfig(mu=0.5, friction_margin=0.2).mu_plan == pytest.approx(0.4)
 
 
 def test_bench_module_reports_the_contract_figures():
@@ -408,3 +413,137 @@ def test_polish_stops_at_the_edge_of_the_sampled_surface():
     assert result.residual_after.weighted == pytest.approx(reference(result.positions), abs=1e-6)
     inside = result.positions - [0.0, 0.004, 0.0]
     assert reference(inside) > result.residual_after.weighted + 1e-3
+
+
+# --- true normals at the final contacts (issue 22) ---------------------------------------
+
+def prism_cloud(sides: int = 8, apothem: float = 0.03, height: float = 0.06, step: float = 0.003):
+    """A regular prism's side faces (axis z) as grid clouds with exact inward normals, one
+    region per face, and each face's outward unit normal; 8 sides: 45 deg edges, where
+    the neighbours of a point beside an edge project PAST the edge onto its tangent plane
+    (at a cube's 90 deg edge they project onto it)."""
+    half_width = apothem * np.tan(np.pi / sides)
+    ticks = np.arange(-half_width + step / 2, half_width, step)
+    zs = np.arange(-height / 2 + step / 2, height / 2, step)
+    points, normals, labels, outward = [], [], [], []
+    for k in range(sides):
+        phi = 2 * np.pi * k / sides
+        n_out = np.array([np.cos(phi), np.sin(phi), 0.0])
+        along = np.array([-np.sin(phi), np.cos(phi), 0.0])
+        u, z = (g.ravel() for g in np.meshgrid(ticks, zs))
+        points.append(apothem * n_out + u[:, None] * along + z[:, None] * [0.0, 0.0, 1.0])
+        normals.append(np.tile(-n_out, (len(u), 1)))
+        labels.append(np.full(len(u), k))
+        outward.append(n_out)
+    return (np.vstack(points), np.vstack(normals), np.concatenate(labels).astype(np.int64),
+            np.array(outward), half_width)
+
+
+def test_a_contact_never_slides_past_an_obtuse_edge():
+    """Two contacts on opposite faces of an octagonal prism lift it with a roll torque that
+    needs their chord 3 mm past the faces' edge (tau_x = f_z * y). The refinement pushes
+    them toward the edge; the polish would carry them on, off the faces into the air
+    above the 45 deg neighbour faces, keeping their faces' normals (the false successes
+    of issue 22). Each contact must end ON its own face (its plane, within its width),
+    with that face's normal, so its force lies in the true cone there, with the margin."""
+    points, normals, labels, outward, half_width = prism_cloud()
+    f = 5.0
+    wrench = np.array([0.0, 0.0, f, f * (half_width + 0.003), 0.0, 0.0])
+    start = [np.flatnonzero(labels == k)[np.argmin(np.linalg.norm(points[labels == k][:, 1:], axis=1))]
+             for k in (0, 4)]
+    config = RefineConfig()
+    result = refine(points, normals, labels, np.array(start), wrench, np.zeros(3), config)
+    assert not result.success
+    for position, normal, force, face in zip(result.positions, result.normals, result.forces, (0, 4)):
+        n_out = outward[face]
+        along = np.cross([0.0, 0.0, 1.0], n_out)
+        assert abs(position @ n_out - 0.03) < 1e-12                 # on the face's plane
+        assert abs(position @ along) <= half_width + 1e-12          # within the face
+        np.testing.assert_allclose(normal, -n_out, atol=1e-12)     # the face's normal
+        angle = np.arccos(force @ -n_out / np.linalg.norm(force))
+        assert angle <= np.arctan(0.8 * config.mu) + 1e-6
+    # it did go to the edge: the last grid column (step / 2 = 1.5 mm from it)
+    assert np.max(np.abs(result.positions @ np.cross([0, 0, 1.0], outward[0]))) > half_width - 0.002
+
+
+def test_a_contact_slid_across_a_cube_edge_gets_the_adjacent_face_or_is_refused():
+    """A cube's points beside its top edge: every slide the patch of a +x-face point
+    admits stays on the +x face (its hull holds no point of the top face), and a region
+    spanning both faces moves a contact onto the top face only as a cloud point there,
+    with the top face's normal. Checked against the exact cube (the independent
+    checker's surface features)."""
+    from unicontact_planner.bench.checks import surface_features
+    from unicontact_perception.shapes import Box
+
+    half = 0.02
+    cube = Box([2 * half] * 3)
+    p, n = box_cloud(4000, (2 * half,) * 3, rng=21)
+    labels = np.zeros(len(p), dtype=np.int64)       # one region: no label stops a slide
+    surfaces = RegionSurfaces(p, n, labels)
+    plus_x = np.flatnonzero(np.isclose(n[:, 0], -1.0))
+    near_edge = plus_x[np.argsort(half - p[plus_x, 2])[:20]]   # the 20 closest to z = +half
+    rng = np.random.default_rng(3)
+    for index in near_edge:
+        frame = tangent_basis(n[index][None])[0]
+        patch = surfaces.patch(int(index), frame, RefineConfig().patch_angle)
+        assert all(np.isclose(n[m, 0], -1.0) for m in patch.members)
+        for angle in rng.uniform(0, 2 * np.pi, 16):
+            from unicontact_planner.refine import _inside_hull
+            u = _inside_hull(0.0025 * np.array([np.cos(angle), np.sin(angle)]), patch.A, patch.b)
+            position, normal = patch.at(u)
+            d, outward_n, _ = surface_features(cube, position)
+            assert d.min() < 1e-12 and d[np.argmin(d)] == d.min()
+            np.testing.assert_allclose(-outward_n[np.argmin(d)], normal, atol=1e-12)
+    # The discrete step onto the top face returns a top-face point with its own normal.
+    top = np.flatnonzero(np.isclose(n[:, 2], -1.0))
+    i = int(near_edge[0])
+    j = surfaces.nearest(0, p[i] + np.array([-0.004, 0.0, 0.002]))
+    assert j in top and np.allclose(n[j], [0.0, 0.0, -1.0])
+
+
+@pytest.mark.parametrize("kind", ["sphere", "box"])
+def test_with_margin_every_force_is_within_atan_of_the_planning_mu(kind):
+    """Default margin 0.2: every force's angle to its normal <= atan(0.8 mu) + 1e-6 rad;
+    with margin 0 the minimum-force QP puts forces on the true cone's boundary (so the
+    margin is what keeps them off it)."""
+    rng = np.random.default_rng(31)
+    worst_margin, worst_none = 0.0, 0.0
+    for _ in range(12):
+        config = RefineConfig(f_max=20.0)
+        p, n, labels, idx, w = feasible_instance(rng, kind, int(rng.integers(2, 5)), config)
+        for cfg in (config, replace(config, friction_margin=0.0)):
+            r = refine(p, n, labels, idx, w, np.zeros(3), cfg)
+            if not r.success:
+                continue
+            cos = np.einsum("ij,ij->i", r.forces, r.normals) / np.linalg.norm(r.forces, axis=1)
+            angle = np.arccos(np.clip(cos, -1.0, 1.0)).max()
+            if cfg.friction_margin > 0:
+                worst_margin = max(worst_margin, angle)
+            else:
+                worst_none = max(worst_none, angle)
+    mu = RefineConfig().mu
+    assert 0.0 < worst_margin <= np.arctan(0.8 * mu) + 1e-6
+    assert worst_none > np.arctan(0.8 * mu) + 0.01
+
+
+def test_uncertain_normals_narrow_or_forbid_their_cones():
+    """Given normals are trusted; an estimated box face normal is certified (full cone)
+    by its coplanar neighbours; the same point
+    with its normal blended 45 deg toward the adjacent face (what PCA gives at an edge)
+    gets a cone narrowed by that angle, or none."""
+    p, n = box_cloud(3000, BOX, rng=8)
+    labels = face_labels(n)
+    config = RefineConfig()
+    i = int(np.argmin(np.linalg.norm(p - [0.05, 0.0, 0.0], axis=1)))      # +x face centre
+    assert RegionSurfaces(p, n, labels).normal_uncertainty(i) == 0.0        # given: trusted
+    assert RegionSurfaces(p, n, labels, normals_estimated=True).normal_uncertainty(i) == 0.0
+    assert contact_cone_mu(config, 0.0) == pytest.approx(config.mu_plan)
+    blended = n.copy()
+    edge = int(np.argmin(np.linalg.norm(p - [0.05, 0.0, 0.02], axis=1)))  # at the top edge
+    blended[edge] = (n[edge] + [0.0, 0.0, -1.0]) / np.linalg.norm(n[edge] + [0.0, 0.0, -1.0])
+    assert RegionSurfaces(p, blended, labels).normal_uncertainty(edge) == 0.0
+    theta = RegionSurfaces(p, blended, labels, normals_estimated=True).normal_uncertainty(edge)
+    assert theta >= np.radians(40.0)
+    assert np.isnan(contact_cone_mu(config, theta))
+    narrowed = contact_cone_mu(config, np.radians(10.0))
+    assert narrowed == pytest.approx(np.tan(np.arctan(config.mu) - np.radians(10.0)))

@@ -39,12 +39,16 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class ObjectCloud:
     """Object surface samples: points [N, 3] m, inward unit normals [N, 3], both in `frame`;
-    com [3] m is the wrench reference point (centre of mass) in the same frame."""
+    com [3] m is the wrench reference point (centre of mass) in the same frame.
+    normals_estimated: the normals were estimated from the points (estimate_inward_normals),
+    not given with them: the planner then trusts each only as far as the cloud around it
+    supports it (refine.RegionSurfaces.normal_uncertainty)."""
 
     points: np.ndarray
     normals: np.ndarray
     frame: str
     com: np.ndarray
+    normals_estimated: bool = False
 
     def __post_init__(self) -> None:
         p = np.asarray(self.points, dtype=np.float64)
@@ -71,7 +75,7 @@ class ObjectCloud:
 
     @classmethod
     def create(cls, points: np.ndarray, normals: np.ndarray, frame: str = "object",
-               com: np.ndarray | None = None) -> ObjectCloud:
+               com: np.ndarray | None = None, normals_estimated: bool = False) -> ObjectCloud:
         """Validate, normalise the normals (zero-norm ones are an error) and default com to
         the point centroid (an approximation: a surface-sample centroid, uniform density)."""
         p = np.asarray(points, dtype=np.float64)
@@ -88,7 +92,8 @@ class ObjectCloud:
             raise InvalidInput(f"{int(bad.sum())} normals have zero (or non-finite) norm",
                                bad=int(bad.sum()), first=int(np.argmax(bad)))
         c = p.mean(axis=0) if com is None else np.asarray(com, dtype=np.float64).reshape(-1)
-        return cls(points=p, normals=n / norms[:, None], frame=frame, com=c)
+        return cls(points=p, normals=n / norms[:, None], frame=frame, com=c,
+                   normals_estimated=bool(normals_estimated))
 
     @property
     def num_points(self) -> int:
@@ -170,7 +175,7 @@ def estimate_inward_normals(points: np.ndarray, *, viewpoint: np.ndarray | None 
 CLEAN_TOLERANCE = 1e-5   # [m] plane_tolerance of a noise-free (mesh-sampled, synthetic) cloud
 SHARPEN_NEIGHBOURS = 30  # candidate planes and voters per point
 SHARPEN_FIT = 10         # points of the small fits that propose the candidate planes
-SHARPEN_SUPPORT = 6      # a plane needs this many voters to replace the PCA normal
+SHARPEN_SUPPORT = 4      # a plane needs this many voters (the point too) to replace it
 
 
 def plane_tolerance(points: np.ndarray, neighbours: int = 15, sample: int = 512) -> float:
@@ -280,7 +285,8 @@ def smoothing(cloud: ObjectCloud, neighbours: int = 16) -> tuple[ObjectCloud, fl
     if edges.size:
         along[edges] = _own_side_offsets(points, normals, tree, edges, 2 * k)
     return ObjectCloud(points=points - along[:, None] * normals, normals=normals,
-                       frame=cloud.frame, com=cloud.com), noise
+                       frame=cloud.frame, com=cloud.com,
+                       normals_estimated=cloud.normals_estimated), noise
 
 
 def _own_side_offsets(points: np.ndarray, normals: np.ndarray, tree, edges: np.ndarray,
@@ -343,7 +349,8 @@ def load_object_cloud(path: str | Path, *, frame: str = "object", com: np.ndarra
     if not np.any(keep):
         raise InvalidInput(f"{path.name}: no finite points", n=int(pts.shape[0]))
     pts = pts[keep]
-    if nrm is None or normals == "estimate":
+    estimated = nrm is None or normals == "estimate"
+    if estimated:
         nrm = estimate_inward_normals(pts, viewpoint=viewpoint, knn=knn)
     else:
         nrm = nrm[keep]
@@ -353,4 +360,4 @@ def load_object_cloud(path: str | Path, *, frame: str = "object", com: np.ndarra
             centroid = pts.mean(axis=0)
             if np.mean(np.einsum("ij,ij->i", nrm, centroid - pts) > 0) < 0.5:
                 nrm = -nrm
-    return ObjectCloud.create(pts, nrm, frame=frame, com=com)
+    return ObjectCloud.create(pts, nrm, frame=frame, com=com, normals_estimated=estimated)

@@ -202,5 +202,6 @@ def extract_object(cloud: Any, config: SceneConfig = SceneConfig(), *,
         raise ObjectNotFound("the chosen cluster has fewer than 3 points", n=int(points.shape[0]))
     camera = T[:3, 3].copy()
     normals = estimate_inward_normals(points, viewpoint=camera, knn=config.normal_knn)
-    return SceneObject(cloud=ObjectCloud.create(points, normals, frame=config.object_frame),
+    return SceneObject(cloud=ObjectCloud.create(points, normals, frame=config.object_frame,
+                                                normals_estimated=True),
                        plane=plane, num_clusters=num_clusters, camera_position=camera)

@@ -217,7 +217,8 @@ class ContactSynthesizer:
                                    timing_ms=timer.totals(), **base)
 
         rng = np.random.default_rng(seed)
-        surfaces = RegionSurfaces(cloud.points, cloud.normals, regions.labels)
+        surfaces = RegionSurfaces(cloud.points, cloud.normals, regions.labels,
+                                  normals_estimated=cloud.normals_estimated)
         potential = PotentialField(cloud.points, cloud.normals)
         furthest, message, attempts = "INFEASIBLE_WRENCH", "", 0
         deadline = timer.start + self.config.time_budget_s

@@ -39,7 +39,10 @@ Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i)
    by less than polish_radius, each with the surface normal at its final position
    (contact_indices stay the points they slide from).
 Forces everywhere are in the planning cone of mu x (1 - friction_margin) with normal force
->= eta (refine_config), so the returned forces are inside the true cone with a margin.
+>= eta (refine_config), so the returned forces are inside the true cone with a margin; on
+a cloud whose normals were estimated, each contact's cone is narrowed by how far its
+normal may be off (RegionSurfaces.normal_uncertainty, contact_cone_mu), and a result
+whose contact has no cone left stops "uncertain_normal".
 """
 
 from __future__ import annotations
@@ -81,7 +84,7 @@ CURVED_HEIGHT_SHARE = 0.25
 # Normal uncertainty of a point whose patch does not certify its normal: the largest angle
 # to its UNCERTAIN_NEIGHBOURS nearest neighbours' normals, or STAT_FACTOR x the plane fit's
 # standard error sqrt(λ_min / (λ_1 + λ_2) / k) over its UNCERTAIN_FIT nearest points.
-UNCERTAIN_NEIGHBOURS = 6
+UNCERTAIN_NEIGHBOURS = 12
 UNCERTAIN_FIT = 30
 STAT_FACTOR = 4.5
 # A contact whose normal leaves less than this of the true cone [rad] carries no force.
@@ -155,12 +158,16 @@ class RefineResult:
 
 class RegionSurfaces:
     """The cloud split by region label, with one cKDTree per region (built on first use).
+    normals_estimated: the normals were estimated from the points (ObjectCloud's flag), so
+    each is trusted only as far as the cloud supports it (normal_uncertainty).
 
     Build it once per cloud and pass it to `refine` to reuse the trees across calls.
     """
 
-    def __init__(self, points: np.ndarray, normals: np.ndarray, labels: np.ndarray) -> None:
+    def __init__(self, points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
+                 normals_estimated: bool = False) -> None:
         self.points = np.asarray(points, dtype=np.float64)
+        self.normals_estimated = bool(normals_estimated)
         normals = np.asarray(normals, dtype=np.float64)
         self.labels = np.asarray(labels)
         n = self.points.shape[0] if self.points.ndim == 2 else 0
@@ -279,12 +286,15 @@ class RegionSurfaces:
 
     def normal_uncertainty(self, index: int, angle: float = PATCH_ANGLE) -> float:
         """How far [rad] the true surface normal at point `index` may be from its cloud
-        normal: 0 where its patch certifies it (CERTIFYING_NEIGHBOURS neighbours on the
+        normal: 0 for normals given with the cloud (the true ones at their points) and
+        where its patch certifies an estimated one (CERTIFYING_NEIGHBOURS neighbours on the
         point's plane or fitted curved surface, normals and heights agreeing); else the
         largest angle to its UNCERTAIN_NEIGHBOURS nearest neighbours' normals (an edge, a
         faceted or blended estimate) or STAT_FACTOR x the standard error of a plane fit to
         its UNCERTAIN_FIT nearest points (depth noise), whichever is larger."""
         index = int(index)
+        if not self.normals_estimated:
+            return 0.0
         if index not in self._uncertainty:
             frame = tangent_basis(self.normals[index][None])[0]
             value = 0.0

@@ -52,7 +52,7 @@ class RefineConfig:
     friction_margin: float = DEFAULT_FRICTION_MARGIN
     num_edges: int = 8
     eta: float = DEFAULT_MIN_NORMAL_FORCE
-    f_max: float = 100.0
+    f_max: float = 20.0      # [N] per contact: a larger internal squeeze is a fragile plan
     tol_force: float = 1e-4
     tol_torque: float = 1e-5
     torque_length: float | None = None

@@ -16,7 +16,9 @@ outcome):
   CoACD into convex parts cached on disk; or a bench shape: MuJoCo's own sphere, box and
   cylinder, a hull's mesh, a union's parts), on a free joint, uniform density;
 - gravity off, elliptic (circular) friction cones of the task's mu on every robot-object
-  contact (robot-robot contacts off: the planner checked self-collision), and the task's
+  contact and the torsional friction of a 5 mm soft pad (SimConfig.patch_radius),
+  several points per flat contact patch (multi-CCD; robot-robot contacts off:
+  the planner checked self-collision), and the task's
   external wrench applied to the object as -w (xfrc_applied, torque moved from the task's
   com to MuJoCo's centre of mass). Squeeze and wrench ramp up together over `ramp_s`, then
   hold for `hold_s`.
@@ -66,13 +68,21 @@ class SimConfig:
     noslip_iterations: int = 10          # friction without creep under a held load
     penetration_every: int = 5           # steps between penetration readings
     frame_rate: float = 30.0             # --render images per simulated second
+    # Fingertips are not points: a soft pad's contact patch of this radius [m] resists
+    # twisting about the normal by up to (2/3) mu radius f_n (MuJoCo condim 4). 0: point
+    # contacts only (condim 3), where a two-finger pinch turns freely about its chord.
+    patch_radius: float = 0.005
+    # Contact impedance (MuJoCo solimp): nearly rigid bodies. MuJoCo's default (0.9, 0.95)
+    # let a 15 g Panda finger sink 3.4 mm into a sphere under a planned 17 N.
+    solimp: tuple = (0.99, 0.999, 0.001, 0.5, 2.0)
 
     def __post_init__(self) -> None:
         positive = [self.hold_s, self.ramp_s, self.timestep, self.contact_stiffness,
                     self.damping_time, self.max_displacement, self.max_rotation_deg,
                     self.max_penetration, self.object_density, self.solref_timeconst,
                     self.initial_timeconst, self.frame_rate]
-        if not all(np.isfinite(v) and v > 0 for v in positive) or self.noslip_iterations < 0:
+        if not all(np.isfinite(v) and v > 0 for v in positive) or self.noslip_iterations < 0 \
+                or not (np.isfinite(self.patch_radius) and self.patch_radius >= 0):
             raise InvalidInput(f"SimConfig: every setting must be finite and > 0, got {self!r}")
         if self.solref_timeconst < 2 * self.timestep:
             raise InvalidInput("SimConfig: solref_timeconst must be >= 2 x timestep (MuJoCo)")
@@ -187,10 +197,7 @@ def mesh_geoms(path: str | Path, convex_tolerance: float = 0.01,
         raise InvalidInput(f"cannot read object mesh {path}: {exc}", path=str(path)) from exc
     if len(mesh.faces) == 0:
         raise InvalidInput(f"object mesh {path} has no faces", path=str(path))
-    hull = mesh.convex_hull
-    if mesh.is_watertight and abs(hull.volume - abs(mesh.volume)) <= convex_tolerance * hull.volume:
-        return [Geom("mesh", vertices=np.asarray(hull.vertices), faces=np.asarray(hull.faces))]
-    return [Geom("mesh", vertices=v, faces=f) for v, f in convex_parts(mesh, coacd_threshold)]
+    return _trimesh_geoms(mesh, convex_tolerance, coacd_threshold)
 
 
 def convex_parts(mesh, threshold: float = 0.05) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -224,21 +231,22 @@ def object_geoms(source) -> list[Geom]:
         return mesh_geoms(source)
     if isinstance(source, list) and all(isinstance(g, Geom) for g in source):
         return source
-    if hasattr(source, "vertices") and hasattr(source, "triangles"):   # Open3D TriangleMesh
-        import trimesh
+    import trimesh
 
-        mesh = trimesh.Trimesh(np.asarray(source.vertices), np.asarray(source.triangles))
-        return _trimesh_geoms(mesh)
-    if hasattr(source, "vertices") and hasattr(source, "faces") and hasattr(source, "convex_hull"):
+    if type(source).__name__ == "TriangleMesh":   # Open3D
+        return _trimesh_geoms(trimesh.Trimesh(np.asarray(source.vertices), np.asarray(source.triangles)))
+    if isinstance(source, trimesh.Trimesh):
         return _trimesh_geoms(source)
     return shape_geoms(source)
 
 
-def _trimesh_geoms(mesh, convex_tolerance: float = 0.01) -> list[Geom]:
+def _trimesh_geoms(mesh, convex_tolerance: float = 0.01, coacd_threshold: float = 0.05
+                   ) -> list[Geom]:
+    """The mesh as one convex geom if it is convex (volume test), else its CoACD parts."""
     hull = mesh.convex_hull
     if mesh.is_watertight and abs(hull.volume - abs(mesh.volume)) <= convex_tolerance * hull.volume:
         return [Geom("mesh", vertices=np.asarray(hull.vertices), faces=np.asarray(hull.faces))]
-    return [Geom("mesh", vertices=v, faces=f) for v, f in convex_parts(mesh)]
+    return [Geom("mesh", vertices=v, faces=f) for v, f in convex_parts(mesh, coacd_threshold)]
 
 
 # --- the robot -------------------------------------------------------------------------
@@ -324,11 +332,13 @@ def build_scene(result: dict, robot: str, geoms: list[Geom], mu: float,
             if joint.type == mujoco.mjtJoint.mjJNT_FREE:
                 spec.delete(joint)
         body.pos, body.quat = position, quat
-    friction = [float(mu), 0.0, 0.0]
+    friction = [float(mu), 2.0 / 3.0 * float(mu) * config.patch_radius, 0.0]
+    condim = 4 if config.patch_radius > 0 else 3
     solref = [config.solref_timeconst, 1.0]
     for geom in spec.geoms:
         geom.contype, geom.conaffinity = ROBOT_CONTYPE, 0
-        geom.friction, geom.condim, geom.solref = friction, 3, solref
+        geom.friction, geom.condim, geom.solref = friction, condim, solref
+        geom.solimp = list(config.solimp)
         geom.rgba = ROBOT_RGBA
     joints = [j for j in spec.joints if j.type in (mujoco.mjtJoint.mjJNT_HINGE,
                                                    mujoco.mjtJoint.mjJNT_SLIDE)]
@@ -346,7 +356,7 @@ def build_scene(result: dict, robot: str, geoms: list[Geom], mu: float,
     for k, g in enumerate(geoms):
         kwargs = dict(type=getattr(mujoco.mjtGeom, _GEOM_TYPES[g.kind]), pos=list(g.pos),
                       quat=list(g.quat), density=config.object_density, friction=friction,
-                      condim=3, solref=solref, contype=0, conaffinity=OBJECT_CONAFFINITY,
+                      condim=condim, solref=solref, solimp=list(config.solimp), contype=0, conaffinity=OBJECT_CONAFFINITY,
                       rgba=OBJECT_RGBA)
         if g.kind == "mesh":
             name = f"{OBJECT_BODY}_part{k}"
@@ -364,6 +374,9 @@ def build_scene(result: dict, robot: str, geoms: list[Geom], mu: float,
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.noslip_iterations = config.noslip_iterations
+    # Several contact points where a flat pad meets a mesh facet (as box-box pairs get):
+    # one point per pair would leave a pinch free to turn about its chord.
+    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_MULTICCD
     try:
         model = spec.compile()
     except Exception as exc:  # noqa: BLE001
@@ -422,6 +435,9 @@ def simulate(result: dict, robot: str, geoms: list[Geom], wrench, mu: float, com
 
     w = np.asarray(wrench, dtype=float).reshape(6)
     com = np.asarray(com, dtype=float).reshape(3)
+    # MuJoCo's own warnings go to MUJOCO_LOG.TXT in the working directory; a diverging
+    # run is read from data.warning instead.
+    mujoco.set_mju_user_warning(_ignore_warning)
     model, data, obj = build_scene(result, robot, geoms, mu, config)
     offsets, kp = actuator_targets(model, data, result, config)
     model.actuator_gainprm[:, 0] = kp
@@ -476,6 +492,10 @@ def simulate(result: dict, robot: str, geoms: list[Geom], wrench, mu: float, com
             reasons.append(f"robot {worst_pen * 1e3:.2f} mm inside the object")
         message = "; ".join(reasons)
     return SimOutcome(result_id, bool(held), worst_disp, worst_rot, worst_pen, message, frames)
+
+
+def _ignore_warning(message: str) -> None:
+    return None
 
 
 # --- rendering -------------------------------------------------------------------------

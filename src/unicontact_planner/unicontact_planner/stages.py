@@ -108,7 +108,8 @@ def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> tuple[ObjectCloud, f
     if n > config.max_points:
         keep = np.sort(np.random.default_rng(seed).choice(n, config.max_points, replace=False))
         cloud = ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
-                            frame=cloud.frame, com=cloud.com)
+                            frame=cloud.frame, com=cloud.com,
+                            normals_estimated=cloud.normals_estimated)
     if config.smooth_neighbours > 1:
         return smoothing(cloud, config.smooth_neighbours)
     return cloud, 0.0

@@ -109,7 +109,8 @@ class BenchObject:
         if len(points) > n:
             points = points[np.sort(rng.choice(len(points), size=int(n), replace=False))]
         normals = estimate_inward_normals(points, viewpoint=camera, knn=knn)
-        return ObjectCloud.create(points, normals, frame="object", com=self.com)
+        return ObjectCloud.create(points, normals, frame="object", com=self.com,
+                                  normals_estimated=True)
 
 
 def render_view(shape: Placed, camera: np.ndarray, size: float, fx: float = KINECT_FX,
