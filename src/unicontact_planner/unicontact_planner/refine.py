@@ -230,9 +230,10 @@ class RegionSurfaces:
         piece: those whose normals the plane (S = 0) predicts within `angle` [rad]; or,
         where no neighbour shares the point's facet (SAME_FACET) and a least-squares
         curvature S predicts CURVED_SHARE of those within PIECE_ANGLE within `angle`,
-        those S predicts. The hull of the point and those (b = 0 on sides through the
-        point: at an edge or the cloud's boundary) bounds the slides; no room when they
-        span no area."""
+        those S predicts. Both also need each neighbour's height above the tangent plane
+        within `tolerance` of the model's (plus CURVED_HEIGHT_SHARE of it for S). The hull
+        of the point and those (b = 0 on sides through the point: at an edge or the
+        cloud's boundary) bounds the slides; no room when they span no area."""
         key = (int(index), tuple(np.round(frame[:, 0], 12)), float(angle))
         if key in self._patches:
             return self._patches[key]
