@@ -192,3 +192,28 @@ def test_true_normals_are_the_nearest_features_and_both_sides_of_an_edge():
     assert cone_margin_deg(force, sets[0], MU) == pytest.approx(
         np.degrees(np.arctan(MU) - np.arctan(0.3)))
     assert cone_margin_deg(force, sets[1], MU) < -40.0
+
+
+def test_mesh_true_normals_inward_on_a_closed_mesh_and_on_the_reported_side_of_an_open_one():
+    """TriangleSurface: a closed cube mesh (its winding reversed on purpose) gives the
+    face's inward normal whatever the reported normal says; an open square (no inside by
+    winding) gives its plane's normal signed to the reported normal's side."""
+    from scipy.spatial import ConvexHull
+    from unicontact_planner.bench.checks import TriangleSurface, true_normals
+
+    v = np.array([[x, y, z] for x in (-0.02, 0.02) for y in (-0.02, 0.02) for z in (-0.02, 0.02)])
+    hull = ConvexHull(v)
+    cube = TriangleSurface(v, hull.simplices[:, ::-1])
+    assert cube.oriented
+    point = np.array([[0.02, 0.003, -0.004]])
+    for reported in ([[-1.0, 0.0, 0.0]], [[1.0, 0.0, 0.0]]):
+        np.testing.assert_allclose(true_normals(cube, point, reported=np.array(reported))[0],
+                                   [[-1.0, 0.0, 0.0]], atol=1e-12)
+    square = TriangleSurface(np.array([[0, 0, 0], [0.04, 0, 0], [0.04, 0.04, 0], [0, 0.04, 0.0]]),
+                             np.array([[0, 1, 2], [0, 2, 3]]))
+    assert not square.oriented
+    on_it = np.array([[0.01, 0.02, 0.0]])
+    for sign in (1.0, -1.0):
+        reported = np.array([[0.1, 0.0, sign]]) / np.linalg.norm([0.1, 0.0, 1.0])
+        np.testing.assert_allclose(true_normals(square, on_it, reported=reported)[0],
+                                   [[0.0, 0.0, sign]], atol=1e-12)

@@ -1,8 +1,12 @@
 """`unicontact bench meshes`: shapes the tuning never used, through the batch path an
 outside evaluation calls (interfaces.md §2), every claimed success checked against the
-true mesh (bench/checks.py with the mesh's signed distance). docs/benchmarks.md.
+true mesh (bench/checks.py with the mesh's signed distance and its faces' normals: the
+true-normal cone test) and, unless --no-sim, dropped into MuJoCo (simcheck.simulate_claim:
+"sim SR" = claimed successes MuJoCo holds / tasks, beside the verified SR).
+docs/benchmarks.md.
 
---set primitives (default; the original bench, its tasks byte-for-byte as before):
+--set primitives (default; the original bench; clouds and wrenches as before, task lines
+plus "mesh"):
 Open3D's primitive meshes (torus, cone, tetrahedron, octahedron, icosahedron; 6-12 cm; a
 torus has a hole, the polytopes sharp edges and vertices), each turned by a seeded random
 rotation and centred at its volume centroid (the centre of mass of a uniform solid).
@@ -13,14 +17,16 @@ lift 0.2 kg plus 0.02 N m, about seeded random directions. The mesh's signed dis
 Open3D RaycastingScene, sign the majority of 5 rays (one ray through an edge or vertex of
 a polytope miscounts, which read a point 4.8 mm outside an icosahedron as inside).
 Figures per hand: SR (verified), false successes, SR for N x 6 and N x 3 clouds, status
-counts, total time p50 / p95 [ms].
+counts, total time p50 / p95 [ms], sim SR. The tasks carry "mesh" (the mesh as .obj) for
+the MuJoCo check.
 
 --set dev | heldout: third-party meshes (scenarios/meshes.py: robosuite and pybullet_data
 objects, random_urdfs; the fixed DEV / HELDOUT split), each as a full N x 6 cloud and a
 single-view Kinect-like cloud, lift / push / twist / lift_tilt wrenches (bench/mesh_tasks.py).
 Figures per hand: verified SR on full clouds, on single views, and on the single views
 whose visible surface can produce the wrench (a feasible region set exists: the bench's
-own computation, not the result's), false successes, status counts, IK failure classes,
+own computation, not the result's), sim SR on full clouds and single views, false
+successes, status counts, IK failure classes,
 total time p50 / p95 per task, IK time p50 over solved tasks.
 
 Phases: default = write the tasks, run them (batch.BatchRunner, what `synthesize --batch`
