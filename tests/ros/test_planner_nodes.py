@@ -230,3 +230,13 @@ def test_bad_params_file_exits_with_a_clear_message(tmp_path):
         assert synth.wait(timeout=60) == 2 and refine_node.wait(timeout=60) == 2
     assert "mode" in synth.log_text() and "sideways" in synth.log_text()
     assert "diagnostics_period_s" in refine_node.log_text()
+
+
+def test_friction_margin_parameter_outside_its_range_is_refused(tmp_path):
+    """friction_margin is a ROS parameter of synthesis_node (0-0.9, interfaces.md §6)."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**/synthesis_node:\n  ros__parameters:\n    friction_margin: 0.95\n")
+    with NodeGraph(log_dir=tmp_path) as g:
+        synth = g.add(P, "synthesis_node", params_files=[bad])
+        assert synth.wait(timeout=60) == 2
+    assert "friction_margin" in synth.log_text()
