@@ -127,7 +127,7 @@ def test_polyhedral_residual_is_bounded_below_by_the_circular_cone_socp():
 @pytest.mark.parametrize("kind", ["sphere", "box"])
 def test_feasible_instances_converge_inside_the_true_cone(kind):
     rng = np.random.default_rng(12)
-    config = RefineConfig(eta=0.2, f_max=20.0)
+    config = RefineConfig(eta=0.2, f_max=20.0, chord_stability=False)   # solving, not stability
     for _ in range(15):
         p, n, labels, idx, w = feasible_instance(rng, kind, int(rng.integers(2, 5)), config)
         r = refine(p, n, labels, idx, w, np.zeros(3), config)
@@ -509,7 +509,7 @@ def test_with_margin_every_force_is_within_atan_of_the_planning_mu(kind):
     rng = np.random.default_rng(31)
     worst_margin, worst_none = 0.0, 0.0
     for _ in range(12):
-        config = RefineConfig(f_max=20.0)
+        config = RefineConfig(f_max=20.0, chord_stability=False)
         p, n, labels, idx, w = feasible_instance(rng, kind, int(rng.integers(2, 5)), config)
         for cfg in (config, replace(config, friction_margin=0.0)):
             r = refine(p, n, labels, idx, w, np.zeros(3), cfg)

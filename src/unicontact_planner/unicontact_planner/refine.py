@@ -42,7 +42,9 @@ Forces everywhere are in the planning cone of mu x (1 - friction_margin) with no
 >= eta (refine_config), so the returned forces are inside the true cone with a margin; on
 a cloud whose normals were estimated, each contact's cone is narrowed by how far its
 normal may be off (RegionSurfaces.normal_uncertainty, contact_cone_mu), and a result
-whose contact has no cone left stops "uncertain_normal".
+whose contact has no cone left stops "uncertain_normal". A converged two-contact result
+whose equilibrium tips about the contact chord under the load stops "unstable_chord"
+(grasp_stability.py; config.chord_stability).
 """
 
 from __future__ import annotations
@@ -57,16 +59,18 @@ from unicontact_perception.errors import InvalidInput
 from unicontact_perception.wrench import (inscribed_polygon_halfspaces, tangent_basis,
                                           wrench_basis, wrench_tangent_jacobian)
 
+from unicontact_perception.object_cloud import plane_tolerance
+
 from .force_qp import (_INF, ContactForceSolver, ForceSolution, WrenchResidual, _DenseQP,
                        solve_contact_forces)
-from unicontact_perception.object_cloud import plane_tolerance
+from .grasp_stability import stable_about_chord
 from .refine_config import RefineConfig, characteristic_length
 
 __all__ = ["RefineConfig", "RefineResult", "RegionSurfaces", "SurfacePatch", "WrenchResidual",
            "ForceSolution", "refine", "solve_contact_forces"]
 
 STOP_REASONS = ("converged", "infeasible", "max_iterations", "step_too_small",
-                "uncertain_normal")
+                "uncertain_normal", "unstable_chord")
 # A model decrease below this fraction of ½||W r||² is within the step QP's precision
 # (eps_abs 1e-7): the contacts are then a first-order stationary point.
 STATIONARY = 1e-6
@@ -476,6 +480,10 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
     mus = cone_mu(idx)
     if stop == "converged" and np.any(np.isnan(mus)):
         stop = "uncertain_normal"   # a contact there could not be trusted with any force
+    if stop == "converged" and config.chord_stability and \
+            not stable_about_chord(positions, normals, sol.forces, w[:3], com, config.mu_plan,
+                                   config.chord_pad_radius, config.chord_tip_angle):
+        stop = "unstable_chord"     # two contacts cradling the load: it rolls out
     return RefineResult(
         contact_indices=idx.copy(), positions=positions, cone_mu=mus,
         normals=normals, forces=sol.forces, forces_local=sol.forces_local,

@@ -74,9 +74,19 @@ class RefineConfig:
     # The piece a point lies on: its neighbours whose normals the piece's model (a plane,
     # or the fitted curvature) predicts within this angle [rad].
     patch_angle: float = float(np.radians(2.0))
+    # Two contacts: refuse a result whose equilibrium tips about the contact chord under
+    # the load (grasp_stability.py; a cradle lifting from below its com) by more than
+    # chord_tip_angle [rad] against the twist resistance of fingertip pads of
+    # chord_pad_radius [m].
+    chord_stability: bool = True
+    chord_pad_radius: float = 0.005
+    chord_tip_angle: float = float(np.radians(10.0))
 
     def __post_init__(self) -> None:
         checks = [
+            (np.isfinite(self.chord_pad_radius) and self.chord_pad_radius >= 0.0
+             and np.isfinite(self.chord_tip_angle) and self.chord_tip_angle > 0.0,
+             "chord_pad_radius [m] must be >= 0 and chord_tip_angle [rad] > 0"),
             (np.isfinite(self.mu) and self.mu >= 0.0, "mu must be finite and >= 0"),
             (np.isfinite(self.friction_margin) and 0.0 <= self.friction_margin <= MAX_FRICTION_MARGIN,
              f"friction_margin must be in [0, {MAX_FRICTION_MARGIN}]"),
