@@ -54,12 +54,11 @@ def test_make_initializer_and_bad_input(scene):
 
 
 def _reference_residual(cloud, idx, wrench, config):
-    """(weighted residual, within tolerance) of the best edge-cone forces (cvxpy), in the
-    planning cones (mu x (1 - friction_margin)) the ranker uses."""
+    """(weighted residual, within tolerance) of the best edge-cone forces (cvxpy)."""
     p, n = cloud.points[idx], cloud.normals[idx]
     Gm = ref.grasp_matrix(p, tangent_basis(n), cloud.com)
     weights = config.weights(characteristic_length(p, cloud.com, config))
-    value, f = ref.residual_qp(Gm, wrench, weights, config.mu_plan, config.num_edges, config.eta,
+    value, f = ref.residual_qp(Gm, wrench, weights, config.mu, config.num_edges, config.eta,
                                config.f_max)
     err = Gm @ f - wrench
     within = (np.linalg.norm(err[:3]) <= config.tol_force

@@ -254,32 +254,3 @@ def test_edge_points_are_smoothed_onto_their_own_face():
     near_crease = (crease_distance < 0.004) & (np.abs(points[:, 1]) < 0.025)  # not the rim
     assert near_crease.sum() > 100
     assert np.percentile(after[near_crease], 95) < 0.5 * np.percentile(before[near_crease], 95)
-
-
-def test_estimated_normals_are_the_faces_at_polytope_edges_and_inward_on_a_torus():
-    """Noise-free clouds: PCA blends an edge's two faces over its whole neighbourhood; the
-    sharpened estimate (plane voting) gives the face's own normal at >= 97 % of a cube's
-    points (PCA alone: < 70 %), checked against the exact cube. A torus is not star-shaped
-    about its centroid: the inward sign must still be right everywhere (the centroid rule
-    reversed its whole inner side)."""
-    from unicontact_perception.object_cloud import estimate_inward_normals, plane_tolerance
-    from unicontact_perception.shapes import box_cloud
-
-    p, exact = box_cloud(3000, (0.08, 0.06, 0.04), rng=4)
-    assert plane_tolerance(p) <= 1e-5                       # clean: sharpened
-    est = estimate_inward_normals(p, knn=30)
-    good = np.einsum("ij,ij->i", est, exact) > np.cos(np.radians(1.0))
-    assert good.mean() >= 0.97
-    import open3d as o3d
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(30))
-    assert (np.abs(np.einsum("ij,ij->i", np.asarray(pcd.normals), exact))
-            > np.cos(np.radians(1.0))).mean() < 0.7
-    rng = np.random.default_rng(5)
-    R, r = 0.045, 0.015
-    u, v = rng.uniform(0, 2 * np.pi, (2, 3000))
-    ring = np.stack([np.cos(u), np.sin(u), np.zeros_like(u)], axis=1)
-    outward = np.cos(v)[:, None] * ring + np.sin(v)[:, None] * [0.0, 0.0, 1.0]
-    torus = R * ring + r * outward
-    n = estimate_inward_normals(torus, knn=15)
-    assert np.all(np.einsum("ij,ij->i", n, -outward) > 0.5)

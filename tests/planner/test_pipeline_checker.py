@@ -13,7 +13,6 @@ import copy
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from helpers.physical_checks import check_result
 from unicontact_planner.bench.checks import read_urdf_joints
@@ -46,7 +45,7 @@ def test_no_false_successes_on_bench_subset(subset, hand):
         claimed += 1
         report = check_result(result.to_json(), robot.urdf_path, robot.floating_base,
                               task.object.signed_distance, mu=MU, com=task.cloud.com,
-                              num_contacts=K, surface=task.object.shape)
+                              num_contacts=K)
         if not report.ok:
             rejected.append((task.object.name, task.task_name, report.failures))
     assert claimed >= 1, f"{hand}: no success at all on {len(subset)} tasks (the check is void)"
@@ -112,7 +111,7 @@ def test_checker_catches_each_corruption(hand):
     assert "reach" in corrupted(shift).failed_checks
 
     # 2. A force turned out of the cone (|f_t| = 2 mu f_n), target updated to match: only
-    #    the cone checks (about the reported and about the true normal) can see it.
+    #    the cone check can see it.
     def out_of_cone(r):
         f = np.asarray(r["contacts"][0]["force"])
         fn = f @ n0
@@ -120,22 +119,7 @@ def test_checker_catches_each_corruption(hand):
         F = np.array([c["force"] for c in r["contacts"]])
         P = np.array([c["position"] for c in r["contacts"]])
         r["wrench_target"] = np.concatenate([F.sum(0), np.cross(P - com, F).sum(0)]).tolist()
-    assert corrupted(out_of_cone).failed_checks == ["cone", "true_cone"]
-
-    # 2b. The reported normal and the force turned together by 20 deg (a normal kept from
-    #     another spot, issue 22): inside the cone of the reported normal, outside the true
-    #     one (the force was 16.7 deg from the true normal, now up to 36.7 > 26.6).
-    def wrong_normal(r):
-        f = np.asarray(r["contacts"][0]["force"])
-        t = f - (f @ n0) * n0
-        axis = np.cross(n0, t / np.linalg.norm(t))          # turns n0 toward the force
-        R = Rotation.from_rotvec(np.radians(20.0) * axis).as_matrix()
-        r["contacts"][0]["normal"] = (R @ n0).tolist()
-        r["contacts"][0]["force"] = (R @ f).tolist()
-        F = np.array([c["force"] for c in r["contacts"]])
-        P = np.array([c["position"] for c in r["contacts"]])
-        r["wrench_target"] = np.concatenate([F.sum(0), np.cross(P - com, F).sum(0)]).tolist()
-    assert corrupted(wrong_normal).failed_checks == ["true_cone"]
+    assert corrupted(out_of_cone).failed_checks == ["cone"]
 
     # 3. A joint just outside its URDF limit.
     name, (lo, hi) = next(iter(read_urdf_joints(robot.urdf_path).limits.items()))
@@ -173,48 +157,3 @@ def test_checker_catches_inconsistent_mimic_joint():
     bad = copy.deepcopy(good)
     bad["joint_positions"][follower] += 0.05
     assert "mimic" in _check(robot, bad, case, com).failed_checks
-
-
-def test_true_normals_are_the_nearest_features_and_both_sides_of_an_edge():
-    """The checker's true normal (bench.checks.true_normals) against the exact cube: a
-    point on a face has that face's normal only; a point on an edge (or off the cube
-    beside it, nearest to the edge) both faces'; a force inside one face's cone but not
-    the other's is outside the true cone there."""
-    from unicontact_perception.shapes import Box
-    from unicontact_planner.bench.checks import cone_margin_deg, true_normals
-
-    cube = Box([0.04, 0.04, 0.04])
-    on_face, on_edge, beside_edge = [0.02, 0.0, 0.0195], [0.02, 0.0, 0.02], [0.021, 0.0, 0.021]
-    sets = true_normals(cube, np.array([on_face, on_edge, beside_edge]))
-    np.testing.assert_allclose(sets[0], [[-1.0, 0.0, 0.0]])
-    for both in sets[1:]:
-        assert sorted(map(tuple, np.round(both, 12))) == [(-1.0, 0.0, 0.0), (0.0, 0.0, -1.0)]
-    force = np.array([-1.0, 0.0, 0.3])          # 16.7 deg from the +x face's inward normal
-    assert cone_margin_deg(force, sets[0], MU) == pytest.approx(
-        np.degrees(np.arctan(MU) - np.arctan(0.3)))
-    assert cone_margin_deg(force, sets[1], MU) < -40.0
-
-
-def test_mesh_true_normals_inward_on_a_closed_mesh_and_on_the_reported_side_of_an_open_one():
-    """TriangleSurface: a closed cube mesh (its winding reversed on purpose) gives the
-    face's inward normal whatever the reported normal says; an open square (no inside by
-    winding) gives its plane's normal signed to the reported normal's side."""
-    from scipy.spatial import ConvexHull
-    from unicontact_planner.bench.checks import TriangleSurface, true_normals
-
-    v = np.array([[x, y, z] for x in (-0.02, 0.02) for y in (-0.02, 0.02) for z in (-0.02, 0.02)])
-    hull = ConvexHull(v)
-    cube = TriangleSurface(v, hull.simplices[:, ::-1])
-    assert cube.oriented
-    point = np.array([[0.02, 0.003, -0.004]])
-    for reported in ([[-1.0, 0.0, 0.0]], [[1.0, 0.0, 0.0]]):
-        np.testing.assert_allclose(true_normals(cube, point, reported=np.array(reported))[0],
-                                   [[-1.0, 0.0, 0.0]], atol=1e-12)
-    square = TriangleSurface(np.array([[0, 0, 0], [0.04, 0, 0], [0.04, 0.04, 0], [0, 0.04, 0.0]]),
-                             np.array([[0, 1, 2], [0, 2, 3]]))
-    assert not square.oriented
-    on_it = np.array([[0.01, 0.02, 0.0]])
-    for sign in (1.0, -1.0):
-        reported = np.array([[0.1, 0.0, sign]]) / np.linalg.norm([0.1, 0.0, 1.0])
-        np.testing.assert_allclose(true_normals(square, on_it, reported=reported)[0],
-                                   [[0.0, 0.0, sign]], atol=1e-12)

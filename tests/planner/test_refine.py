@@ -1,7 +1,6 @@
 """Refinement (paper §3.3): force QP vs cvxpy, position-force steps, infeasibility, margins."""
 
 import argparse
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,7 +11,7 @@ from unicontact_perception.errors import InvalidInput
 from unicontact_perception.wrench import (cone_violation, friction_cone_edges, net_wrench,
                                           tangent_basis)
 from unicontact_planner.bench import refine as bench
-from unicontact_planner.refine import (RefineConfig, RegionSurfaces, contact_cone_mu, refine,
+from unicontact_planner.refine import (RefineConfig, RegionSurfaces, refine,
                                        solve_contact_forces)
 from unicontact_planner.refine_config import characteristic_length
 
@@ -37,27 +36,21 @@ def labelled_cloud(kind, n=1500, seed=0):
 
 
 def feasible_instance(rng, kind, K, config):
-    """Contacts in K distinct regions and a wrench forces in their planning cones produce
-    (each contact's: mu_plan, narrower where the cloud leaves its normal uncertain)."""
+    """Contacts in K distinct regions and a wrench their in-cone forces produce."""
     p, n, labels = labelled_cloud(kind, seed=int(rng.integers(1000)))
     regions = rng.choice(np.unique(labels), size=K, replace=False)
-    surfaces = RegionSurfaces(p, n, labels)
-    usable = np.array([np.isfinite(contact_cone_mu(config, surfaces.normal_uncertainty(i)))
-                       for i in range(len(p))])
-    idx = np.array([rng.choice(np.flatnonzero((labels == r) & usable)) for r in regions])
+    idx = np.array([rng.choice(np.flatnonzero(labels == r)) for r in regions])
     coeffs = rng.uniform(0.0, 1.0, (K, config.num_edges))
-    f_local = np.stack([c @ friction_cone_edges(contact_cone_mu(config, surfaces.normal_uncertainty(i)),
-                                                config.num_edges) for c, i in zip(coeffs, idx)])
+    f_local = coeffs @ friction_cone_edges(config.mu, config.num_edges)
     f_local *= np.maximum(1.0, (config.eta + 0.1) / f_local[:, 2])[:, None]
     world = np.einsum("kij,kj->ki", tangent_basis(n[idx]), f_local)
     return p, n, labels, idx, net_wrench(p[idx], world, np.zeros(3))
 
 
 def assert_valid_forces(result_forces, normals, config):
-    """Inside the planning cone (so the true one with its margin), eta <= f_n <= f_max."""
     fn = np.einsum("ij,ij->i", result_forces, normals)
-    assert np.max(cone_violation(result_forces, normals, config.mu_plan)) <= 1e-12
-    assert np.all(fn >= config.eta - 1e-12) and np.all(fn <= config.f_max + 1e-12)
+    assert np.max(cone_violation(result_forces, normals, config.mu)) <= 1e-12
+    assert np.all(fn >= config.eta_opt - 1e-12) and np.all(fn <= config.f_max + 1e-12)
 
 
 def within_tolerance(res):
@@ -79,18 +72,18 @@ def test_force_qp_agrees_with_cvxpy_on_100_random_cases():
         if case % 3 == 0:
             w = np.concatenate([rng.normal(scale=5, size=3), rng.normal(scale=0.2, size=3)])
         else:
-            f_local = rng.uniform(0, 1, (K, 8)) @ friction_cone_edges(config.mu_plan, 8)
+            f_local = rng.uniform(0, 1, (K, 8)) @ friction_cone_edges(config.mu, 8)
             f_local[:, :] *= np.maximum(1.0, 0.6 / f_local[:, 2])[:, None]
             w = net_wrench(p, np.einsum("kij,kj->ki", tangent_basis(n), f_local), com)
         ours = solve_contact_forces(p, n, w, com, config)
         Gm = ref.grasp_matrix(p, tangent_basis(n), com)
         weights = config.weights(characteristic_length(p, com, config))
-        value, _ = ref.residual_qp(Gm, w, weights, config.mu_plan, 8, config.eta, config.f_max)
+        value, _ = ref.residual_qp(Gm, w, weights, config.mu, 8, config.eta, config.f_max)
         worst_residual = max(worst_residual, abs(ours.residual.weighted - value))
         assert_valid_forces(ours.forces, n, config)
         if case % 3 != 0:
             assert ours.feasible and ours.minimal and within_tolerance(ours.residual)
-            f_value, f_ref = ref.min_force_qp(Gm, w, config.mu_plan, 8, config.eta, config.f_max)
+            f_value, f_ref = ref.min_force_qp(Gm, w, config.mu, 8, config.eta, config.f_max)
             worst_force = max(worst_force, np.max(np.abs(ours.forces_local.ravel() - f_ref)))
             assert np.sum(ours.forces_local ** 2) == pytest.approx(f_value, abs=1e-6)
         else:  # a random wrench: usually out of reach, and then reported so
@@ -113,9 +106,9 @@ def test_polyhedral_residual_is_bounded_below_by_the_circular_cone_socp():
         ours = solve_contact_forces(p, n, w, com, config)
         weights = config.weights(characteristic_length(p, com, config))
         socp = ref.circular_cone_residual(ref.grasp_matrix(p, tangent_basis(n), com), w, weights,
-                                          config.mu_plan, config.eta, config.f_max)
+                                          config.mu, config.eta, config.f_max)
         inner = ref.circular_cone_residual(ref.grasp_matrix(p, tangent_basis(n), com), w, weights,
-                                           config.mu_plan * np.cos(np.pi / 8), config.eta, config.f_max)
+                                           config.mu * np.cos(np.pi / 8), config.eta, config.f_max)
         # true cone ⊇ polyhedral cone ⊇ the circular cone of its inner radius
         assert socp - 1e-7 <= ours.residual.weighted <= inner + 1e-7
         gaps += inner > socp + 1e-4
@@ -127,7 +120,7 @@ def test_polyhedral_residual_is_bounded_below_by_the_circular_cone_socp():
 @pytest.mark.parametrize("kind", ["sphere", "box"])
 def test_feasible_instances_converge_inside_the_true_cone(kind):
     rng = np.random.default_rng(12)
-    config = RefineConfig(eta=0.2, f_max=20.0, chord_stability=False)   # solving, not stability
+    config = RefineConfig(eta=0.2, f_max=20.0)
     for _ in range(15):
         p, n, labels, idx, w = feasible_instance(rng, kind, int(rng.integers(2, 5)), config)
         r = refine(p, n, labels, idx, w, np.zeros(3), config)
@@ -144,9 +137,8 @@ def test_feasible_instances_converge_inside_the_true_cone(kind):
 
 
 def test_position_step_recovers_a_perturbed_box_pinch():
-    # w = 0 with a squeeze (eta): the line between the two contacts must lie in both
-    # planning cones, |offset| <= 0.1 m * mu_plan. Start 30 mm offset (tilt 0.3 > mu = 0.2):
-    # forces alone fail.
+    # w = 0 with a squeeze (eta): the line between the two contacts must lie in both cones,
+    # |offset| <= 0.1 m * mu. Start 30 mm offset (tilt 0.3 > mu = 0.2): forces alone fail.
     p, n = box_cloud(3000, BOX, rng=3)
     labels = face_labels(n)
     plus = np.flatnonzero(labels == 1)   # +x face, inward normal -x
@@ -158,7 +150,7 @@ def test_position_step_recovers_a_perturbed_box_pinch():
     assert r.residual_before.weighted > 0.05
     assert r.success and within_tolerance(r.residual_after), r
     offset = np.linalg.norm((r.positions[0] - r.positions[1])[1:])
-    assert offset <= 0.1 * config.mu_plan + 1e-9
+    assert offset <= 0.1 * 0.2 + 1e-9
     assert r.optimization_distance > 0.002
     assert np.array_equal(labels[r.contact_indices], [1, 0])
     assert_valid_forces(r.forces, r.normals, config)
@@ -193,8 +185,7 @@ def test_infeasible_instances_are_reported_infeasible():
     config = RefineConfig(f_max=20.0)
     r = refine(p, n, labels, idx, pull_up, np.zeros(3), config)
     assert not r.success and r.stop_reason == "infeasible" and r.status == "INFEASIBLE_WRENCH"
-    # ... and each contact still presses by the minimum normal force
-    assert r.residual_after.force == pytest.approx(5.0 + 2 * config.eta, abs=1e-6)
+    assert r.residual_after.force == pytest.approx(5.0, abs=1e-6)
     assert_valid_forces(r.forces, r.normals, config)
     # a wrench beyond f_max can never be reached: never "solved" with out-of-cone forces
     rng = np.random.default_rng(13)
@@ -205,7 +196,7 @@ def test_infeasible_instances_are_reported_infeasible():
         assert_valid_forces(r.forces, r.normals, config)
 
 
-# --- friction margin (the paper's error tolerance): margins and force closure ----------
+# --- error tolerance: margins and force closure ----------------------------------------
 
 def _box_contacts(p, labels, targets):
     out = []
@@ -215,14 +206,14 @@ def _box_contacts(p, labels, targets):
     return np.array(out)
 
 
-def test_friction_margin_certifies_force_closure_for_zero_wrench():
+def test_error_tolerance_mode_certifies_force_closure_for_zero_wrench():
     p, n = box_cloud(3000, BOX, rng=5)
     labels = face_labels(n)
     idx = _box_contacts(p, labels, [(1, [0.05, 0.015, 0.01]), (1, [0.05, -0.015, -0.01]),
                                     (0, [-0.05, 0.012, -0.01]), (0, [-0.05, -0.012, 0.01])])
     labels = labels.copy()
     labels[idx] = [11, 12, 13, 14]  # one region each (single points: the contacts stay put)
-    config = RefineConfig(friction_margin=0.3, eta=1.0)
+    config = RefineConfig(error_tolerance=True, tolerance_mu_scale=0.7, tolerance_eta=1.0)
     r = refine(p, n, labels, idx, np.zeros(6), np.zeros(3), config)
     assert r.success and within_tolerance(r.residual_after)
     fn = np.einsum("ij,ij->i", r.forces, r.normals)
@@ -242,7 +233,7 @@ def test_margin_is_zero_without_force_closure_and_the_lp_agrees():
     # two antipodal contacts on a sphere cannot resist torque about the line through them
     p = np.array([[0.0, 0.0, 0.05], [0.0, 0.0, -0.05]])
     n = -p / 0.05
-    config = RefineConfig()
+    config = RefineConfig(error_tolerance=True)
     sol = solve_contact_forces(p, n, np.zeros(6), np.zeros(3), config)
     assert sol.feasible and sol.wrench_margin == 0.0
     Gm = ref.grasp_matrix(p, tangent_basis(n), np.zeros(3))
@@ -252,7 +243,7 @@ def test_margin_is_zero_without_force_closure_and_the_lp_agrees():
 
 def test_margin_certifies_a_ball_around_a_nonzero_target():
     rng = np.random.default_rng(15)
-    config = RefineConfig(f_max=50.0)
+    config = RefineConfig(error_tolerance=True, f_max=50.0)
     p, n, labels, idx, w = feasible_instance(rng, "sphere", 4, RefineConfig(mu=0.3, eta=1.2))
     sol = solve_contact_forces(p[idx], n[idx], w, np.zeros(3), config)
     assert sol.feasible and sol.wrench_margin > 0.0
@@ -295,10 +286,6 @@ def test_bad_inputs_raise_invalid_input():
         RefineConfig(s0=1e-5)
     with pytest.raises(InvalidInput, match="mu"):
         RefineConfig(mu=-1.0)
-    for margin in (-0.1, 0.95, float("nan")):
-        with pytest.raises(InvalidInput, match="friction_margin"):
-            RefineConfig(friction_margin=margin)
-    assert RefineConfig(mu=0.5, friction_margin=0.2).mu_plan == pytest.approx(0.4)
 
 
 def test_bench_module_reports_the_contract_figures():
@@ -315,10 +302,9 @@ def test_bench_module_reports_the_contract_figures():
 def test_two_contact_lift_needs_and_gets_the_continuous_polish():
     """Two point contacts lifting a sphere: the contacts' chord must pass through the com's
     vertical to ~0.1 mm, which no pair of 2 mm spaced cloud points does. The discrete loop
-    alone stops above tolerance; with the polish the wrench is met, every contact stays
-    within polish_radius of its cloud point ON the sphere (the patch's curvature: not on
-    the tangent plane) with the sphere's true normal there, and the forces (checked by an
-    independent wrench sum and cone test about that true normal) produce the target."""
+    alone stops above tolerance; with the polish the wrench is met, every contact stays in
+    the tangent plane of its cloud point within polish_radius, and the forces (checked by
+    an independent wrench sum and cone test) produce the target."""
     p, n = sphere_cloud(2048, 0.03, rng=3)
     labels = octant_labels(p)
     i, j = int(np.argmax(p[:, 0])), int(np.argmin(p[:, 0]))
@@ -332,20 +318,11 @@ def test_two_contact_lift_needs_and_gets_the_continuous_polish():
     achieved = net_wrench(result.positions, result.forces, np.zeros(3))
     assert np.linalg.norm(achieved[:3] - wrench[:3]) < 1e-4
     assert np.linalg.norm(achieved[3:] - wrench[3:]) < 1e-5
-    assert np.max(cone_violation(result.forces, result.normals, config.mu_plan)) <= 1e-12
+    assert np.max(cone_violation(result.forces, result.normals, config.mu)) <= 1e-12
     base = p[result.contact_indices]
     offset = result.positions - base
-    slid = np.linalg.norm(offset, axis=1)
-    assert 1e-4 < np.max(slid) <= config.polish_radius * 1.01
-    radius = np.linalg.norm(result.positions, axis=1)
-    true_normal = -result.positions / radius[:, None]
-    print("off sphere", np.abs(radius - 0.03), "slid", slid, "normal err deg",
-          np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", true_normal, result.normals), -1, 1))),
-          "tangent-plane height", np.einsum("ij,ij->i", offset, n[result.contact_indices]))
-    assert np.max(np.abs(radius - 0.03)) < 2e-5                # on the sphere, not its tangent plane
-    angle = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", true_normal, result.normals), -1, 1)))
-    assert np.max(angle) < 0.5                                  # the normal where it ends
-    assert np.max(cone_violation(result.forces, true_normal, config.mu)) <= 1e-12
+    assert np.max(np.linalg.norm(offset, axis=1)) <= config.polish_radius + 1e-12
+    assert np.max(np.abs(np.einsum("ij,ij->i", offset, n[result.contact_indices]))) < 1e-12
 
 
 def two_plates(half: float = 0.02, spacing: float = 0.004):
@@ -413,137 +390,3 @@ def test_polish_stops_at_the_edge_of_the_sampled_surface():
     assert result.residual_after.weighted == pytest.approx(reference(result.positions), abs=1e-6)
     inside = result.positions - [0.0, 0.004, 0.0]
     assert reference(inside) > result.residual_after.weighted + 1e-3
-
-
-# --- true normals at the final contacts (issue 22) ---------------------------------------
-
-def prism_cloud(sides: int = 8, apothem: float = 0.03, height: float = 0.06, step: float = 0.003):
-    """A regular prism's side faces (axis z) as grid clouds with exact inward normals, one
-    region per face, and each face's outward unit normal; 8 sides: 45 deg edges, where
-    the neighbours of a point beside an edge project PAST the edge onto its tangent plane
-    (at a cube's 90 deg edge they project onto it)."""
-    half_width = apothem * np.tan(np.pi / sides)
-    ticks = np.arange(-half_width + step / 2, half_width, step)
-    zs = np.arange(-height / 2 + step / 2, height / 2, step)
-    points, normals, labels, outward = [], [], [], []
-    for k in range(sides):
-        phi = 2 * np.pi * k / sides
-        n_out = np.array([np.cos(phi), np.sin(phi), 0.0])
-        along = np.array([-np.sin(phi), np.cos(phi), 0.0])
-        u, z = (g.ravel() for g in np.meshgrid(ticks, zs))
-        points.append(apothem * n_out + u[:, None] * along + z[:, None] * [0.0, 0.0, 1.0])
-        normals.append(np.tile(-n_out, (len(u), 1)))
-        labels.append(np.full(len(u), k))
-        outward.append(n_out)
-    return (np.vstack(points), np.vstack(normals), np.concatenate(labels).astype(np.int64),
-            np.array(outward), half_width)
-
-
-def test_a_contact_never_slides_past_an_obtuse_edge():
-    """Two contacts on opposite faces of an octagonal prism lift it with a roll torque that
-    needs their chord 3 mm past the faces' edge (tau_x = f_z * y). The refinement pushes
-    them toward the edge; the polish would carry them on, off the faces into the air
-    above the 45 deg neighbour faces, keeping their faces' normals (the false successes
-    of issue 22). Each contact must end ON its own face (its plane, within its width),
-    with that face's normal, so its force lies in the true cone there, with the margin."""
-    points, normals, labels, outward, half_width = prism_cloud()
-    f = 5.0
-    wrench = np.array([0.0, 0.0, f, f * (half_width + 0.003), 0.0, 0.0])
-    start = [np.flatnonzero(labels == k)[np.argmin(np.linalg.norm(points[labels == k][:, 1:], axis=1))]
-             for k in (0, 4)]
-    config = RefineConfig()
-    result = refine(points, normals, labels, np.array(start), wrench, np.zeros(3), config)
-    assert not result.success
-    for position, normal, force, face in zip(result.positions, result.normals, result.forces, (0, 4)):
-        n_out = outward[face]
-        along = np.cross([0.0, 0.0, 1.0], n_out)
-        assert abs(position @ n_out - 0.03) < 1e-12                 # on the face's plane
-        assert abs(position @ along) <= half_width + 1e-12          # within the face
-        np.testing.assert_allclose(normal, -n_out, atol=1e-12)     # the face's normal
-        angle = np.arccos(force @ -n_out / np.linalg.norm(force))
-        assert angle <= np.arctan(0.8 * config.mu) + 1e-6
-    # it did go to the edge: the last grid column (step / 2 = 1.5 mm from it)
-    assert np.max(np.abs(result.positions @ np.cross([0, 0, 1.0], outward[0]))) > half_width - 0.002
-
-
-def test_a_contact_slid_across_a_cube_edge_gets_the_adjacent_face_or_is_refused():
-    """A cube's points beside its top edge: every slide the patch of a +x-face point
-    admits stays on the +x face (its hull holds no point of the top face), and a region
-    spanning both faces moves a contact onto the top face only as a cloud point there,
-    with the top face's normal. Checked against the exact cube (the independent
-    checker's surface features)."""
-    from unicontact_planner.bench.checks import surface_features
-    from unicontact_perception.shapes import Box
-
-    half = 0.02
-    cube = Box([2 * half] * 3)
-    p, n = box_cloud(4000, (2 * half,) * 3, rng=21)
-    labels = np.zeros(len(p), dtype=np.int64)       # one region: no label stops a slide
-    surfaces = RegionSurfaces(p, n, labels)
-    plus_x = np.flatnonzero(np.isclose(n[:, 0], -1.0))
-    near_edge = plus_x[np.argsort(half - p[plus_x, 2])[:20]]   # the 20 closest to z = +half
-    rng = np.random.default_rng(3)
-    for index in near_edge:
-        frame = tangent_basis(n[index][None])[0]
-        patch = surfaces.patch(int(index), frame, RefineConfig().patch_angle)
-        assert all(np.isclose(n[m, 0], -1.0) for m in patch.members)
-        for angle in rng.uniform(0, 2 * np.pi, 16):
-            from unicontact_planner.refine import _inside_hull
-            u = _inside_hull(0.0025 * np.array([np.cos(angle), np.sin(angle)]), patch.A, patch.b)
-            position, normal = patch.at(u)
-            d, outward_n, _ = surface_features(cube, position)
-            assert d.min() < 1e-12 and d[np.argmin(d)] == d.min()
-            np.testing.assert_allclose(-outward_n[np.argmin(d)], normal, atol=1e-12)
-    # The discrete step onto the top face returns a top-face point with its own normal.
-    top = np.flatnonzero(np.isclose(n[:, 2], -1.0))
-    i = int(near_edge[0])
-    j = surfaces.nearest(0, p[i] + np.array([-0.004, 0.0, 0.002]))
-    assert j in top and np.allclose(n[j], [0.0, 0.0, -1.0])
-
-
-@pytest.mark.parametrize("kind", ["sphere", "box"])
-def test_with_margin_every_force_is_within_atan_of_the_planning_mu(kind):
-    """Default margin 0.2: every force's angle to its normal <= atan(0.8 mu) + 1e-6 rad;
-    with margin 0 the minimum-force QP puts forces on the true cone's boundary (so the
-    margin is what keeps them off it)."""
-    rng = np.random.default_rng(31)
-    worst_margin, worst_none = 0.0, 0.0
-    for _ in range(12):
-        config = RefineConfig(f_max=20.0, chord_stability=False)
-        p, n, labels, idx, w = feasible_instance(rng, kind, int(rng.integers(2, 5)), config)
-        for cfg in (config, replace(config, friction_margin=0.0)):
-            r = refine(p, n, labels, idx, w, np.zeros(3), cfg)
-            if not r.success:
-                continue
-            cos = np.einsum("ij,ij->i", r.forces, r.normals) / np.linalg.norm(r.forces, axis=1)
-            angle = np.arccos(np.clip(cos, -1.0, 1.0)).max()
-            if cfg.friction_margin > 0:
-                worst_margin = max(worst_margin, angle)
-            else:
-                worst_none = max(worst_none, angle)
-    mu = RefineConfig().mu
-    assert 0.0 < worst_margin <= np.arctan(0.8 * mu) + 1e-6
-    assert worst_none > np.arctan(0.8 * mu) + 0.01
-
-
-def test_uncertain_normals_narrow_or_forbid_their_cones():
-    """Given normals are trusted; an estimated box face normal is certified (full cone)
-    by its coplanar neighbours; the same point
-    with its normal blended 45 deg toward the adjacent face (what PCA gives at an edge)
-    gets a cone narrowed by that angle, or none."""
-    p, n = box_cloud(3000, BOX, rng=8)
-    labels = face_labels(n)
-    config = RefineConfig()
-    i = int(np.argmin(np.linalg.norm(p - [0.05, 0.0, 0.0], axis=1)))      # +x face centre
-    assert RegionSurfaces(p, n, labels).normal_uncertainty(i) == 0.0        # given: trusted
-    assert RegionSurfaces(p, n, labels, normals_estimated=True).normal_uncertainty(i) == 0.0
-    assert contact_cone_mu(config, 0.0) == pytest.approx(config.mu_plan)
-    blended = n.copy()
-    edge = int(np.argmin(np.linalg.norm(p - [0.05, 0.0, 0.02], axis=1)))  # at the top edge
-    blended[edge] = (n[edge] + [0.0, 0.0, -1.0]) / np.linalg.norm(n[edge] + [0.0, 0.0, -1.0])
-    assert RegionSurfaces(p, blended, labels).normal_uncertainty(edge) == 0.0
-    theta = RegionSurfaces(p, blended, labels, normals_estimated=True).normal_uncertainty(edge)
-    assert theta >= np.radians(40.0)
-    assert np.isnan(contact_cone_mu(config, theta))
-    narrowed = contact_cone_mu(config, np.radians(10.0))
-    assert narrowed == pytest.approx(np.tan(np.arctan(config.mu) - np.radians(10.0)))

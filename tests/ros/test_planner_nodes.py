@@ -520,13 +520,3 @@ def test_ik_node_dying_mid_call_is_an_ik_error_and_its_restart_serves_again(
     graph.check_alive()
     print(f"\nik_node killed mid-call: {response.error_message!r} after {elapsed:.2f} s; "
           "after its restart: SUCCESS")
-
-
-def test_friction_margin_parameter_outside_its_range_is_refused(tmp_path):
-    """friction_margin is a ROS parameter of synthesis_node (0-0.9, interfaces.md §6)."""
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("/**/synthesis_node:\n  ros__parameters:\n    friction_margin: 0.95\n")
-    with NodeGraph(log_dir=tmp_path) as g:
-        synth = g.add(P, "synthesis_node", params_files=[bad])
-        assert synth.wait(timeout=60) == 2
-    assert "friction_margin" in synth.log_text()

@@ -3,10 +3,9 @@
 # Keys are /**/NAME so a node started in a namespace (-r __ns:=/x) gets them too.
 # Parameters are typed and range-checked at start-up (a bad value exits with status 2);
 # write floats with a decimal point (3.0, not 3).
-# Pipeline tuning (init, time_budget_s, num_regions, friction_margin, max_region_sets, proposals_per_set,
+# Pipeline tuning (init, time_budget_s, num_regions, max_region_sets, proposals_per_set,
 # max_points) defaults to unicontact_planner.pipeline.SynthesisConfig, the CLI's values;
-# set them here only to deviate (give synthesis_node, inference_node and, for
-# friction_margin, refinement_node the same ones).
+# set them here only to deviate (give synthesis_node and inference_node the same ones).
 /**/synthesis_node:
   ros__parameters:
     mode: distributed            # distributed | in_process (read-only)

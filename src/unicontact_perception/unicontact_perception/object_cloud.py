@@ -10,12 +10,7 @@ of `estimate_inward_normals` (Open3D estimates the unoriented normals):
 - "consistent": Open3D's tangent-plane propagation (Hoppe et al.) makes the signs
   consistent along the surface, then one global sign is chosen so that the majority
   points toward the centroid. For complete non-convex clouds.
-`estimate_inward_normals` uses "viewpoint" when a viewpoint is given, else "consistent"
-(a torus or any shape not star-shaped about its centroid defeats "centroid": 28 % of a
-torus's normals came out reversed). On a clean cloud (plane_tolerance below CLEAN_TOLERANCE)
-the normals are then sharpened (`sharpen_normals`): PCA blends the two faces of an edge
-over its whole neighbourhood (a 30-point fit tilted half of a polytope's normals by more
-than 4.5 deg); the plane through the point that most of its neighbours lie on does not.
+`estimate_inward_normals` uses "viewpoint" when a viewpoint is given, else "centroid".
 """
 
 from __future__ import annotations
@@ -39,16 +34,12 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class ObjectCloud:
     """Object surface samples: points [N, 3] m, inward unit normals [N, 3], both in `frame`;
-    com [3] m is the wrench reference point (centre of mass) in the same frame.
-    normals_estimated: the normals were estimated from the points (estimate_inward_normals),
-    not given with them: the planner then trusts each only as far as the cloud around it
-    supports it (refine.RegionSurfaces.normal_uncertainty)."""
+    com [3] m is the wrench reference point (centre of mass) in the same frame."""
 
     points: np.ndarray
     normals: np.ndarray
     frame: str
     com: np.ndarray
-    normals_estimated: bool = False
 
     def __post_init__(self) -> None:
         p = np.asarray(self.points, dtype=np.float64)
@@ -75,7 +66,7 @@ class ObjectCloud:
 
     @classmethod
     def create(cls, points: np.ndarray, normals: np.ndarray, frame: str = "object",
-               com: np.ndarray | None = None, normals_estimated: bool = False) -> ObjectCloud:
+               com: np.ndarray | None = None) -> ObjectCloud:
         """Validate, normalise the normals (zero-norm ones are an error) and default com to
         the point centroid (an approximation: a surface-sample centroid, uniform density)."""
         p = np.asarray(points, dtype=np.float64)
@@ -92,8 +83,7 @@ class ObjectCloud:
             raise InvalidInput(f"{int(bad.sum())} normals have zero (or non-finite) norm",
                                bad=int(bad.sum()), first=int(np.argmax(bad)))
         c = p.mean(axis=0) if com is None else np.asarray(com, dtype=np.float64).reshape(-1)
-        return cls(points=p, normals=n / norms[:, None], frame=frame, com=c,
-                   normals_estimated=bool(normals_estimated))
+        return cls(points=p, normals=n / norms[:, None], frame=frame, com=c)
 
     @property
     def num_points(self) -> int:
@@ -143,7 +133,7 @@ def estimate_inward_normals(points: np.ndarray, *, viewpoint: np.ndarray | None 
                            shape=p.shape)
     if not np.all(np.isfinite(p)):
         raise InvalidInput("normal estimation needs finite points")
-    mode = orientation or ("viewpoint" if viewpoint is not None else "consistent")
+    mode = orientation or ("viewpoint" if viewpoint is not None else "centroid")
     if mode not in ORIENTATIONS:
         raise InvalidInput(f"unknown normal orientation '{mode}' (use {ORIENTATIONS})", mode=mode)
     if mode == "viewpoint" and viewpoint is None:
@@ -166,74 +156,7 @@ def estimate_inward_normals(points: np.ndarray, *, viewpoint: np.ndarray | None 
         if np.mean(np.einsum("ij,ij->i", n, centroid - p) > 0) < 0.5:
             n = -n
     norms = np.linalg.norm(n, axis=1, keepdims=True)
-    n = n / np.where(norms > 0, norms, 1.0)
-    if p.shape[0] >= SHARPEN_NEIGHBOURS and plane_tolerance(p) <= CLEAN_TOLERANCE:
-        n = sharpen_normals(p, n)
-    return n
-
-
-CLEAN_TOLERANCE = 1e-5   # [m] plane_tolerance of a noise-free (mesh-sampled, synthetic) cloud
-SHARPEN_NEIGHBOURS = 30  # candidate planes and voters per point
-SHARPEN_FIT = 10         # points of the small fits that propose the candidate planes
-SHARPEN_SUPPORT = 4      # a plane needs this many voters (the point too) to replace it
-
-
-def plane_tolerance(points: np.ndarray, neighbours: int = 15, sample: int = 512) -> float:
-    """How far [m] points of a smooth piece of this cloud may lie from a local surface
-    model: 3 x the 10th percentile (over a seeded sample of points) of the RMS residual of
-    a quadric height field fitted to each point's `neighbours` nearest points, at least
-    1 um. Curvature does not count (the quadric takes it): ~0 on a noise-free cloud, ~3 x
-    the depth noise on a sensor's (Kinect-like bench clouds: 1.3-1.8 mm)."""
-    from scipy.spatial import cKDTree
-
-    p = np.asarray(points, dtype=np.float64)
-    if p.ndim != 2 or p.shape[0] < 7:
-        return 1e-6
-    k = min(neighbours, p.shape[0])
-    sel = np.random.default_rng(0).permutation(p.shape[0])[:sample]
-    _, idx = cKDTree(p).query(p[sel], k=k)
-    rel = p[idx] - p[idx].mean(axis=1, keepdims=True)
-    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", rel, rel))
-    local = np.einsum("nki,nij->nkj", rel, vecs)    # columns: normal, then the tangents
-    z, x, y = local[..., 0], local[..., 2], local[..., 1]
-    A = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=2)
-    AtA = np.einsum("nki,nkj->nij", A, A) + 1e-18 * np.eye(6)
-    coef = np.linalg.solve(AtA, np.einsum("nki,nk->ni", A, z)[..., None])[..., 0]
-    rms = np.sqrt(np.mean((np.einsum("nki,ni->nk", A, coef) - z) ** 2, axis=1))
-    return max(3.0 * float(np.percentile(rms, 10)), 1e-6)
-
-
-def sharpen_normals(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """Normals [N, 3] (signs of `normals`) re-fitted where a plane explains the point's
-    neighbourhood: among the planes through the point with its own normal and the
-    SHARPEN_FIT-point PCA normals of its SHARPEN_NEIGHBOURS nearest points, the one most of
-    those points lie on (within plane_tolerance) is refitted to them, if SHARPEN_SUPPORT or
-    more do; elsewhere (curved, too few) the normal stays. Near an edge the plane of the
-    point's own face wins (its far-face neighbours lie off it), so the normal is the
-    face's, not a blend of both."""
-    from scipy.spatial import cKDTree
-
-    p = np.asarray(points, dtype=np.float64)
-    n = np.asarray(normals, dtype=np.float64)
-    tree = cKDTree(p)
-    k = min(SHARPEN_NEIGHBOURS, p.shape[0])
-    _, idx = tree.query(p, k=k)
-    _, small = tree.query(p, k=min(SHARPEN_FIT, p.shape[0]))
-    centred = p[small] - p[small].mean(axis=1, keepdims=True)
-    small_normals = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))[1][:, :, 0]
-    tol = plane_tolerance(p)
-    candidates = np.concatenate([n[:, None], small_normals[idx]], axis=1)   # [N, 1 + k, 3]
-    rel = p[idx] - p[:, None, :]                                             # [N, k, 3]
-    distance = np.abs(np.einsum("nci,nqi->ncq", candidates, rel))
-    best = np.argmax((distance <= tol).sum(axis=2), axis=1)
-    voters = distance[np.arange(len(p)), best] <= tol                        # [N, k]
-    count = voters.sum(axis=1)
-    mean = np.einsum("nk,nki->ni", voters, rel) / np.maximum(count, 1)[:, None]
-    dev = np.where(voters[..., None], rel - mean[:, None], 0.0)
-    refit = np.linalg.eigh(np.einsum("nki,nkj->nij", dev, dev))[1][:, :, 0]
-    out = np.where((count >= SHARPEN_SUPPORT)[:, None], refit, n)
-    sign = np.sign(np.einsum("ij,ij->i", out, n))
-    return out * np.where(sign == 0, 1.0, sign)[:, None]
+    return n / np.where(norms > 0, norms, 1.0)
 
 
 EDGE_COSINE = 0.95     # mean normal agreement with the neighbours below which a point stays
@@ -285,8 +208,7 @@ def smoothing(cloud: ObjectCloud, neighbours: int = 16) -> tuple[ObjectCloud, fl
     if edges.size:
         along[edges] = _own_side_offsets(points, normals, tree, edges, 2 * k)
     return ObjectCloud(points=points - along[:, None] * normals, normals=normals,
-                       frame=cloud.frame, com=cloud.com,
-                       normals_estimated=cloud.normals_estimated), noise
+                       frame=cloud.frame, com=cloud.com), noise
 
 
 def _own_side_offsets(points: np.ndarray, normals: np.ndarray, tree, edges: np.ndarray,
@@ -349,8 +271,7 @@ def load_object_cloud(path: str | Path, *, frame: str = "object", com: np.ndarra
     if not np.any(keep):
         raise InvalidInput(f"{path.name}: no finite points", n=int(pts.shape[0]))
     pts = pts[keep]
-    estimated = nrm is None or normals == "estimate"
-    if estimated:
+    if nrm is None or normals == "estimate":
         nrm = estimate_inward_normals(pts, viewpoint=viewpoint, knn=knn)
     else:
         nrm = nrm[keep]
@@ -360,4 +281,4 @@ def load_object_cloud(path: str | Path, *, frame: str = "object", com: np.ndarra
             centroid = pts.mean(axis=0)
             if np.mean(np.einsum("ij,ij->i", nrm, centroid - pts) > 0) < 0.5:
                 nrm = -nrm
-    return ObjectCloud.create(pts, nrm, frame=frame, com=com, normals_estimated=estimated)
+    return ObjectCloud.create(pts, nrm, frame=frame, com=com)

@@ -178,16 +178,3 @@ def cone_violation(forces_world: np.ndarray, normals: np.ndarray, mu: float) -> 
     fn = np.einsum("ij,ij->i", f, n)
     ft = np.linalg.norm(f - fn[:, None] * n, axis=1)
     return np.maximum(0.0, np.maximum(ft - mu * fn, -fn))
-
-
-def cone_margin_deg(force: np.ndarray, normal: np.ndarray, mu: float) -> float:
-    """Angle [deg] between `force` [3] and the boundary of the circular cone of
-    coefficient mu about the inward `normal` [3]: atan(mu) - angle(force, normal),
-    >= 0 inside. A zero force (at the apex) has margin 0."""
-    f = np.asarray(force, dtype=np.float64).reshape(3)
-    n = np.asarray(normal, dtype=np.float64).reshape(3)
-    norm_f, norm_n = float(np.linalg.norm(f)), float(np.linalg.norm(n))
-    if norm_f < 1e-12 or norm_n < 1e-12:
-        return 0.0
-    cos = float(np.clip(f @ n / (norm_f * norm_n), -1.0, 1.0))
-    return float(np.degrees(np.arctan(mu)) - np.degrees(np.arccos(cos)))

@@ -1,9 +1,7 @@
 """Task dictionaries (interfaces.md §2 batch keys) -> result JSON, with reused pipelines.
 
 A task: {"id", "cloud", "wrench", "robot", "contacts"} and optionally "mu", "seed",
-"com", "contact_frames", "init", "friction_margin" (0-0.9, default 0.2: forces in the
-cones of mu x (1 - margin)), "mesh" (the object's true shape, for `unicontact simcheck`;
-not read here); unknown keys are ignored. One ContactSynthesizer per
+"com", "contact_frames", "init"; unknown keys are ignored. One ContactSynthesizer per
 (robot, contact frames) is built on first use and reused for the following tasks.
 """
 
@@ -66,18 +64,13 @@ class BatchRunner:
         frames = task.get("contact_frames")
         if isinstance(frames, str):
             frames = [f.strip() for f in frames.split(",") if f.strip()]
-        margin = task.get("friction_margin")
-        if margin is not None and (isinstance(margin, bool) or not isinstance(margin, (int, float))):
-            raise InvalidInput(f"friction_margin must be a number in [0, 0.9], got {margin!r}")
         start = time.perf_counter()
         cloud = load_object_cloud(task["cloud"], com=com)
         load_ms = (time.perf_counter() - start) * 1e3
         synth = self.synthesizer(str(task["robot"]), frames)
         result = synth.synthesize(cloud, task["wrench"], num_contacts=contacts,
                                   seed=int(task.get("seed", 0)), init=task.get("init") or None,
-                                  mu=float(task.get("mu", 0.5)),
-                                  friction_margin=None if margin is None else float(margin)
-                                  ).to_json()
+                                  mu=float(task.get("mu", 0.5))).to_json()
         result["timing_ms"]["segmentation"] += load_ms  # reading + normals belong to it
         result["timing_ms"]["total"] += load_ms
         return result

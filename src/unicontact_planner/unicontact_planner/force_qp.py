@@ -12,9 +12,8 @@ k_f K variables, so the minimum-force problem is strictly convex and its solutio
    achieved (within tolerance of w, so the equalities are consistent; written in the
    orthonormal range basis of W G, so they have full row rank even for K = 2).
    Kept only if it solves and does not worsen the residual.
-3. Polish: each force is clipped into the circular cone of mu_plan and [eta, f_max], which
-   moves it by solver precision only, so returned forces are inside the planning cone
-   exactly (and the true cone of mu >= mu_plan with room to spare).
+3. Polish: each force is clipped into the circular cone of mu_opt and [eta, f_max], which
+   moves it by solver precision only, so returned forces are inside the true cone exactly.
 
 Both QPs are proxsuite dense QPs created once per K and warm-started across calls.
 """
@@ -112,45 +111,28 @@ def residual_norms(achieved: np.ndarray, target: np.ndarray, weights: np.ndarray
                           float(np.linalg.norm(weights * e)))
 
 
-def contact_mu(num_contacts: int, config: RefineConfig, mu=None) -> np.ndarray:
-    """Per-contact planning coefficients [K]: `mu` (a number or [K]) or config.mu_plan;
-    NaN marks a contact that may carry no force at all (its normal is too uncertain)."""
-    out = np.full(num_contacts, config.mu_plan) if mu is None else \
-        np.broadcast_to(np.asarray(mu, dtype=np.float64), (num_contacts,)).copy()
-    if np.any(np.isinf(out)) or np.any(out < 0.0):
-        raise InvalidInput("per-contact friction coefficients must be finite and >= 0 (or NaN)",
-                           mu=out.tolist())
-    return out
-
-
-def cone_constraints(num_contacts: int, config: RefineConfig, mu=None
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(C, l, u) with l <= C f <= u: polyhedral cone facets (coefficient `mu` per contact,
-    default config.mu_plan) and eta <= f_n <= f_max (f = 0 where mu is NaN)."""
-    mus = contact_mu(num_contacts, config, mu)
-    k = config.num_edges
+def cone_constraints(num_contacts: int, config: RefineConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C, l, u) with l <= C f <= u: polyhedral cone facets and eta <= f_n <= f_max."""
+    facets = friction_cone_facets(config.mu_opt, config.num_edges)
+    k = facets.shape[0]
     rows = k + 1
     C = np.zeros((rows * num_contacts, 3 * num_contacts))
     l = np.empty(rows * num_contacts)
     u = np.empty(rows * num_contacts)
     for i in range(num_contacts):
-        unusable = bool(np.isnan(mus[i]))
-        C[rows * i:rows * i + k, 3 * i:3 * i + 3] = friction_cone_facets(0.0 if unusable else mus[i], k)
+        C[rows * i:rows * i + k, 3 * i:3 * i + 3] = facets
         C[rows * i + k, 3 * i + 2] = 1.0
         l[rows * i:rows * i + k], u[rows * i:rows * i + k] = -_INF, 0.0
-        l[rows * i + k], u[rows * i + k] = (0.0, 0.0) if unusable else (config.eta, config.f_max)
+        l[rows * i + k], u[rows * i + k] = config.eta_opt, config.f_max
     return C, l, u
 
 
-def polish_forces(forces_local: np.ndarray, config: RefineConfig, mu=None) -> np.ndarray:
-    """Clip solver-precision violations: f_n into [eta, f_max], ||f_t|| <= mu_i f_n (mu:
-    per-contact coefficients, default config.mu_plan)."""
+def polish_forces(forces_local: np.ndarray, config: RefineConfig) -> np.ndarray:
+    """Clip solver-precision violations: f_n into [eta, f_max], ||f_t|| <= mu_opt f_n."""
     f = np.array(forces_local, dtype=np.float64)
-    mus = contact_mu(len(f), config, mu)
-    f[:, 2] = np.clip(f[:, 2], config.eta, config.f_max)
-    f[np.isnan(mus)] = 0.0
+    f[:, 2] = np.clip(f[:, 2], config.eta_opt, config.f_max)
     ft = np.linalg.norm(f[:, :2], axis=1)
-    limit = np.nan_to_num(mus) * f[:, 2]
+    limit = config.mu_opt * f[:, 2]
     scale = np.where(ft > limit, limit / np.maximum(ft, 1e-300), 1.0)
     f[:, :2] *= scale[:, None]
     return f
@@ -165,7 +147,7 @@ def wrench_margin(G: np.ndarray, forces_local: np.ndarray, weights: np.ndarray,
     smallest singular value of W [G_1 .. G_K] (6 x 3K). Then every target w + δw with
     ||W δw|| <= σ ρ is produced by forces inside the true cone: f + (W G)^+ W δw (each
     force moves by at most ρ). r > 0 needs rank 6 and forces strictly inside, which the
-    friction margin provides (mu_plan < mu cos(π/k_f), f_n >= eta > 0). With w = 0 a
+    error-tolerance mode provides (mu_opt < mu cos(π/k_f), f_n >= eta > 0). With w = 0 a
     positive r certifies force closure: the wrench cone of the contacts then contains a
     ball around 0, hence every wrench. (f_max is not part of this certificate.)
     """
@@ -193,26 +175,20 @@ class ContactForceSolver:
         self._min_force_qps: dict[int, _DenseQP] = {}  # by rank of W G (K = 2 has rank 5)
         self._eye = np.eye(n)
 
-    def constraints(self, mu=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(C, l, u) of `cone_constraints` for per-contact coefficients `mu` [K]."""
-        return (self.C, self.l, self.u) if mu is None else cone_constraints(self.K, self.config, mu)
-
     def solve(self, G: np.ndarray, frames: np.ndarray, wrench: np.ndarray,
-              weights: np.ndarray, mu=None) -> ForceSolution:
-        """G [K, 6, 3] about com, frames [K, 3, 3], wrench [6] [N; N m], weights [6]; mu:
-        per-contact planning coefficients [K] (default config.mu_plan for all)."""
+              weights: np.ndarray) -> ForceSolution:
+        """G [K, 6, 3] about com, frames [K, 3, 3], wrench [6] [N; N m], weights [6]."""
         cfg = self.config
-        C, lo, hi = self.constraints(mu)
         Gm = np.concatenate(list(G), axis=1)  # 6 x 3K
         WG = weights[:, None] * Gm
         H = WG.T @ WG
         g = -WG.T @ (weights * wrench)
-        f, ok = self._residual_qp.solve(H, g, None, None, C, lo, hi)
+        f, ok = self._residual_qp.solve(H, g, None, None, self.C, self.l, self.u)
         if not ok or not np.all(np.isfinite(f)):
             i = self._residual_qp.qp.results.info
             raise OptimizationFailed("contact force QP (eq. 2) did not solve",
                                      status=str(i.status), iter=i.iter, pri=i.pri_res, dua=i.dua_res)
-        f_local = polish_forces(f.reshape(self.K, 3), cfg, mu)
+        f_local = polish_forces(f.reshape(self.K, 3), cfg)
         residual = residual_norms(Gm @ f_local.ravel(), wrench, weights)
         minimal = False
         if residual.within(cfg) and cfg.minimize_force:
@@ -227,9 +203,9 @@ class ContactForceSolver:
             # Target the wrench the residual QP achieved (within tolerance of w): the
             # equalities are then consistent by construction.
             f_min, ok = qp.solve(self._eye, np.zeros(3 * self.K), Ur.T @ WG,
-                                 Ur.T @ (WG @ f_local.ravel()), C, lo, hi)
+                                 Ur.T @ (WG @ f_local.ravel()), self.C, self.l, self.u)
             if ok and np.all(np.isfinite(f_min)):
-                f_min_local = polish_forces(f_min.reshape(self.K, 3), cfg, mu)
+                f_min_local = polish_forces(f_min.reshape(self.K, 3), cfg)
                 res_min = residual_norms(Gm @ f_min_local.ravel(), wrench, weights)
                 if res_min.within(cfg) and res_min.weighted <= max(residual.weighted, 1e-7):
                     f_local, residual, minimal = f_min_local, res_min, True

@@ -27,12 +27,10 @@ from unicontact_perception.limits import check_contacts
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.region_sets import RegionSetConfig
 from unicontact_perception.segmentation import SegmentationConfig, segment
-from unicontact_perception.wrench import cone_margin_deg
 
 from .ik import IKConfig, PotentialField
 from .initializers import make_initializer
 from .refine import RefineConfig, RegionSurfaces
-from .refine_config import DEFAULT_FRICTION_MARGIN, planning_mu
 from .robots import RobotModel, load_robot
 from .object_sdf import Obstacles
 from .stages import (ADAPT_REFINE, PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage,
@@ -57,7 +55,6 @@ class SynthesisConfig:
 
     num_contacts: int = 3            # K
     mu: float = 0.5                  # friction coefficient every returned force obeys
-    friction_margin: float = DEFAULT_FRICTION_MARGIN  # plans use mu x (1 - margin)
     num_regions: int = 16            # S
     init: str = "heuristic"          # initializer name (initializers.py)
     seed: int = 0
@@ -79,7 +76,6 @@ class SynthesisConfig:
             raise InvalidInput(f"number of contacts K must be an integer >= 1, got {self.num_contacts}")
         if not (np.isfinite(self.mu) and self.mu > 0):
             raise InvalidInput(f"friction coefficient mu must be > 0, got {self.mu}")
-        planning_mu(self.mu, self.friction_margin)   # InvalidInput outside [0, 0.9]
         if not self.time_budget_s > 0:
             raise InvalidInput("time_budget_s must be > 0")
         if self.max_attempts < 1 or self.adapt_rounds < 0:
@@ -90,14 +86,11 @@ class SynthesisConfig:
 @dataclass(frozen=True)
 class ContactResult:
     position: np.ndarray    # [3] m, object frame
-    normal: np.ndarray      # [3] inward unit: the surface's at `position`
+    normal: np.ndarray      # [3] inward unit
     force: np.ndarray       # [3] N, applied by the robot
     link: str
     link_point: np.ndarray  # [3] m, in the link frame
     region: int
-    # Angle [deg] between the force and the boundary of the true-mu cone about `normal`
-    # (>= 0 inside); None: computed from the result's mu (wrench.cone_margin_deg).
-    friction_margin_deg: float | None = None
 
 
 @dataclass(frozen=True)
@@ -137,10 +130,7 @@ class SynthesisResult:
             "joint_positions": {k: float(v) for k, v in self.joint_positions.items()},
             "contacts": [{"position": c.position.tolist(), "normal": c.normal.tolist(),
                           "force": c.force.tolist(), "link": c.link,
-                          "link_point": c.link_point.tolist(), "region": int(c.region),
-                          "friction_margin_deg": float(
-                              c.friction_margin_deg if c.friction_margin_deg is not None
-                              else cone_margin_deg(c.force, c.normal, self.mu))}
+                          "link_point": c.link_point.tolist(), "region": int(c.region)}
                          for c in self.contacts],
             "wrench_target": [float(v) for v in self.wrench_target],
             "wrench_achieved": [float(v) for v in self.wrench_achieved],
@@ -188,16 +178,13 @@ class ContactSynthesizer:
     def synthesize(self, cloud: ObjectCloud, wrench, num_contacts: int | None = None,
                    seed: int | None = None, init: str | None = None, mu: float | None = None,
                    obstacles: Obstacles | None = None, seed_q: np.ndarray | None = None,
-                   deadline: Deadline | None = None,
-                   friction_margin: float | None = None) -> SynthesisResult:
+                   deadline: Deadline | None = None) -> SynthesisResult:
         """Contacts, forces and a robot configuration producing `wrench` [6] ([N; N m],
         object frame, torque about cloud.com) on `cloud`. obstacles: scene geometry (support
         plane, scene points; object frame) the robot must stay clear of; seed_q: the
         measured configuration [nq] of a fixed-base arm (a seed of its IK); deadline: when
         to stop (default: config.time_budget_s from now); past it the result is TIMED_OUT
-        with failed_stage = the stage that noticed. Forces are planned in the cones of
-        mu x (1 - friction_margin) (defaults: the config's). Raises InvalidInput on bad
-        input.
+        with failed_stage = the stage that noticed. Raises InvalidInput on bad input.
 
         Work: at most config.max_attempts refinements of proposals (best region sets
         first), each followed by the IK and up to config.adapt_rounds rounds of adaptation
@@ -208,7 +195,7 @@ class ContactSynthesizer:
         deadline = deadline or Deadline.after(self.config.time_budget_s)
         try:
             return self._synthesize(timer, deadline, cloud, wrench, num_contacts, seed, init, mu,
-                                    obstacles, seed_q, friction_margin)
+                                    obstacles, seed_q)
         except Timeout as exc:
             w = np.asarray(wrench, dtype=np.float64).reshape(-1)
             return SynthesisResult(False, "TIMED_OUT", str(exc), robot=self._robot_label,
@@ -217,12 +204,10 @@ class ContactSynthesizer:
                                    mu=self.config.mu if mu is None else float(mu))
 
     def _synthesize(self, timer, deadline, cloud, wrench, num_contacts, seed, init, mu,
-                    obstacles, seed_q, friction_margin) -> SynthesisResult:
+                    obstacles, seed_q) -> SynthesisResult:
         K = self.config.num_contacts if num_contacts is None else int(num_contacts)
         seed = self.config.seed if seed is None else int(seed)
         mu = self.config.mu if mu is None else float(mu)
-        margin = self.config.friction_margin if friction_margin is None else float(friction_margin)
-        mu_plan = planning_mu(mu, margin)
         w = np.asarray(wrench, dtype=np.float64).reshape(-1)
         if w.shape != (6,) or not np.all(np.isfinite(w)):
             raise InvalidInput(f"target wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()}")
@@ -246,7 +231,7 @@ class ContactSynthesizer:
             t = time.perf_counter()
             regions = segment(cloud, replace(seg_cfg, num_regions=num_regions), deadline)
             t = timer.add("segmentation", t)
-            feasible_sets = feasible_region_sets(cloud, regions, w, K, mu_plan, seed,
+            feasible_sets = feasible_region_sets(cloud, regions, w, K, mu, seed,
                                                  c.max_region_sets, c.region_sets, deadline)
             t = timer.add("region_sets", t)
             if feasible_sets or num_regions <= max(K, MIN_REGIONS):
@@ -255,13 +240,11 @@ class ContactSynthesizer:
         if not feasible_sets:
             return SynthesisResult(False, "INFEASIBLE_WRENCH",
                                    f"no set of {K} contact regions can produce the wrench "
-                                   f"(S={regions.num_regions}, mu={mu}, friction margin {margin})",
-                                   failed_stage="region_sets",
+                                   f"(S={regions.num_regions}, mu={mu})", failed_stage="region_sets",
                                    timing_ms=timer.totals(), **base)
 
         rng = np.random.default_rng(seed)
-        surfaces = RegionSurfaces(cloud.points, cloud.normals, regions.labels,
-                                  normals_estimated=cloud.normals_estimated)
+        surfaces = RegionSurfaces(cloud.points, cloud.normals, regions.labels)
         potential = PotentialField(cloud.points, cloud.normals)
         furthest, message, attempts = "INFEASIBLE_WRENCH", "", 0
         limit = penetration_limit(noise)
@@ -284,7 +267,7 @@ class ContactSynthesizer:
                 try:
                     refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
                                            c.refine if round_ == 0 else ADAPT_REFINE,
-                                           deadline, friction_margin=margin)
+                                           deadline)
                 except OptimizationFailed as exc:  # a QP the solver could not finish
                     timer.add("optimization", t)
                     furthest, message = further_failure(furthest, message, exc.status, str(exc))
@@ -318,9 +301,7 @@ class ContactSynthesizer:
         contacts = tuple(
             ContactResult(position=refined.positions[i], normal=refined.normals[i],
                           force=refined.forces[i], link=ik.assignment[i],
-                          link_point=ik.link_points[i], region=int(labels[refined.contact_indices[i]]),
-                          friction_margin_deg=cone_margin_deg(refined.forces[i], refined.normals[i],
-                                                              base["mu"]))
+                          link_point=ik.link_points[i], region=int(labels[refined.contact_indices[i]]))
             for i in range(len(refined.contact_indices)))
         return SynthesisResult(
             True, "SUCCESS", "", base_position=ik.base_position,

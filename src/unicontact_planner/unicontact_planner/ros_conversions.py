@@ -136,8 +136,7 @@ def request_object_cloud(cloud_msg: Any, com=None, use_centroid: bool = False,
         normals = estimate_inward_normals(points)
     center = None if use_centroid else (np.zeros(3) if com is None else np.asarray(com, float))
     return ObjectCloud.create(points, normals, frame=frame if frame is not None
-                              else cloud_frame_id(cloud_msg), com=center,
-                              normals_estimated=not has_normals)
+                              else cloud_frame_id(cloud_msg), com=center)
 
 
 def object_cloud_message64(cloud: ObjectCloud):

@@ -5,13 +5,12 @@ runs its loop over these, and the distributed nodes call them one service at a t
   ProposalStage      decide_region_sets + initializer.propose over the feasible sets, best
                      margin first, one shared seeded rng (so the first P proposals are the
                      ones the in-process loop draws first, whatever P is)
-  refine_stage       refine() with the pipeline's RefineConfig (mu, friction margin)
-  IKStage            the paper's IK (solve_contact_ik, the hand templates as joint seeds),
-                     then the batched search (batch_ik, BATCH_IK / BATCH_IK_ARM work) when it
-                     fails; the exact checks the pipeline accepts results with (dense
-                     surface against the cloud, VERIFY_SAMPLING / penetration_limit; coal
-                     self-collision; obstacles) and the paper's null-space step (push_out)
-                     as polish
+  refine_stage       refine() with the pipeline's RefineConfig (mu)
+  IKStage            the batched search (batch_ik, BATCH_IK / BATCH_IK_ARM work), the
+                     exact checks the pipeline accepts results with (dense surface against
+                     the cloud, VERIFY_SAMPLING / penetration_limit; coal self-collision;
+                     obstacles) and the paper's null-space step (push_out) as polish; a
+                     fixed-base arm falls back to the paper's IK (solve_contact_ik)
   further_failure    which of two failures got further down the pipeline (the status
                      reported when nothing succeeds)
 Deadlines (issue #23): every stage function takes an optional `deadline`
@@ -43,7 +42,6 @@ from .ik import (IKConfig, IKResult, PotentialField, default_collisions, push_ou
 from .object_sdf import EnvironmentSDF, Obstacles, obstacle_depth, object_sdf, robot_reach
 from .initializers import make_initializer
 from .refine import RefineConfig, RefineResult, RegionSurfaces, refine
-from .refine_config import DEFAULT_FRICTION_MARGIN, planning_mu
 from .robots import LinkSamples, RobotModel, load_robot
 from .robots.catalog import bundled_specs
 from .robots.samples import SamplingConfig, link_samples
@@ -133,8 +131,7 @@ def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> tuple[ObjectCloud, f
     if n > config.max_points:
         keep = np.sort(np.random.default_rng(seed).choice(n, config.max_points, replace=False))
         cloud = ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
-                            frame=cloud.frame, com=cloud.com,
-                            normals_estimated=cloud.normals_estimated)
+                            frame=cloud.frame, com=cloud.com)
     if config.smooth_neighbours > 1:
         return smoothing(cloud, config.smooth_neighbours)
     return cloud, 0.0
@@ -167,17 +164,15 @@ class ProposalStage:
 
     def propose(self, cloud: ObjectCloud, regions: Regions, wrench: np.ndarray, robot: str,
                 K: int, mu: float, seed: int, init: str, max_proposals: int,
-                deadline: Deadline | None = None,
-                friction_margin: float = DEFAULT_FRICTION_MARGIN):
+                deadline: Deadline | None = None):
         """([(RegionSet, proposal [K] cloud indices)] in trial order, number of feasible
-        sets (at mu x (1 - friction_margin)), {region_sets, initialization} [ms]). At most
-        max_proposals pairs."""
+        sets, {region_sets, initialization} [ms]). At most max_proposals pairs."""
         if K < 1:
             raise InvalidInput(f"number of contacts K must be >= 1, got {K}", K=K)
         initializer = self.initializer(init, robot)
         t0 = time.perf_counter()
-        feasible = feasible_region_sets(cloud, regions, wrench, K, planning_mu(mu, friction_margin),
-                                        seed, self.max_region_sets, deadline=deadline)
+        feasible = feasible_region_sets(cloud, regions, wrench, K, mu, seed,
+                                        self.max_region_sets, deadline=deadline)
         t1 = time.perf_counter()
         out = []
         for pair in iter_proposals(initializer, cloud, regions, feasible, wrench,
@@ -195,8 +190,7 @@ def feasible_region_sets(cloud: ObjectCloud, regions: Regions, wrench: np.ndarra
                          mu: float, seed: int, max_sets: int,
                          config: RegionSetConfig | None = None,
                          deadline: Deadline | None = None) -> list:
-    """The feasible RegionSets of K regions (eq. 1) at friction coefficient `mu` (callers
-    pass the planning one, mu x (1 - margin)), best margin first, at most max_sets."""
+    """The feasible RegionSets of K regions (eq. 1), best margin first, at most max_sets."""
     set_cfg = replace(config or RegionSetConfig(), num_contacts=K, mu=mu, seed=seed)
     decisions = decide_region_sets(cloud, regions, wrench, set_cfg, com=cloud.com,
                                    deadline=deadline)
@@ -239,14 +233,9 @@ def adapted_contacts(robot: RobotModel, ik: IKResult, refined: RefineResult,
 def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wrench, mu: float,
                  surfaces: RegionSurfaces | None = None,
                  config: RefineConfig | None = None,
-                 deadline: Deadline | None = None,
-                 friction_margin: float | None = None) -> RefineResult:
-    """The pipeline's refinement of one proposal (raises OptimizationFailed like refine):
-    true friction coefficient `mu`, forces in the cones of mu x (1 - friction_margin)
-    (None: the config's margin)."""
+                 deadline: Deadline | None = None) -> RefineResult:
+    """The pipeline's refinement of one proposal (raises OptimizationFailed like refine)."""
     cfg = replace(config or RefineConfig(), mu=mu)
-    if friction_margin is not None:
-        cfg = replace(cfg, friction_margin=float(friction_margin))
     return refine(cloud.points, cloud.normals, labels, np.asarray(indices, dtype=np.int64),
                   np.asarray(wrench, dtype=float), cloud.com, cfg, surfaces=surfaces,
                   deadline=deadline)

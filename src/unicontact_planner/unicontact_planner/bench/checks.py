@@ -9,12 +9,9 @@ against the TRUE object shape: a signed distance function supplied by the caller
 (negative inside), not the point cloud.
 
 Checks (a successful result must pass all): wrench error <= 0.01 N and 5e-4 N m; every
-force in the cone of coefficient mu about its reported normal and ("true_cone") about the
-TRUE surface normal where the contact is: the outward normal of the nearest feature of the
-true shape (mesh triangle, box face, cylinder side or cap, ...; `surface_features`), and
-of every feature within NORMAL_TIE of that distance, so a contact on or beside an edge
-must hold on both sides of it; reported normals point into the true solid (1 mm along one
-is deeper than 1 mm against it); contacts within 2 mm of the true surface; each link_point within 2 mm of its link's collision surface and, placed
+force in the cone of coefficient mu about its reported normal; reported normals point into
+the true solid (1 mm along one is deeper than 1 mm against it); contacts within 2 mm of
+the true surface; each link_point within 2 mm of its link's collision surface and, placed
 by forward kinematics of base_pose + joint_positions, within 2 mm of its contact; joints
 inside their URDF limits, mimic joints consistent; no collision geometry deeper than 2 mm
 inside the object. For an MJCF description also its couplings, as MuJoCo defines them:
@@ -47,11 +44,10 @@ LIMIT_TOL = 1e-6        # [rad] or [m]
 MIMIC_TOL = 1e-4        # [rad] or [m]
 COUPLING_TOL = 1e-4     # [rad] or [m] (tendon length: coef-weighted)
 SAMPLE_SPACING = 1.5e-3  # [m] collision-surface sample spacing
-NORMAL_TIE = 1e-6       # [m] features this much farther than the nearest also count (ties)
 
 SignedDistance = Callable[[np.ndarray], np.ndarray]
-CHECK_NAMES = ("wrench", "cone", "true_cone", "normal", "surface", "limits", "mimic",
-               "coupling", "link_point", "reach", "penetration", "structure")
+CHECK_NAMES = ("wrench", "cone", "normal", "surface", "limits", "mimic", "coupling",
+               "link_point", "reach", "penetration", "structure")
 
 
 @dataclass
@@ -194,131 +190,6 @@ def sample_geometry(geometry, spacing: float = SAMPLE_SPACING) -> np.ndarray:
     if hasattr(geometry, "points"):   # a convex polytope: its hull's triangles
         return sample_triangles(*hull_triangles(np.asarray(geometry.points(), float)), spacing)
     raise TypeError(f"checker cannot sample collision shape {kind}")
-
-
-CONE_ANGLE_TOL_DEG = 1e-4  # [deg] solver precision
-
-
-def cone_margin_deg(force: np.ndarray, inward_normals: np.ndarray, mu: float) -> float:
-    """Smallest angle [deg] by which `force` [3] lies inside the circular cones of
-    coefficient mu about each of `inward_normals` [m, 3] (negative: outside)."""
-    f = np.asarray(force, dtype=float)
-    norm = float(np.linalg.norm(f))
-    if norm < 1e-12:
-        return 0.0
-    cos = np.clip(np.asarray(inward_normals, dtype=float) @ f / norm, -1.0, 1.0)
-    return float(np.degrees(np.arctan(mu)) - np.degrees(np.arccos(cos)).max())
-
-
-def _gradient_normals(signed_distance: SignedDistance, points: np.ndarray,
-                      h: float = 1e-5) -> np.ndarray:
-    """Inward unit normals [K, 3]: minus the central-difference gradient of the SDF."""
-    grad = np.stack([signed_distance(points + h * e) - signed_distance(points - h * e)
-                     for e in np.eye(3)], axis=1)
-    return -grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
-
-
-class TriangleSurface:
-    """A triangle mesh (vertices [V, 3] m, faces [F, 3]) for `surface_features`, outward
-    normals by consistent winding (trimesh fixes it: the volume comes out positive).
-    An open mesh (a mug, a bowl: no inside by winding) is `oriented = False`: its face
-    normals' sign is not known, true_normals takes the side the reported normal is on
-    (whether that normal points into the solid is the separate "normal" check)."""
-
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
-        import trimesh
-
-        mesh = trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces, int), process=True)
-        trimesh.repair.fix_normals(mesh)
-        self.oriented = bool(mesh.is_watertight)
-        self.triangles = np.asarray(mesh.triangles)
-        self.normals = np.asarray(mesh.face_normals)
-
-
-def _unit_rows(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-300)
-
-
-def _triangle_features(triangles: np.ndarray, normals: np.ndarray, p: np.ndarray):
-    import trimesh
-
-    closest = trimesh.triangles.closest_point(triangles, np.broadcast_to(p, (len(triangles), 3)))
-    return np.linalg.norm(closest - p, axis=1), normals, closest
-
-
-def surface_features(shape, p: np.ndarray):
-    """(distances [F] m, outward unit normals [F, 3], closest points [F, 3]) from point
-    `p` [3] to every smooth piece (feature) of the true shape's surface: the faces of a
-    box, hull or mesh, a cylinder's side and caps, a sphere or superquadric (its radial
-    projection: star-shaped, ~ the nearest point within a contact's few mm). Bench shapes
-    (unicontact_perception.shapes, bench.objects_shapes) by class name, so the checker
-    needs no code of theirs; parts of a Union hidden inside another part are left out."""
-    kind = type(shape).__name__
-    p = np.asarray(p, dtype=float)
-    if kind == "Placed":
-        d, n, c = surface_features(shape.shape, (p - shape.t) @ shape.R)
-        return d, n @ shape.R.T, c @ shape.R.T + shape.t
-    if kind == "Union":
-        parts = [surface_features(part, p) for part in shape.parts]
-        out = []
-        for k, (d, n, c) in enumerate(parts):
-            others = [part for j, part in enumerate(shape.parts) if j != k]
-            if others:
-                hidden = np.min([o.sdf(c) for o in others], axis=0) < -1e-9
-                d = np.where(hidden, np.inf, d)
-            out.append((d, n, c))
-        return tuple(np.concatenate(x) for x in zip(*out))
-    if kind in ("TriangleSurface",):
-        return _triangle_features(shape.triangles, shape.normals, p)
-    if kind == "ConvexHull":
-        return _triangle_features(shape.triangles, shape.planes[:, :3], p)
-    if kind == "Sphere":
-        n = _unit_rows(p if np.linalg.norm(p) > 0 else np.array([0.0, 0.0, 1.0]))
-        return np.array([abs(np.linalg.norm(p) - shape.radius)]), n[None], shape.radius * n[None]
-    if kind == "Box":
-        h = shape.half
-        dist, normals, closest = [], [], []
-        for axis in range(3):
-            for sign in (-1.0, 1.0):
-                c = np.clip(p, -h, h)
-                c[axis] = sign * h[axis]
-                n = np.zeros(3)
-                n[axis] = sign
-                dist.append(np.linalg.norm(p - c))
-                normals.append(n)
-                closest.append(c)
-        return np.array(dist), np.array(normals), np.array(closest)
-    if kind == "Cylinder":
-        R, hh = shape.radius, shape.half_height
-        r = np.linalg.norm(p[:2])
-        radial = np.array([p[0] / r, p[1] / r, 0.0]) if r > 1e-12 else np.array([1.0, 0, 0])
-        side = np.array([R * radial[0], R * radial[1], np.clip(p[2], -hh, hh)])
-        scale = min(1.0, R / r) if r > 1e-12 else 1.0
-        caps = [np.array([p[0] * scale, p[1] * scale, z]) for z in (-hh, hh)]
-        closest = np.array([side, *caps])
-        normals = np.array([radial, [0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])
-        return np.linalg.norm(closest - p, axis=1), normals, closest
-    if kind == "Superquadric":
-        u = _unit_rows(p if np.linalg.norm(p) > 0 else np.array([0.0, 0.0, 1.0]))[None]
-        c = shape.inside_outside(u) ** (-shape.e1 / 2) * u     # F is homogeneous of degree 2/e1
-        return np.linalg.norm(c - p, axis=1), _unit_rows(shape._gradient(c)), c
-    raise TypeError(f"checker has no surface features for shape {kind}")
-
-
-def true_normals(surface, points: np.ndarray, tie: float = NORMAL_TIE,
-                 reported: np.ndarray | None = None) -> list[np.ndarray]:
-    """Per point [K, 3]: the inward unit normals [m, 3] of the true surface's features
-    within `tie` [m] of the nearest one (more than one where the point is at an edge).
-    On a surface with `oriented = False` each is signed to the side of `reported` [K, 3]."""
-    out = []
-    flip = reported is not None and not getattr(surface, "oriented", True)
-    for k, p in enumerate(np.asarray(points, dtype=float)):
-        d, n, _ = surface_features(surface, p)
-        inward = -_unit_rows(n[d <= d.min() + tie])
-        if flip:
-            inward = inward * np.where(inward @ np.asarray(reported[k], float) < 0, -1.0, 1.0)[:, None]
-        out.append(inward)
-    return out
 
 
 def _is_mjcf(path: str) -> bool:
@@ -661,12 +532,9 @@ class _MujocoGeometry:
 
 def check_result(result: dict, urdf_path: str, floating_base: bool, signed_distance: SignedDistance,
                  mu: float = 0.5, com=(0.0, 0.0, 0.0), seed: int = 0,
-                 num_contacts: int | None = None, surface=None) -> CheckReport:
+                 num_contacts: int | None = None) -> CheckReport:
     """Every physical check of interfaces.md §2 on one result claimed successful.
-    `surface`: the true shape for the true-normal cone test (`surface_features`: a bench
-    shape or a TriangleSurface); None: the normal is the signed distance's gradient at
-    the contact (central differences; blurred at edges). `seed` is accepted for
-    compatibility (the samples are deterministic)."""
+    `seed` is accepted for compatibility (the samples are deterministic)."""
     import pinocchio as pin
 
     report = CheckReport()
@@ -695,18 +563,6 @@ def check_result(result: dict, urdf_path: str, floating_base: bool, signed_dista
     ft = np.linalg.norm(forces - fn[:, None] * unit_n, axis=1)
     if np.any(fn < -1e-9) or np.any(ft > mu * fn + 1e-6):
         report.fail("cone", f"force outside the friction cone: fn={fn}, ft={ft}")
-    true_sets = (true_normals(surface, positions, reported=unit_n) if surface is not None
-                 else [n[None] for n in _gradient_normals(signed_distance, positions)])
-    margins = [cone_margin_deg(f, n_true, mu) for f, n_true in zip(forces, true_sets)]
-    report.figures["true_cone_margin_deg_min"] = float(min(margins))
-    report.figures["true_normal_angle_max_deg"] = float(max(
-        np.degrees(np.arccos(np.clip(n_true @ n, -1.0, 1.0))).max()
-        for n, n_true in zip(unit_n, true_sets)))
-    if min(margins) < -CONE_ANGLE_TOL_DEG:
-        worst = int(np.argmin(margins))
-        report.fail("true_cone", f"contact {worst}: force {-margins[worst]:.2f} deg outside the "
-                                 "friction cone of the true surface normal "
-                                 f"({len(true_sets[worst])} nearest feature(s))")
     # Inward test by finite steps (robust at edges and creases, where the gradient is
     # not defined): 1 mm along the normal must be deeper than 1 mm against it.
     step = 1e-3

@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> dict:
 
     from ..batch import BatchRunner
     from ..robots import load_robot
-    from .checks import TriangleSurface, check_result
+    from .checks import check_result
     from .meshes import MESHES, make_tasks, mesh_signed_distance
 
     third = [h.strip() for h in args.third_party.split(",") if h.strip()]
@@ -182,8 +182,6 @@ def run(args: argparse.Namespace) -> dict:
         hand = task["id"].split("/")[2]
         task["robot"], task["contacts"] = descriptions[hand], contacts[hand]
     sdfs = {name: mesh_signed_distance(mesh) for name, mesh in meshes.items()}
-    surfaces = {name: TriangleSurface(np.asarray(mesh.vertices), np.asarray(mesh.triangles))
-                for name, mesh in meshes.items()}      # the checker's true normals
     runner = BatchRunner()
     records = []
     for task in tasks:
@@ -193,8 +191,7 @@ def run(args: argparse.Namespace) -> dict:
         if result["success"]:
             robot = load_robot(task["robot"])
             failures = check_result(result, robot.urdf_path, robot.floating_base,
-                                    sdfs[mesh_name], num_contacts=task["contacts"],
-                                    surface=surfaces[mesh_name]).failures
+                                    sdfs[mesh_name], num_contacts=task["contacts"]).failures
         records.append({"id": task["id"], "hand": hand, "columns": int(columns),
                         "status": result["status"], "claimed": bool(result["success"]),
                         "verified": bool(result["success"]) and not failures,

@@ -143,7 +143,7 @@ def make_cases(seed: int, num_cases: int, num_points: int, num_regions: int, f_m
         truth = np.array([int(rng.choice(np.flatnonzero(labels == r))) for r in regions])
         com = np.zeros(3)
         weights = config.weights(characteristic_length(points, com, config))
-        wrench = boundary_wrench(points[truth], normals[truth], com, config.mu_plan, config.num_edges,
+        wrench = boundary_wrench(points[truth], normals[truth], com, config.mu, config.num_edges,
                                  f_max, weights, rng)
         proposal = perturbed_proposal(points, labels, truth, rng, near, far)
         cases.append((name, points, normals, labels, proposal, truth, wrench, com))
@@ -152,7 +152,7 @@ def make_cases(seed: int, num_cases: int, num_points: int, num_regions: int, f_m
 
 def run(args: argparse.Namespace) -> dict:
     import numpy as np
-    from unicontact_planner.refine import STOP_REASONS, RefineConfig, refine
+    from unicontact_planner.refine import RefineConfig, refine
     cases = make_cases(args.seed, args.cases, args.points, args.regions, args.f_max,
                        1e-3 * args.perturb_mm[0], 1e-3 * args.perturb_mm[1])
     config = RefineConfig(f_max=args.f_max)
@@ -170,7 +170,7 @@ def run(args: argparse.Namespace) -> dict:
     success = np.array([r.success for r in results])
     od = np.array([r.optimization_distance for r in results])
     reasons = {reason: int(sum(r.stop_reason == reason for r in results))
-               for reason in STOP_REASONS}
+               for reason in ("converged", "infeasible", "max_iterations", "step_too_small")}
     k_sizes = np.array([len(r.contact_indices) for r in results])
     figures = {
         "p50_ms": float(np.percentile(t, 50)), "p95_ms": float(np.percentile(t, 95)),

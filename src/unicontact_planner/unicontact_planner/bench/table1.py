@@ -8,11 +8,8 @@ K; 3 fingertips is its usual setting, and the parallel gripper has 2).
 
 Figures per hand (interfaces.md §4):
     SR            verified successes / tasks: the pipeline says success AND the independent
-                  checker (bench/checks.py: own FK, wrench sum, cone tests about the
-                  reported and the true surface normal, penetration against the true SDF)
-                  accepts every check of interfaces.md §2
-    sim_SR        claimed successes MuJoCo holds / tasks (simcheck: the robot pressing by
-                  the planned forces, the object the bench shape, -wrench for 1 s)
+                  checker (bench/checks.py: own FK, wrench sum, cone test, penetration
+                  against the true SDF) accepts every check of interfaces.md §2
     OT_ms         mean refinement (optimization) time of the verified successes [ms]
     OD            mean optimization distance of the verified successes [m]
     ik_ms_p50     median IK time over all tasks [ms]
@@ -70,7 +67,6 @@ def run_hand(hand: str, tasks, init: str, time_budget: float | None = None) -> d
 
     from ..pipeline import ContactSynthesizer, SynthesisConfig
     from ..robots import load_robot
-    from ..simcheck import simulate_claim
     from .checks import check_result
 
     K = CONTACTS_PER_HAND.get(hand, 3)
@@ -86,18 +82,14 @@ def run_hand(hand: str, tasks, init: str, time_budget: float | None = None) -> d
         result = synth.synthesize(task.cloud, task.wrench, seed=task.seed)
         res = result.to_json()
         failures: list[str] = []
-        held = None
         if result.success:
             report = check_result(res, robot.urdf_path, robot.floating_base,
                                   task.object.signed_distance, mu=config.mu,
-                                  com=task.cloud.com, num_contacts=K, surface=task.object.shape)
+                                  com=task.cloud.com, num_contacts=K)
             failures = report.failures
-            held = simulate_claim(res, hand, task.object.shape, task.wrench, config.mu,
-                                  task.cloud.com).held
         records.append(dict(object=task.object.name, kind=task.object.kind, task=task.task_name,
                             partial=task.partial, status=result.status, claimed=result.success,
                             verified=result.success and not failures, failures=failures,
-                            sim_held=held,
                             timing_ms=res["timing_ms"], od=res["optimization_distance"],
                             message=result.message[:200]))
     ok = [r for r in records if r["verified"]]
@@ -115,7 +107,6 @@ def run_hand(hand: str, tasks, init: str, time_budget: float | None = None) -> d
     totals = [r["timing_ms"]["total"] for r in records]
     return {
         "SR": rate(records),
-        "sim_SR": float(np.mean([bool(r["sim_held"]) for r in records])) if records else float("nan"),
         "OT_ms": float(np.mean([r["timing_ms"]["optimization"] for r in ok])) if ok else float("nan"),
         "OD": float(np.mean([r["od"] for r in ok])) if ok else float("nan"),
         "ik_ms_p50": _percentile([r["timing_ms"]["ik"] for r in records], 50),
@@ -137,12 +128,11 @@ def _markdown(figures: dict) -> list[str]:
     hands = figures["hands"]
     lines = [f"# Table 1 (init = {figures['init']}, {figures['num_tasks']} tasks per hand, "
              f"seed {figures['seed']}, partial fraction {figures['partial_fraction']})", "",
-             "| hand | K | n | SR | sim SR | claimed SR | false succ. | OT [ms] | OD [m] "
-             "| IK p50 [ms] | total p50 [ms] | total p95 [ms] | SR uniform | SR partial |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| hand | K | n | SR | claimed SR | false succ. | OT [ms] | OD [m] | IK p50 [ms] "
+             "| total p50 [ms] | total p95 [ms] | SR uniform | SR partial |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, h in hands.items():
-        lines.append(f"| {name} | {h['K']} | {h['n']} | {h['SR']:.2f} | {h['sim_SR']:.2f} | "
-                     f"{h['claimed_SR']:.2f} | "
+        lines.append(f"| {name} | {h['K']} | {h['n']} | {h['SR']:.2f} | {h['claimed_SR']:.2f} | "
                      f"{h['false_successes']} | {h['OT_ms']:.1f} | {h['OD']:.4f} | "
                      f"{h['ik_ms_p50']:.1f} | {h['total_ms_p50']:.1f} | {h['total_ms_p95']:.1f} | "
                      f"{h['SR_uniform']:.2f} | {h['SR_partial']:.2f} |")

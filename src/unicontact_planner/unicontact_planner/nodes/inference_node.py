@@ -41,7 +41,6 @@ PARAMS = {
     "max_proposals": Param(_D.max_region_sets * _D.proposals_per_set,
                            "request max_proposals = 0 uses this", 1, 65535),
     "preload_robots": Param("", "comma-separated robots the initializer is built for at start-up"),
-    "friction_margin": Param(_D.friction_margin, "region sets decided at mu x (1 - margin)", 0.0, 0.9),
     "diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0),
 }
 
@@ -83,7 +82,7 @@ class InferenceNode(Node):
             pairs, feasible, times = self.stage.propose(
                 cloud, regions, w, str(request.robot), K, mu,
                 int(request.seed), str(request.init).strip() or self.p["init"], limit,
-                deadline, friction_margin=self.p["friction_margin"])
+                deadline)
             response.region_sets = [RegionSet(regions=list(s.regions), feasible=s.feasible,
                                               margin=float(s.margin)) for s, _ in pairs]
             response.point_indices = [int(i) for _, p in pairs for i in p]

@@ -55,9 +55,6 @@ PARAMS = {
     "time_budget_s": Param(_D.time_budget_s, "default time budget of a request with "
                            "timeout_sec 0, from its arrival [s]", 0.05, 600.0),
     "num_regions": Param(_D.num_regions, "S, contact regions", 1, 62),
-    "friction_margin": Param(_D.friction_margin, "forces planned in the cones of mu x (1 - margin) "
-                             "(in_process; distributed: the inference / refinement nodes' own)",
-                             0.0, 0.9),
     "max_region_sets": Param(_D.max_region_sets, "feasible region sets tried", 1, 10000),
     "proposals_per_set": Param(_D.proposals_per_set, "initializer proposals per region set", 1, 1000),
     "max_points": Param(_D.max_points, "larger clouds are subsampled to this many", 16, 1_000_000),
@@ -89,7 +86,6 @@ class SynthesisNode(Node):
         self.p = declare_parameters(self, PARAMS)
         self.config = SynthesisConfig(init=self.p["init"], time_budget_s=self.p["time_budget_s"],
                                       num_regions=self.p["num_regions"],
-                                      friction_margin=self.p["friction_margin"],
                                       max_region_sets=self.p["max_region_sets"],
                                       proposals_per_set=self.p["proposals_per_set"],
                                       max_points=self.p["max_points"])
