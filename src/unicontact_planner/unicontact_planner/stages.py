@@ -316,7 +316,6 @@ class IKStage:
         start = time.perf_counter()
         positions = np.asarray(positions, dtype=float)
         normals = np.asarray(normals, dtype=float)
-        env = self.environment(field, obstacles)
         rng = np.random.default_rng(seed)
         deadline = None if time_left is None else start + max(time_left, 1e-3)
         joint_seeds = (best_templates(self._templates, positions, normals)
@@ -325,6 +324,7 @@ class IKStage:
                               max_penetration, obstacles, deadline)
         if not best[2]:
             return replace(best[1], time_ms=(time.perf_counter() - start) * 1e3), ""
+        env = self.environment(field, obstacles)   # the batch's grid: built only when needed
         count = self.batch_config.seeds
         if self.robot.floating_base:
             seeds = floating_seeds(self.robot, self._templates, positions, normals,
@@ -437,8 +437,3 @@ class IKStage:
             time_ms=(time.perf_counter() - start) * 1e3, failure_reason=reason,
             attempts=1, self_collisions=tuple(pairs), stage_one_q=np.asarray(q, dtype=float),
             message=message)
-
-    def _penetration(self, q: np.ndarray, field: PotentialField) -> float:
-        """Deepest point of the densely sampled robot surface inside the cloud [m]."""
-        world = self.robot.point_positions(q, self._verify.frame_ids, self._verify.points)
-        return field.penetration(world)
