@@ -58,7 +58,7 @@ def _reference_residual(cloud, idx, wrench, config):
     p, n = cloud.points[idx], cloud.normals[idx]
     Gm = ref.grasp_matrix(p, tangent_basis(n), cloud.com)
     weights = config.weights(characteristic_length(p, cloud.com, config))
-    value, f = ref.residual_qp(Gm, wrench, weights, config.mu, config.num_edges, config.eta,
+    value, f = ref.residual_qp(Gm, wrench, weights, config.mu_opt, config.num_edges, config.eta_opt,
                                config.f_max)
     err = Gm @ f - wrench
     within = (np.linalg.norm(err[:3]) <= config.tol_force

@@ -64,7 +64,7 @@ def test_force_qp_agrees_with_cvxpy_on_100_random_cases():
     worst_residual = worst_force = 0.0
     for case in range(100):
         K = int(rng.integers(2, 5))
-        config = RefineConfig(eta=[0.0, 0.5][case % 2], f_max=10.0, mu=rng.uniform(0.2, 0.8))
+        config = RefineConfig(error_tolerance=False, eta=[0.0, 0.5][case % 2], f_max=10.0, mu=rng.uniform(0.2, 0.8))
         n = rng.normal(size=(K, 3))
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         p = -0.05 * n + rng.normal(scale=0.005, size=(K, 3))
@@ -96,7 +96,7 @@ def test_force_qp_agrees_with_cvxpy_on_100_random_cases():
 
 def test_polyhedral_residual_is_bounded_below_by_the_circular_cone_socp():
     rng = np.random.default_rng(11)
-    config = RefineConfig(f_max=10.0)
+    config = RefineConfig(error_tolerance=False, f_max=10.0)
     gaps = 0
     for _ in range(15):
         n = rng.normal(size=(3, 3))
@@ -120,7 +120,7 @@ def test_polyhedral_residual_is_bounded_below_by_the_circular_cone_socp():
 @pytest.mark.parametrize("kind", ["sphere", "box"])
 def test_feasible_instances_converge_inside_the_true_cone(kind):
     rng = np.random.default_rng(12)
-    config = RefineConfig(eta=0.2, f_max=20.0)
+    config = RefineConfig(error_tolerance=False, eta=0.2, f_max=20.0)
     for _ in range(15):
         p, n, labels, idx, w = feasible_instance(rng, kind, int(rng.integers(2, 5)), config)
         r = refine(p, n, labels, idx, w, np.zeros(3), config)
@@ -145,7 +145,7 @@ def test_position_step_recovers_a_perturbed_box_pinch():
     minus = np.flatnonzero(labels == 0)
     a = plus[np.argmin(np.linalg.norm(p[plus] - [0.05, 0.02, 0.0], axis=1))]
     b = minus[np.argmin(np.linalg.norm(p[minus] - [-0.05, -0.01, 0.0], axis=1))]
-    config = RefineConfig(mu=0.2, eta=1.0, f_max=20.0)
+    config = RefineConfig(error_tolerance=False, mu=0.2, eta=1.0, f_max=20.0)
     r = refine(p, n, labels, np.array([a, b]), np.zeros(6), np.zeros(3), config)
     assert r.residual_before.weighted > 0.05
     assert r.success and within_tolerance(r.residual_after), r
@@ -158,7 +158,7 @@ def test_position_step_recovers_a_perturbed_box_pinch():
 
 def test_position_step_recovers_perturbed_optima_on_curved_and_flat_clouds():
     cases = bench.make_cases(seed=3, num_cases=45, num_points=2000, num_regions=8, f_max=20.0)
-    config = RefineConfig(f_max=20.0)
+    config = RefineConfig(error_tolerance=False, f_max=20.0)
     needed = recovered = 0
     for _, p, n, labels, proposal, truth, w, com in cases:
         # the true contacts produce w exactly, the proposal not
@@ -182,7 +182,7 @@ def test_infeasible_instances_are_reported_infeasible():
     labels[top] = np.where(p[top, 0] > 0, 1, 2)
     idx = np.array([top[np.argmax(p[top, 0])], top[np.argmin(p[top, 0])]])
     pull_up = np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0])  # the robot can only push down there
-    config = RefineConfig(f_max=20.0)
+    config = RefineConfig(error_tolerance=False, f_max=20.0)
     r = refine(p, n, labels, idx, pull_up, np.zeros(3), config)
     assert not r.success and r.stop_reason == "infeasible" and r.status == "INFEASIBLE_WRENCH"
     assert r.residual_after.force == pytest.approx(5.0, abs=1e-6)
@@ -227,6 +227,28 @@ def test_error_tolerance_mode_certifies_force_closure_for_zero_wrench():
         small = 0.999 * r.wrench_margin * d / np.linalg.norm(weights * d)
         assert ref.achievable_lp(Gm, r.wrench_achieved + small, config.mu, config.num_edges)
         assert ref.achievable_lp(Gm, 100.0 * d, config.mu, config.num_edges)  # any wrench
+
+
+def test_default_plans_every_force_inside_the_cone_of_0_8_mu():
+    """The default (error-tolerance mode): a lift of a box by four face contacts returns
+    forces whose angle to their normal is at most atan(0.8 mu) + 1e-6 (4.8 deg inside the
+    true cone at mu 0.5) and that press by at least 0.1 N, with the wrench met; checked
+    from the returned forces and normals, and the true cone alone would allow more."""
+    p, n = box_cloud(3000, BOX, rng=5)
+    labels = face_labels(n)
+    idx = _box_contacts(p, labels, [(1, [0.05, 0.015, 0.01]), (1, [0.05, -0.015, -0.01]),
+                                    (0, [-0.05, 0.012, -0.01]), (0, [-0.05, -0.012, 0.01])])
+    config = RefineConfig()
+    assert config.mu_opt == pytest.approx(0.8 * config.mu)
+    wrench = np.array([0.0, 0.0, 6.0, 0.0, 0.0, 0.0])        # lift 6 N [N; N m]
+    r = refine(p, n, labels, idx, wrench, np.zeros(3), config)
+    assert r.success and within_tolerance(r.residual_after)
+    achieved = np.concatenate([r.forces.sum(0), np.cross(r.positions, r.forces).sum(0)])
+    assert np.allclose(achieved, wrench, atol=1e-3)
+    fn = np.einsum("ij,ij->i", r.forces, r.normals)
+    ft = np.linalg.norm(r.forces - fn[:, None] * r.normals, axis=1)
+    assert np.all(fn >= 0.1 - 1e-9)
+    assert np.all(np.arctan2(ft, fn) <= np.arctan(0.8 * config.mu) + 1e-6)
 
 
 def test_margin_is_zero_without_force_closure_and_the_lp_agrees():

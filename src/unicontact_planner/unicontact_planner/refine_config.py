@@ -42,9 +42,14 @@ class RefineConfig:
     max_iterations: int = 50
     trust_sides: int = 8
     minimize_force: bool = True
-    error_tolerance: bool = False
-    tolerance_mu_scale: float = 0.7
-    tolerance_eta: float = 1.0
+    # The paper's error-tolerance mode, on by default: forces planned in the cone of
+    # 0.8 mu (4.8 deg inside the true cone at mu 0.5) and pressing by >= 0.1 N, so a normal
+    # a few degrees off (a single view's estimate, a contact slid by the polish) or a
+    # smaller true mu does not put them outside it (issue #22: claimed successes whose
+    # forces sat on the cone boundary failed against the true surface normal).
+    error_tolerance: bool = True
+    tolerance_mu_scale: float = 0.8
+    tolerance_eta: float = 0.1
     qp_eps_abs: float = 1e-10
     qp_max_iter: int = 200
     # Sub-resolution polish: when the discrete loop stops above tolerance (the wrench needs
