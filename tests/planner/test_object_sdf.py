@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from helpers.clouds import box_cloud, sphere_cloud
 
@@ -145,3 +146,84 @@ def test_support_disc_reads_its_exact_signed_distance_and_gradient():
     below = torch.tensor([[0.01, 0.0, -0.08]], dtype=torch.float64)
     assert np.allclose(env._plane_gradient(below).numpy(), [[0, 0, -1]])
     assert abs(obstacle_depth(obstacles, below.numpy()) - 0.02) < 1e-12
+
+
+def test_scene_field_over_an_arms_reach_is_bounded_and_reads_the_point_distances():
+    from scipy.spatial import cKDTree
+
+    from unicontact_planner.object_sdf import MAX_SCENE_CELLS_PER_AXIS, scene_sdf
+
+    rng = np.random.default_rng(5)
+    clutter = rng.uniform([0.2, -0.3, 0.0], [0.5, 0.3, 0.3], (1500, 3))
+    obstacles = Obstacles(points=clutter, radius=0.01)
+    box = (np.array([-0.8, -0.8, -0.5]), np.array([1.2, 0.8, 1.0]))   # 2 m: a MOVO arm
+    field = scene_sdf(obstacles, box)
+    assert max(field.shape) <= MAX_SCENE_CELLS_PER_AXIS
+    probe = rng.uniform(box[0] + 0.05, box[1] - 0.05, (4000, 3))
+    exact = cKDTree(clutter).query(probe)[0] - obstacles.radius
+    read = field.value(torch.as_tensor(probe)).numpy()
+    near = exact < 2.0 * field.spacing
+    # trilinear reading of a 1-Lipschitz field: off by at most the cell diagonal
+    assert near.sum() > 100
+    assert np.max(np.abs(read[near] - exact[near])) <= np.sqrt(3) * field.spacing
+    # farther points read at least a few cells free, never inside
+    assert np.all(read[~near] >= min(2.0 * field.spacing - obstacles.radius, 0.0))
+    assert np.all(read[exact > 5.0 * field.spacing] > 3.0 * field.spacing - obstacles.radius)
+
+
+def test_table_box_from_the_outline_reads_its_signed_distance_grown_by_the_clearance():
+    """With perception's outline the table is the box under it (as unicontact_control
+    checks motions), grown by the clearance: its distance against densely sampled box
+    surface points, the gradient against finite differences, and below the plane beyond
+    the table's edge is free (where a fixed arm's shoulder is)."""
+    from scipy.spatial import cKDTree
+
+    from unicontact_planner.object_sdf import SUPPORT_BOX_THICKNESS, scene_obstacles
+
+    yaw = 0.3
+    c, s = np.cos(yaw), np.sin(yaw)
+    corners = np.array([[0.6, -0.7], [1.4, -0.7], [1.4, 0.7], [0.6, 0.7]])
+    outline = np.c_[corners @ np.array([[c, s], [-s, c]]), np.full(4, 0.72)]
+    clearance = 0.01
+    obstacles = scene_obstacles([0.0, 0.0, 1.0, -0.72], np.zeros((0, 3)), [0.8, 0.0, 0.75],
+                                clearance, outline)
+    assert obstacles.support_box is not None
+    half = np.array([0.4, 0.7, SUPPORT_BOX_THICKNESS / 2]) + clearance
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    centre = R @ [1.0, 0.0, 0.0] + [0.0, 0.0, 0.72 - SUPPORT_BOX_THICKNESS / 2]
+    spacing = 2.0e-3
+    grids = [np.arange(-h, h + 1e-12, spacing) for h in half]
+    faces = []
+    for axis in range(3):
+        others = [grids[k] for k in range(3) if k != axis]
+        a, b = np.meshgrid(*others, indexing="ij")
+        for side in (-1.0, 1.0):
+            face = np.zeros((a.size, 3))
+            face[:, [k for k in range(3) if k != axis]] = np.c_[a.ravel(), b.ravel()]
+            face[:, axis] = side * half[axis]
+            faces.append(face)
+    surface = np.concatenate(faces) @ R.T + centre
+    rng = np.random.default_rng(2)
+    probe = np.r_[rng.uniform([0.4, -1.0, 0.6], [1.6, 1.0, 0.8], (600, 3)),
+                  rng.uniform([0.6, -0.5, 0.72], [1.2, 0.5, 0.75], (100, 3))]
+    local = (probe - centre) @ R
+    inside = np.all(np.abs(local) < half, axis=1)
+    unsigned = cKDTree(surface).query(probe)[0]
+    exact = np.where(inside, -unsigned, unsigned)
+    read = obstacles.plane_distance(probe)
+    assert np.abs(read - exact).max() < spacing
+    # a point 4 mm above the table top is 6 mm inside the grown box; the object's
+    # surroundings beyond the table's near edge, below its plane, are free
+    assert obstacle_depth(obstacles, np.array([[1.0, 0.0, 0.724]])) == pytest.approx(0.006)
+    assert obstacle_depth(obstacles, np.array([[0.3, 0.0, 0.5]])) < 0
+    env = EnvironmentSDF(object_sdf(PotentialField(*sphere_cloud(256, radius=0.03,
+                                                                 center=(1.0, 0.0, 0.75),
+                                                                 rng=0))), obstacles)
+    x = torch.as_tensor(probe)
+    np.testing.assert_allclose(env._plane_distance(x).numpy(), read, atol=1e-12)
+    grad = env._plane_gradient(x).numpy()
+    step = 1e-6
+    numeric = np.stack([(obstacles.plane_distance(probe + step * e)
+                         - obstacles.plane_distance(probe - step * e)) / (2 * step)
+                        for e in np.eye(3)], axis=1)
+    assert np.abs(grad - numeric).max() < 1e-5

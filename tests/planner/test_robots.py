@@ -19,7 +19,7 @@ from helpers.urdf_factory import primitive_hand_urdf, write_primitive_hand_urdf
 from unicontact_perception.errors import RobotModelError, UnknownRobot
 from unicontact_planner.robots import bundled_robots, load_robot
 from unicontact_planner.robots import build_urdfs
-from unicontact_planner.robots.catalog import DATA_DIR, bundled_specs
+from unicontact_planner.robots.catalog import DATA_DIR, bundled_specs, joint_margin
 
 BUNDLED = ["allegro", "m_allegro", "panda_hand", "kinova_kg3", "movo_right", "movo_left",
            "movo"]
@@ -90,12 +90,16 @@ def test_bundled_robot_loads_with_urdf_limits(name):
         surf = robot.contact_surfaces[frame]
         assert surf.frame_id == robot.model.getFrameId(frame) and len(surf.points) >= 1
         assert np.allclose(np.linalg.norm(surf.normals, axis=1), 1.0)
-    # Every non-fixed URDF joint is reported; independent ones carry the URDF limits.
+    # Every non-fixed URDF joint is reported; independent ones carry the URDF limits (the
+    # planning range: narrowed by the sidecar's joint_limit_margins, if any).
     assert set(robot.joint_names) == {n for n, j in joints.items() if j.get("type") != "fixed"}
+    margins = bundled_specs()[name].limit_margins
     for j in robot.independent_joints:
         limit = joints[j.name].find("limit")
-        assert robot.lower[j.idx_q] == pytest.approx(float(limit.get("lower")), abs=1e-9)
-        assert robot.upper[j.idx_q] == pytest.approx(float(limit.get("upper")), abs=1e-9)
+        m = joint_margin(margins, j.name) or 0.0
+        assert robot.full_lower[j.idx_q] == pytest.approx(float(limit.get("lower")), abs=1e-9)
+        assert robot.lower[j.idx_q] == pytest.approx(float(limit.get("lower")) + m, abs=1e-9)
+        assert robot.upper[j.idx_q] == pytest.approx(float(limit.get("upper")) - m, abs=1e-9)
         assert robot.velocity_limits[j.name] == pytest.approx(float(limit.get("velocity")))
     assert load_robot(name) is robot   # cached
 

@@ -10,8 +10,8 @@ Nodes (params from unicontact_bringup/config/*.yaml, with replay overrides):
                       reliable (the player publishes reliably; no lost 16 MB frames);
                       stale_timeout_s 5 (a bag snippet holds only a frame or two)
   synthesis_node      mode in_process (default) or distributed (+ inference_node,
-                      refinement_node, ik_node); time_budget_s 20 (a loaded CI machine
-                      times out at the default 3 s; a success returns early); no preload by default: MOVO models
+                      refinement_node, ik_node); time_budget_s 60 (the pipeline's cap:
+                      its work budget decides, a success returns early); no preload by default: MOVO models
                       are keyed by the head/torso joints of /joint_states, which a
                       preload does not know, so the first request builds its own
   joint_command_node  the ExecuteContacts action
@@ -54,7 +54,7 @@ def initial_state(bag: str | Path) -> dict:
 
 def start_replay_graph(graph: NodeGraph, bag: str | Path | None = None, *,
                        mode: str = "in_process", robots: str = "",
-                       time_budget_s: float = 20.0, cloud_topic: str | None = None,
+                       time_budget_s: float = 60.0, cloud_topic: str | None = None,
                        timeout_s: float = 120.0) -> None:
     """Start the nodes (module doc) and wait until their services are up."""
     perception, planner, control = (config_file(n) for n in

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from unicontact_perception.errors import InvalidInput, SceneCollision, WrongFrame
+from unicontact_perception.scene_steps import support_box as table_box
 
 BASE_FRAME = "base_link"
 
@@ -74,23 +75,6 @@ def scene_from_msg(msg) -> Scene:
     if not np.all(np.isfinite(outline)):
         raise InvalidInput("support_outline has non-finite points")
     return Scene(plane, outline, clutter)
-
-
-def table_box(plane: np.ndarray, outline: np.ndarray, thickness: float):
-    """(half extents [3], rotation [3x3], centre [3]) of the support's box: its top face
-    the outline's bounding rectangle on the plane (principal axes of the outline)."""
-    n = plane[:3] / np.linalg.norm(plane[:3])
-    on_plane = outline - np.outer(outline @ n + plane[3], n)  # project onto the plane
-    centre = on_plane.mean(axis=0)
-    flat = on_plane - centre
-    _, _, vt = np.linalg.svd(flat - np.outer(flat @ n, n), full_matrices=True)
-    u = vt[0] - (vt[0] @ n) * n
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
-    cu, cv = flat @ u, flat @ v
-    half = np.array([(cu.max() - cu.min()) / 2, (cv.max() - cv.min()) / 2, thickness / 2])
-    top = centre + u * (cu.max() + cu.min()) / 2 + v * (cv.max() + cv.min()) / 2
-    return half, np.column_stack([u, v, n]), top - n * thickness / 2
 
 
 class PathChecker:

@@ -155,3 +155,21 @@ def support_outline(points: np.ndarray, plane: np.ndarray, distance: float) -> n
     except QhullError:
         return np.zeros((0, 3))
     return flat[hull.vertices]
+
+
+def support_box(plane: np.ndarray, outline: np.ndarray, thickness: float):
+    """(half extents [3], rotation [3x3], centre [3]) [m] of the support's box: its top
+    face the outline's bounding rectangle on the plane (principal axes of the outline),
+    `thickness` [m] deep (the table top the planner avoids and execution checks)."""
+    n = plane[:3] / np.linalg.norm(plane[:3])
+    on_plane = outline - np.outer(outline @ n + plane[3], n)  # project onto the plane
+    centre = on_plane.mean(axis=0)
+    flat = on_plane - centre
+    _, _, vt = np.linalg.svd(flat - np.outer(flat @ n, n), full_matrices=True)
+    u = vt[0] - (vt[0] @ n) * n
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    cu, cv = flat @ u, flat @ v
+    half = np.array([(cu.max() - cu.min()) / 2, (cv.max() - cv.min()) / 2, thickness / 2])
+    top = centre + u * (cu.max() + cu.min()) / 2 + v * (cv.max() + cv.min()) / 2
+    return half, np.column_stack([u, v, n]), top - n * thickness / 2

@@ -24,12 +24,14 @@ import numpy as np
 import torch
 
 from unicontact_perception.errors import InvalidInput
+from unicontact_perception.scene_steps import support_box
 
 from .potential_field import PotentialField
 
 DEFAULT_MARGIN = 0.015     # [m] grid beyond the cloud box: farther links read free
 MIN_SPACING = 2.0e-3       # [m]
 MAX_CELLS_PER_AXIS = 40    # finer grids cost more to build than the batch gains
+MAX_SCENE_CELLS_PER_AXIS = 64
 
 
 def disc_distance(height, lateral, radius: float, thickness: float):
@@ -45,6 +47,27 @@ def disc_distance(height, lateral, radius: float, thickness: float):
     return inside + outside
 
 
+def box_distance(local, half, lib=np):
+    """Signed distance [m] of points `local` [..., 3] (in the box's frame, centre 0) to a
+    solid box of half extents `half` [3] [m]; numpy or torch alike."""
+    q = lib.abs(local) - half
+    zero = 0.0 * q
+    outside = lib.sqrt((lib.maximum(q, zero) ** 2).sum(-1))
+    inside = lib.minimum(q.max(-1) if lib is np else q.max(-1).values, zero[..., 0])
+    return outside + inside
+
+
+def box_gradient(local: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
+    """Gradient [..., 3] (box frame) of box_distance at `local` [..., 3]."""
+    q = local.abs() - half
+    sign = torch.where(local >= 0, 1.0, -1.0).to(local.dtype)
+    excess = q.clamp_min(0)
+    norm = torch.linalg.norm(excess, dim=-1, keepdim=True)
+    outside = sign * excess / norm.clamp_min(1e-12)
+    inside = sign * torch.nn.functional.one_hot(q.argmax(-1), 3).to(local.dtype)
+    return torch.where(norm > 0, outside, inside)
+
+
 @dataclass(frozen=True)
 class Obstacles:
     """Scene geometry to keep the robot clear of, in the object/cloud frame.
@@ -55,6 +78,10 @@ class Obstacles:
     `support_centre` [3] [m] (the object), read as the disc's exact signed distance, so a
     link inside it is pushed out the nearest way (up, down or sideways) and an arm cannot
     reach up through the table; beyond the disc it is no obstacle.
+    support_box: (half extents [3], rotation [3x3] (columns: the box axes), centre [3])
+    [m] of the table itself when its outline is known (perception's support_outline; the
+    box unicontact_control checks the motion against, grown by the clearance): then the
+    support is that box instead of the disc.
     points: [M, 3] scene points (table, clutter) [m], empty for none; radius [m]: the
     clearance each scene point claims around it.
     """
@@ -65,9 +92,14 @@ class Obstacles:
     support_centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
     support_radius: float = 0.4
     support_thickness: float = 0.25
+    support_box: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def plane_distance(self, world: np.ndarray) -> np.ndarray:
-        """Signed distance [L] [m] of world points [L, 3] to the support disc (< 0: inside)."""
+        """Signed distance [L] [m] of world points [L, 3] to the support (its box, else its
+        disc; < 0: inside)."""
+        if self.support_box is not None:
+            half, R, centre = self.support_box
+            return box_distance((np.asarray(world) - centre) @ R, half)
         n, c = self.support_plane
         height = world @ n + c
         offset = world - self.support_centre
@@ -94,10 +126,85 @@ class Obstacles:
                 and self.support_thickness > 0):
             raise InvalidInput("support slab needs a finite centre and radius, thickness > 0")
         object.__setattr__(self, "support_centre", centre)
+        if self.support_box is not None:
+            half, R, box_centre = (np.asarray(a, dtype=float) for a in self.support_box)
+            if not (half.shape == (3,) and R.shape == (3, 3) and box_centre.shape == (3,)
+                    and np.all(np.isfinite(half)) and np.all(half > 0) and np.all(
+                        np.isfinite(box_centre)) and np.allclose(R.T @ R, np.eye(3), atol=1e-6)):
+                raise InvalidInput("support box needs half extents > 0 [3], a rotation and a "
+                                   "finite centre")
+            if self.support_plane is None:
+                raise InvalidInput("a support box needs its support plane")
+            object.__setattr__(self, "support_box", (half, R, box_centre))
 
     @property
     def empty(self) -> bool:
         return self.support_plane is None and len(self.points) == 0
+
+
+SCENE_CLEARANCE = 0.01  # [m] kept from the scene: joint_command_node refuses 5 mm, plus sampling
+SUPPORT_BOX_THICKNESS = 0.04  # [m] the table top's depth, as unicontact_control models it
+
+
+def scene_obstacles(plane, points, centre, clearance: float = SCENE_CLEARANCE,
+                    outline=None) -> Obstacles | None:
+    """Obstacles from a scene as perception reports it (SegmentedObject's scene fields),
+    keeping the robot `clearance` [m] from it: the support plane raised by the clearance,
+    every scene point claiming it as its radius.
+
+    plane: (a, b, c, d) [4] with a x + b y + c z + d = 0 [m] and (a, b, c) toward the free
+    side, or empty; points: [M, 3] scene points [m] (clutter), possibly empty; centre [3]
+    [m]: the object, centre of the support disc (Obstacles); outline: [P, 3] the support's
+    convex footprint [m] (P >= 3: the table is the box under it, as unicontact_control
+    checks, grown by the clearance; else the disc). None when plane and points are empty.
+    InvalidInput on a malformed plane, non-finite points, or an object below the plane
+    (a plane whose normal points into the table)."""
+    plane = np.asarray(plane, dtype=float).reshape(-1)
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    centre = np.asarray(centre, dtype=float).reshape(3)
+    if not (np.isfinite(clearance) and clearance >= 0):
+        raise InvalidInput(f"scene clearance must be >= 0 [m], got {clearance}")
+    if plane.size == 0 and len(points) == 0:
+        return None
+    support = None
+    if plane.size:
+        norm = np.linalg.norm(plane[:3]) if plane.size == 4 else np.nan
+        if not (plane.size == 4 and np.all(np.isfinite(plane)) and 0.5 < norm < 2.0):
+            raise InvalidInput("support_plane must be (a, b, c, d): 4 finite numbers with a "
+                               f"unit normal, got {plane.tolist()}")
+        n, d = plane[:3] / norm, plane[3] / norm
+        if centre @ n + d < -clearance:
+            raise InvalidInput(f"the object (centre {np.round(centre, 4).tolist()} m) lies "
+                               f"{-(centre @ n + d):.3f} m below the support plane: its "
+                               "normal must point to the free side", plane=plane.tolist())
+        support = (n, d - clearance)
+        outline = np.zeros((0, 3)) if outline is None else np.asarray(outline, float)
+        if len(outline) >= 3:
+            if not np.all(np.isfinite(outline)):
+                raise InvalidInput("support_outline has non-finite points")
+            half, R, box_centre = support_box(np.r_[n, d], outline.reshape(-1, 3),
+                                              SUPPORT_BOX_THICKNESS)
+            if np.min(half[:2]) > 1e-6:
+                return Obstacles(support_plane=support, points=points,
+                                 radius=float(clearance), support_centre=centre,
+                                 support_box=(half + clearance, R, box_centre))
+    return Obstacles(support_plane=support, points=points, radius=float(clearance),
+                     support_centre=centre)
+
+
+def transform_scene(plane, points, T: np.ndarray, outline=None):
+    """(plane [4] or empty, points [M, 3][, outline [P, 3]]) expressed in another frame,
+    given T = the pose (4x4) of their frame in it: x' = R x + t, so n' = R n and
+    d' = d - n'.t; the outline is returned only when given."""
+    R, t = np.asarray(T, float)[:3, :3], np.asarray(T, float)[:3, 3]
+    plane = np.asarray(plane, dtype=float).reshape(-1)
+    if plane.size == 4:
+        n = R @ plane[:3]
+        plane = np.array([*n, plane[3] - n @ t])
+    moved = np.asarray(points, dtype=float).reshape(-1, 3) @ R.T + t
+    if outline is None:
+        return plane, moved
+    return plane, moved, np.asarray(outline, dtype=float).reshape(-1, 3) @ R.T + t
 
 
 class GridSDF:
@@ -178,7 +285,10 @@ def scene_sdf(obstacles: Obstacles, around: tuple[np.ndarray, np.ndarray],
               spacing: float = 0.01, dtype: torch.dtype = torch.float64,
               device="cpu") -> GridSDF | None:
     """Distance [m] to the nearest scene point less obstacles.radius, on a grid over the box
-    `around` (lower [3], upper [3]) [m]; None without scene points in that box."""
+    `around` (lower [3], upper [3]) [m], at least `spacing` [m] apart and at most
+    MAX_SCENE_CELLS_PER_AXIS per axis (an arm's reach spans a metre: the batch steers by
+    this field, the exact check measures the points themselves); distances beyond a few
+    cells read as that bound. None without scene points in that box."""
     from scipy.spatial import cKDTree
 
     lower, upper = (np.asarray(a, dtype=float) for a in around)
@@ -187,13 +297,14 @@ def scene_sdf(obstacles: Obstacles, around: tuple[np.ndarray, np.ndarray],
                      axis=1)]
     if len(pts) == 0:
         return None
+    spacing = max(spacing, float(np.max(upper - lower)) / (MAX_SCENE_CELLS_PER_AXIS - 1))
     counts = np.maximum(np.ceil((upper - lower) / spacing).astype(int) + 1, 2)
     axes = [lower[k] + spacing * np.arange(counts[k]) for k in range(3)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    distance = cKDTree(pts).query(grid)[0] - obstacles.radius
-    far = float(np.max(upper - lower))
-    return GridSDF(lower, spacing, distance.reshape(counts), far=far, dtype=dtype,
-                   device=device)
+    bound = 4.0 * spacing + obstacles.radius
+    distance = np.minimum(cKDTree(pts).query(grid, distance_upper_bound=bound)[0], bound)
+    return GridSDF(lower, spacing, (distance - obstacles.radius).reshape(counts),
+                   far=bound - obstacles.radius, dtype=dtype, device=device)
 
 
 class EnvironmentSDF:
@@ -214,6 +325,9 @@ class EnvironmentSDF:
                                                     device=device)
                 self.plane_radius = float(obstacles.support_radius)
                 self.plane_thickness = float(obstacles.support_thickness)
+                self.box = None if obstacles.support_box is None else tuple(
+                    torch.as_tensor(a, dtype=dtype, device=device)
+                    for a in obstacles.support_box)
             if len(obstacles.points) and scene_box is not None:
                 self.scene = scene_sdf(obstacles, scene_box, dtype=dtype, device=device)
 
@@ -233,12 +347,18 @@ class EnvironmentSDF:
         return height, lateral, radial / lateral.clamp_min(1e-12)[..., None]
 
     def _plane_distance(self, x: torch.Tensor) -> torch.Tensor:
-        """The support disc's signed distance (Obstacles.plane_distance) in torch."""
+        """The support's signed distance (Obstacles.plane_distance) in torch."""
+        if self.box is not None:
+            half, R, centre = self.box
+            return box_distance((x - centre) @ R, half, lib=torch)
         height, lateral, _ = self._plane_geometry(x)
         return disc_distance(height, lateral, self.plane_radius, self.plane_thickness)
 
     def _plane_gradient(self, x: torch.Tensor) -> torch.Tensor:
-        """Gradient [..., 3] of the disc's signed distance at x [..., 3] [m]."""
+        """Gradient [..., 3] of the support's signed distance at x [..., 3] [m]."""
+        if self.box is not None:
+            half, R, centre = self.box
+            return box_gradient((x - centre) @ R, half) @ R.T
         height, lateral, away = self._plane_geometry(x)
         n = self.plane[0].expand_as(away)
         half = 0.5 * self.plane_thickness
@@ -307,6 +427,28 @@ def obstacle_depth(obstacles: Obstacles, world: np.ndarray) -> float:
         distance = cKDTree(obstacles.points).query(world)[0]
         depth = max(depth, float(np.max(obstacles.radius - distance)))
     return depth
+
+
+def approachable(points: np.ndarray, normals: np.ndarray, obstacles: Obstacles | None,
+                 distance: float, steps: int = 6) -> np.ndarray:
+    """[N] bool: cloud points a fingertip can come to along the point's normal, as
+    execution approaches a contact (from `distance` [m] out, along -n): the segment
+    p - s n, s in [0, distance], clear of the obstacles (their clearance included).
+    All True without obstacles. The bottom of an object on a table is not approachable."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    if obstacles is None or obstacles.empty or len(points) == 0:
+        return np.ones(len(points), dtype=bool)
+    s = np.linspace(0.0, float(distance), max(int(steps), 2))
+    samples = points[:, None, :] - s[None, :, None] * np.asarray(normals, float)[:, None, :]
+    flat = samples.reshape(-1, 3)
+    depth = np.full(len(flat), -np.inf)
+    if obstacles.support_plane is not None:
+        depth = np.maximum(depth, -obstacles.plane_distance(flat))
+    if len(obstacles.points):
+        from scipy.spatial import cKDTree
+
+        depth = np.maximum(depth, obstacles.radius - cKDTree(obstacles.points).query(flat)[0])
+    return np.all(depth.reshape(len(points), -1) <= 0.0, axis=1)
 
 
 def robot_reach(robot) -> float:

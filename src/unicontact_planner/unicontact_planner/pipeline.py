@@ -34,7 +34,8 @@ from .refine import RefineConfig, RegionSurfaces
 from .robots import RobotModel, load_robot
 from .object_sdf import Obstacles
 from .stages import (ADAPT_REFINE, PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage,
-                     adapted_contacts, bounded_cloud, feasible_region_sets, further_failure,
+                     adapted_contacts, bounded_cloud, contact_cloud, feasible_region_sets,
+                     further_failure,
                      iter_proposals, no_proposal_failure, penetration_limit, refine_stage)
 
 MIN_REGIONS = 4    # coarsest segmentation tried when no region set is feasible
@@ -66,6 +67,9 @@ class SynthesisConfig:
     max_points: int = 8192           # larger clouds are subsampled (seeded) to this many
     reject_points: int = 5_000_000   # larger clouds are refused as bad input
     smooth_neighbours: int = 16      # depth noise averaged over this many points (0: off)
+    # with a scene: contacts only where a fingertip approaches along the normal from this
+    # far out clear of it [m] (unicontact_control's approach_distance)
+    approach_distance: float = 0.05
     segmentation: SegmentationConfig | None = None
     region_sets: RegionSetConfig | None = None
     refine: RefineConfig | None = None
@@ -178,13 +182,16 @@ class ContactSynthesizer:
     def synthesize(self, cloud: ObjectCloud, wrench, num_contacts: int | None = None,
                    seed: int | None = None, init: str | None = None, mu: float | None = None,
                    obstacles: Obstacles | None = None, seed_q: np.ndarray | None = None,
-                   deadline: Deadline | None = None) -> SynthesisResult:
+                   deadline: Deadline | None = None,
+                   max_normal_force: float | None = None) -> SynthesisResult:
         """Contacts, forces and a robot configuration producing `wrench` [6] ([N; N m],
         object frame, torque about cloud.com) on `cloud`. obstacles: scene geometry (support
         plane, scene points; object frame) the robot must stay clear of; seed_q: the
         measured configuration [nq] of a fixed-base arm (a seed of its IK); deadline: when
         to stop (default: config.time_budget_s from now); past it the result is TIMED_OUT
-        with failed_stage = the stage that noticed. Raises InvalidInput on bad input.
+        with failed_stage = the stage that noticed; max_normal_force [N]: the most any
+        contact may press (a gripper's squeeze limit; default: the refinement's f_max).
+        Raises InvalidInput on bad input.
 
         Work: at most config.max_attempts refinements of proposals (best region sets
         first), each followed by the IK and up to config.adapt_rounds rounds of adaptation
@@ -195,7 +202,7 @@ class ContactSynthesizer:
         deadline = deadline or Deadline.after(self.config.time_budget_s)
         try:
             return self._synthesize(timer, deadline, cloud, wrench, num_contacts, seed, init, mu,
-                                    obstacles, seed_q)
+                                    obstacles, seed_q, max_normal_force)
         except Timeout as exc:
             w = np.asarray(wrench, dtype=np.float64).reshape(-1)
             return SynthesisResult(False, "TIMED_OUT", str(exc), robot=self._robot_label,
@@ -204,7 +211,7 @@ class ContactSynthesizer:
                                    mu=self.config.mu if mu is None else float(mu))
 
     def _synthesize(self, timer, deadline, cloud, wrench, num_contacts, seed, init, mu,
-                    obstacles, seed_q) -> SynthesisResult:
+                    obstacles, seed_q, max_normal_force) -> SynthesisResult:
         K = self.config.num_contacts if num_contacts is None else int(num_contacts)
         seed = self.config.seed if seed is None else int(seed)
         mu = self.config.mu if mu is None else float(mu)
@@ -216,6 +223,8 @@ class ContactSynthesizer:
         check_contacts(K, len(self.robot.contact_frames))  # issue #23 bounds (limits.py)
         t = time.perf_counter()
         cloud, noise = bounded_cloud(cloud, self.config, seed)
+        whole = cloud   # what the robot avoids; contacts only where they can be approached
+        cloud = contact_cloud(whole, obstacles, self.config.approach_distance)
         timer.add("segmentation", t)
         init = init or self.config.init
         initializer = self.initializer(init)
@@ -245,7 +254,7 @@ class ContactSynthesizer:
 
         rng = np.random.default_rng(seed)
         surfaces = RegionSurfaces(cloud.points, cloud.normals, regions.labels)
-        potential = PotentialField(cloud.points, cloud.normals)
+        potential = PotentialField(whole.points, whole.normals)
         furthest, message, attempts = "INFEASIBLE_WRENCH", "", 0
         limit = penetration_limit(noise)
         proposals = iter_proposals(initializer, cloud, regions, feasible_sets, w,
@@ -267,7 +276,7 @@ class ContactSynthesizer:
                 try:
                     refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
                                            c.refine if round_ == 0 else ADAPT_REFINE,
-                                           deadline)
+                                           deadline, max_normal_force)
                 except OptimizationFailed as exc:  # a QP the solver could not finish
                     timer.add("optimization", t)
                     furthest, message = further_failure(furthest, message, exc.status, str(exc))

@@ -6,7 +6,8 @@ functions fill message instances handed in, nested types are reached from instan
   normal_*], non-finite rows dropped, normals estimated when absent) -> ObjectCloud;
 - segmented objects between the planner nodes travel as float64 x y z normal_* clouds
   (`fill_segmented_object64` / `segmented_object_from_msg64`), so every node sees the
-  exact arrays the synthesis node segmented (distributed == in_process);
+  exact arrays the synthesis node segmented (distributed == in_process), with the
+  request's scene (`fill_scene64` / `scene_from_msg64`);
 - wrenches, points, vectors, poses, joint states <-> numpy / dicts;
 - ContactSet <-> the result object of interfaces.md §2 (`SynthesisResult.to_json()`):
   `fill_contact_set(msg, result_json, frame)` and `result_from_contact_set(msg)`;
@@ -152,6 +153,35 @@ def fill_segmented_object64(msg: Any, cloud: ObjectCloud, regions: Regions) -> A
     fill_point_cloud2(msg.cloud, object_cloud_message64(cloud))
     msg.cloud.header = msg.header
     return msg
+
+
+def fill_scene64(msg: Any, plane, points, outline=()) -> Any:
+    """A SegmentedObject's support_plane [4] (or empty), obstacles [M, 3] [m] (float64
+    x y z, msg's frame) and support_outline [P, 3] [m] for the planner nodes."""
+    from geometry_msgs.msg import Point
+
+    msg.support_plane = [float(v) for v in np.asarray(plane, dtype=float).reshape(-1)]
+    msg.support_outline = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+                           for p in np.asarray(outline, dtype=float).reshape(-1, 3)]
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    fill_point_cloud2(msg.obstacles, build_cloud(
+        {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2]},
+        frame_id=msg.header.frame_id))
+    msg.obstacles.header = msg.header
+    return msg
+
+
+def scene_from_msg64(msg: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(support plane [4] or empty, obstacle points [M, 3], support outline [P, 3]) [m]
+    of a SegmentedObject."""
+    from unicontact_perception.cloud_io import cloud_to_xyz
+
+    plane = np.asarray(list(msg.support_plane), dtype=float)
+    points = np.zeros((0, 3))
+    if int(msg.obstacles.width) * int(msg.obstacles.height):
+        points = cloud_to_xyz(msg.obstacles, organised=False, remove_nans=True)
+    outline = np.array([xyz(p) for p in msg.support_outline], dtype=float).reshape(-1, 3)
+    return plane, points, outline
 
 
 def segmented_object_from_msg64(msg: Any) -> tuple[ObjectCloud, Regions]:

@@ -39,7 +39,8 @@ from .batch_ik import BatchCandidate, BatchContactIK, BatchIKConfig
 from .batch_seeds import fixed_seeds, floating_seeds
 from .ik import (IKConfig, IKResult, PotentialField, default_collisions, push_out,
                  solve_contact_ik)
-from .object_sdf import EnvironmentSDF, Obstacles, obstacle_depth, object_sdf, robot_reach
+from .object_sdf import (EnvironmentSDF, Obstacles, approachable, obstacle_depth, object_sdf,
+                         robot_reach)
 from .initializers import make_initializer
 from .refine import RefineConfig, RefineResult, RegionSurfaces, refine
 from .robots import LinkSamples, RobotModel, load_robot
@@ -230,12 +231,34 @@ def adapted_contacts(robot: RobotModel, ik: IKResult, refined: RefineResult,
     return None if np.array_equal(out, refined.contact_indices) else out
 
 
+def contact_cloud(cloud: ObjectCloud, obstacles: Obstacles | None,
+                  approach_distance: float) -> ObjectCloud:
+    """The points of `cloud` that may be contacts: those a fingertip can approach along
+    their normal clear of the obstacles (object_sdf.approachable); the whole cloud
+    without obstacles. The robot still avoids the whole cloud. Fewer than 3 points left:
+    InvalidInput naming the scene."""
+    keep = approachable(cloud.points, cloud.normals, obstacles, approach_distance)
+    if keep.all():
+        return cloud
+    if keep.sum() < 3:
+        raise InvalidInput(f"only {int(keep.sum())} of {cloud.num_points} object points can "
+                           f"be approached from {approach_distance} m out clear of the scene "
+                           "(support plane, obstacles)", approachable=int(keep.sum()))
+    return ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
+                       frame=cloud.frame, com=cloud.com)
+
+
 def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wrench, mu: float,
                  surfaces: RegionSurfaces | None = None,
                  config: RefineConfig | None = None,
-                 deadline: Deadline | None = None) -> RefineResult:
-    """The pipeline's refinement of one proposal (raises OptimizationFailed like refine)."""
+                 deadline: Deadline | None = None,
+                 max_normal_force: float | None = None) -> RefineResult:
+    """The pipeline's refinement of one proposal (raises OptimizationFailed like refine).
+    max_normal_force [N]: the most a contact may press (the hand's limit), replacing the
+    config's f_max when given."""
     cfg = replace(config or RefineConfig(), mu=mu)
+    if max_normal_force is not None:
+        cfg = replace(cfg, f_max=float(max_normal_force))
     return refine(cloud.points, cloud.normals, labels, np.asarray(indices, dtype=np.int64),
                   np.asarray(wrench, dtype=float), cloud.com, cfg, surfaces=surfaces,
                   deadline=deadline)
@@ -277,6 +300,10 @@ class IKStage:
         contact_ids = {s.frame_id for s in robot.contact_surfaces.values()}
         self._verify = LinkSamples(*link_samples(robot.model, robot.collision_model,
                                                  contact_ids, VERIFY_SAMPLING))
+        # the scene check is the motion's (as unicontact_control's): links that never move
+        # (a fixed arm's base, torso, head) are where they are, wherever the table is
+        self._moving = np.array([robot.model.frames[int(f)].parentJoint > 0
+                                 for f in self._verify.frame_ids], dtype=bool)
         self._templates = hand_templates(robot) if robot.floating_base else None
         self.batch_config = batch or (BATCH_IK if robot.floating_base else BATCH_IK_ARM)
         self._batch = BatchContactIK(robot, self.batch_config)
@@ -419,7 +446,8 @@ class IKStage:
         world = self.robot.point_positions(q, self._verify.frame_ids, self._verify.points)
         depth = field.penetration(world)
         pairs = tuple(p for p in self.robot.self_collisions(q) if p not in self._ignored)
-        blocked = obstacle_depth(obstacles, world) if obstacles is not None else 0.0
+        blocked = (obstacle_depth(obstacles, world[self._moving])
+                   if obstacles is not None and self._moving.any() else 0.0)
         return depth, pairs, blocked
 
     def _result(self, q, names, link_points, reach, depth, reason, message, start,

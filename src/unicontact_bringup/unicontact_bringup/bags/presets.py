@@ -23,6 +23,10 @@ BALL_RADIUS = (0.03,)  # [m]
 # [N] hold 0.1 kg against gravity: the squeeze this needs stays inside the joint command
 # node's max_squeeze_offset (0.3 rad) for the solutions seen on these scenes
 LIFT_100G = (0.0, 0.0, 0.1 * 9.80665, 0.0, 0.0, 0.0)
+# [N] most a KG-3 fingertip presses in a plan joint_command_node executes: its squeeze
+# limit (max_squeeze_offset 0.3 rad at finger_stiffness 2 N m/rad: 0.6 N m on the coupled
+# finger DOF) shared by two fingertips ~7 cm from the finger joints is ~4 N each
+KG3_PRESS = 3.0
 PUSH_1N = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0)             # [N] push along +x (away from MOVO)
 TARGET_XY = (0.72, -0.22)
 SD_BALL_RADIUS, SD_TARGET_XY = (0.025,), (0.78, -0.30)
@@ -44,7 +48,7 @@ def ball_lift(**kwargs) -> SceneBagSpec:
     other = km.SceneItem("cylinder", (0.04, 0.15), (0.95, 0.25), rgb=(40, 80, 200))
     task = TaskRequest(id="ball_lift", robot="movo_right", contacts=2, wrench=LIFT_100G,
                        target_point=_target_point(target), execute=True,
-                       attempts=6)
+                       attempts=6, max_normal_force=KG3_PRESS)
     kwargs.setdefault("frames", 1)
     return _spec(target, other, task, **kwargs)
 

@@ -55,6 +55,10 @@ class TaskRequest:
     execute: bool = False
     arm: str = ""  # "" = the arm the planner chose / the robot's side
     attempts: int = 1  # synthesis tries with seeds seed, seed+1, ... (a planner's retry)
+    max_normal_force: float = 0.0  # [N] most a contact may press; 0 = the planner's default
+    # send the segmented scene (table, clutter) with the request: the plan keeps clear of
+    # it (execution checks the motion against it either way)
+    plan_with_scene: bool = False
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), sort_keys=True)
@@ -77,6 +81,9 @@ class TaskRequest:
             raise ValueError(f"task contacts must be an integer 1..255, got {task.contacts!r}")
         if not (isinstance(task.attempts, int) and 1 <= task.attempts <= 20):
             raise ValueError(f"task attempts must be an integer 1..20, got {task.attempts!r}")
+        f_max = task.max_normal_force
+        if not (isinstance(f_max, (int, float)) and np.isfinite(f_max) and f_max >= 0):
+            raise ValueError(f"task max_normal_force must be >= 0 [N], got {f_max!r}")
         tp = task.target_point
         if tp is not None and (len(tp) != 3 or not np.all(np.isfinite(np.asarray(tp, float)))):
             raise ValueError(f"target_point must be 3 finite numbers, got {tp!r}")

@@ -113,6 +113,10 @@ def run_task(player, task):
     req.center_of_mass = obj.center_of_mass
     req.robot, req.num_contacts = task.robot, int(task.contacts)
     req.friction_coefficient, req.init = float(task.mu), task.init
+    req.max_normal_force = float(task.max_normal_force)
+    if task.plan_with_scene:  # the planner keeps clear of what execution checks
+        req.support_plane, req.obstacles = list(obj.support_plane), obj.obstacles
+        req.support_outline = list(obj.support_outline)
     execute = task.execute if opt.execute is None else opt.execute
     for attempt in range(task.attempts):
         req.seed = int(task.seed) + attempt

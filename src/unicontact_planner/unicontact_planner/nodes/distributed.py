@@ -35,16 +35,18 @@ from unicontact_msgs.srv import ProposeContacts, RefineContacts, SolveContactIK
 
 from unicontact_perception.deadline import Deadline
 from unicontact_perception.errors import ERROR_CODES, Timeout, UniContactError
+from unicontact_perception.ros_conversions import regions_from_labels
 from unicontact_perception.segmentation import SegmentationConfig, segment
 
 from ..pipeline import MIN_REGIONS, ContactResult, SynthesisResult
 
 from ..robots import load_robot
 from ..robots.catalog import bundled_specs
-from ..ros_conversions import (contact_arrays, fill_segmented_object64, joint_state_dict,
-                               pose_arrays, set_joint_state, set_wrench, wrench_array, xyz)
+from ..ros_conversions import (contact_arrays, fill_scene64, fill_segmented_object64,
+                               joint_state_dict, pose_arrays, set_joint_state, set_wrench, wrench_array, xyz)
 from .common import RELIABLE
-from ..stages import bounded_cloud, further_failure, no_proposal_failure, penetration_limit
+from ..stages import (bounded_cloud, contact_cloud, further_failure, no_proposal_failure,
+                      penetration_limit)
 
 STATUS_OF = {v: k for k, v in ERROR_CODES.items()}
 
@@ -122,8 +124,12 @@ class DistributedSynthesis:
         w, mu, K, seed = task.wrench, task.mu, task.num_contacts, task.seed
         if robot not in _bundled_names():  # UnknownRobot before any call (bundled: known)
             load_robot(robot, list(task.contact_frames) or None)
-        cloud, noise = bounded_cloud(task.cloud, self.config, seed)
+        whole, noise = bounded_cloud(task.cloud, self.config, seed)
         depth_limit = penetration_limit(noise)  # the IK node sees the smoothed cloud only
+        # contacts only where they can be approached clear of the scene (as the pipeline);
+        # the IK node avoids the whole cloud and the scene
+        cloud = contact_cloud(whole, task.obstacles(self.p["scene_clearance_m"]),
+                              self.config.approach_distance)
         base = dict(robot=robot, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
 
         def result(success, status, message, stage="", **extra) -> dict:
@@ -145,6 +151,11 @@ class DistributedSynthesis:
                     ticket.stage = "segmentation"
                 regions = segment(cloud, replace(seg_cfg, num_regions=num_regions), deadline)
                 obj = fill_segmented_object64(SegmentedObject(), cloud, regions)
+                ik_obj = obj if cloud is whole else fill_segmented_object64(
+                    SegmentedObject(), whole, regions_from_labels(
+                        whole, np.zeros(whole.num_points, dtype=np.int64), num_regions=1))
+                fill_scene64(ik_obj, task.support_plane, task.scene_points,
+                             task.support_outline)
                 ms["segmentation"] += (time.perf_counter() - t) * 1e3
                 proposals = self._propose(obj, w, robot, K, mu, seed, task.init, limit, ms,
                                           deadline, ticket)
@@ -164,13 +175,14 @@ class DistributedSynthesis:
                                              f"spent; furthest failure: {furthest} {message}",
                                              furthest, attempts, result)
                     attempts += 1
-                    refined = self._refine(obj, w, indices, mu, ms, deadline, ticket)
+                    refined = self._refine(obj, w, indices, mu, task.max_normal_force, ms,
+                                           deadline, ticket)
                     if refined.error_code != ERROR_CODES["SUCCESS"]:
                         furthest, message = further_failure(furthest, message,
                                                      STATUS_OF[refined.error_code],
                                                      refined.error_message)
                         continue
-                    ik = self._ik(obj, refined.contacts, robot, task.contact_frames, seed_state,
+                    ik = self._ik(ik_obj, refined.contacts, robot, task.contact_frames, seed_state,
                                   seed + attempts, ms, deadline, ticket)
                     if ik.error_code != ERROR_CODES["SUCCESS"]:
                         furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION",
@@ -224,9 +236,10 @@ class DistributedSynthesis:
         flat = np.asarray(res.point_indices, dtype=np.int64)
         return [flat[i:i + K] for i in range(0, flat.size, K)]
 
-    def _refine(self, obj, w, indices, mu, ms, deadline, ticket):
+    def _refine(self, obj, w, indices, mu, max_normal_force, ms, deadline, ticket):
         req = RefineContacts.Request(object=obj, point_indices=[int(i) for i in indices],
-                                     friction_coefficient=mu)
+                                     friction_coefficient=mu,
+                                     max_normal_force=float(max_normal_force or 0.0))
         set_wrench(req.target_wrench, w)
         t = time.perf_counter()
         try:

@@ -13,6 +13,7 @@ time_ms is the solve alone (a first-time model build is not in it: the caller's 
 budget does not pay for set-up, as the in-process pipeline's does not). NO_IK_SOLUTION
 carries the reason (unreachable / joint_limits / collision /
 self_collision, or the penetration depth); the configuration reached is still returned.
+The object's scene (support_plane, obstacles) is kept scene_clearance_m away.
 """
 
 from __future__ import annotations
@@ -29,9 +30,10 @@ from unicontact_perception.errors import ERROR_CODES, InvalidInput, status_of
 from unicontact_perception.limits import check_contacts
 
 from ..ik import PotentialField
+from ..object_sdf import SCENE_CLEARANCE, scene_obstacles
 from ..robots import load_robot
-from ..ros_conversions import (contact_arrays, joint_state_dict, segmented_object_from_msg64,
-                               set_joint_state, set_pose, set_xyz)
+from ..ros_conversions import (contact_arrays, joint_state_dict, scene_from_msg64,
+                               segmented_object_from_msg64, set_joint_state, set_pose, set_xyz)
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node,
                      request_deadline)
@@ -40,6 +42,8 @@ from ..stages import IKStage, locked_joints
 PARAMS = {
     "preload_robots": Param("", "comma-separated robots built at start-up"),
     "diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0),
+    "scene_clearance_m": Param(SCENE_CLEARANCE, "the robot keeps this far from the "
+                               "object's support plane and obstacles [m]", 0.0, 0.1),
 }
 
 
@@ -95,9 +99,13 @@ class IKNode(Node):
             check_contacts(positions.shape[0])  # bounded before work (limits.py)
             frames = tuple(str(f) for f in request.contact_frames if str(f))
             stage = self.stage(str(request.robot), frames, joint_state_dict(request.seed_state))
+            plane, points, outline = scene_from_msg64(request.object)
+            obstacles = scene_obstacles(plane, points, cloud.com,
+                                        self.p["scene_clearance_m"], outline)
             solve_start = time.perf_counter()  # time_ms: the solve, not a first model build
             ik, failure = stage.solve(positions, normals, field, int(request.seed),
-                                      None if deadline is None else deadline.remaining())
+                                      None if deadline is None else deadline.remaining(),
+                                      obstacles=obstacles)
             self._fill(response, request, ik, cloud.frame)
             status = "NO_IK_SOLUTION" if failure else "SUCCESS"
             response.error_code = ERROR_CODES[status]

@@ -22,7 +22,9 @@ first (then TIMED_OUT naming the stage the request was in). Pipelines are built 
 own threads (synthesizers.py), so a first request waits for a build at most until its
 deadline (TIMED_OUT, failed_stage "setup"; the model is kept for the next one).
 Request handling: synthesis_request.py; the result equals SynthesisResult.to_json() as
-messages.
+messages. A request's optional scene (support_plane, obstacles) keeps the robot
+scene_clearance_m from it (ik_node's parameter in distributed mode); max_normal_force
+caps every contact's pressing force [N].
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from unicontact_msgs.srv import SynthesizeContacts
 
 from unicontact_perception.deadline import Deadline
 
+from ..object_sdf import SCENE_CLEARANCE
 from ..pipeline import SynthesisConfig
 from .common import (RELIABLE, STATE_QOS, DiagnosticsPublisher, Param, StageStats,
                      declare_parameters, main as run_node)
@@ -67,6 +70,9 @@ PARAMS = {
     "torso_quantum_m": Param(0.001, "MOVO: torso value rounding of cached arm models [m]", 1e-6, 0.05),
     "head_quantum_rad": Param(0.05, "MOVO: head pan/tilt rounding of cached arm models [rad]", 1e-6, 0.5),
     "diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.01, 60.0),
+    "scene_clearance_m": Param(SCENE_CLEARANCE, "the robot keeps this far from a request's "
+                               "support and obstacles [m] (distributed: ik_node's too)",
+                               0.0, 0.1),
     # distributed mode
     "propose_service": Param("/unicontact/propose_contacts", "ProposeContacts service"),
     "refine_service": Param("/unicontact/refine_contacts", "RefineContacts service"),
@@ -171,7 +177,9 @@ class SynthesisNode(Node):
             ticket.stage = "synthesis"
             result = synth.synthesize(task.cloud, task.wrench, num_contacts=task.num_contacts,
                                       seed=task.seed, init=task.init or None, mu=task.mu,
-                                      deadline=task.deadline)
+                                      deadline=task.deadline,
+                                      obstacles=task.obstacles(self.p["scene_clearance_m"]),
+                                      max_normal_force=task.max_normal_force)
         return result.to_json()
 
     # ----- health -----------------------------------------------------------------

@@ -38,6 +38,7 @@ from unicontact_perception.errors import (ERROR_CODES, InvalidInput, RobotStateS
 from unicontact_perception.limits import check_cloud_size, check_contacts
 from unicontact_perception.scene import BASE_FRAME, IR_FRAMES, RGB_FRAMES, camera_pose_in_base
 
+from ..object_sdf import scene_obstacles, transform_scene
 from ..pipeline import STAGES, failure_result
 from ..robots.catalog import bundled_specs
 from ..ros_conversions import (fill_contact_set, request_object_cloud, transform_cloud,
@@ -65,6 +66,16 @@ class SynthesisTask:
     frame: str
     stamp: object = None
     deadline: Deadline | None = None  # when the answer is due (None: budget_s from now)
+    # the scene (cloud frame): support plane (a, b, c, d) or empty, clutter points [M, 3]
+    support_plane: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    scene_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    support_outline: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    max_normal_force: float | None = None  # [N] per contact; None: the refinement's default
+
+    def obstacles(self, clearance: float):
+        """object_sdf.Obstacles of the scene (None when there is none), `clearance` [m]."""
+        return scene_obstacles(self.support_plane, self.scene_points, self.cloud.com,
+                               clearance, self.support_outline)
 
 
 _bundled_specs = functools.lru_cache(maxsize=1)(bundled_specs)
@@ -90,8 +101,8 @@ def admit_request(req, default_budget_s: float) -> float:
         raise InvalidInput("robot is empty (a bundled robot name, e.g. kinova_kg3 or movo_right)")
     frames = [str(f) for f in req.contact_frames if str(f)]
     check_contacts(int(req.num_contacts), _robot_frames(robot, frames))
-    cloud = req.cloud
-    check_cloud_size(int(cloud.height), int(cloud.width), len(cloud.data))
+    for cloud in (req.cloud, req.obstacles):
+        check_cloud_size(int(cloud.height), int(cloud.width), len(cloud.data))
     budget = float(req.timeout_sec)
     if not math.isfinite(budget) or budget < 0:
         raise InvalidInput(f"timeout_sec must be >= 0 (0 = default), got {budget}")
@@ -125,11 +136,37 @@ def parse_request(req, default_budget_s: float, default_mu: float = 0.5,
     init = str(req.init).strip()
     cloud = request_object_cloud(req.cloud, com=com, use_centroid=bool(req.use_cloud_centroid),
                                  frame=frame)
+    plane, points, outline = _scene(req, frame)
+    scene_obstacles(plane, points, cloud.com, outline=outline)  # validated before any work
+    f_max = float(req.max_normal_force)
+    if not (math.isfinite(f_max) and f_max >= 0):
+        raise InvalidInput(f"max_normal_force must be >= 0 [N] (0 = default), got {f_max}")
     return SynthesisTask(cloud=cloud, wrench=w, robot=robot, num_contacts=K,
                          mu=mu, seed=int(req.seed), init=init,
                          contact_frames=tuple(str(f) for f in req.contact_frames if str(f)),
                          budget_s=budget if budget > 0 else default_budget_s, frame=frame,
-                         stamp=req.cloud.header.stamp, deadline=deadline)
+                         stamp=req.cloud.header.stamp, deadline=deadline,
+                         support_plane=plane, scene_points=points, support_outline=outline,
+                         max_normal_force=f_max or None)
+
+
+def _scene(req, frame: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(support plane [4] or empty, scene points [M, 3], support outline [P, 3]) of a
+    request, in the cloud frame."""
+    from unicontact_perception.cloud_io import cloud_to_xyz
+
+    plane = np.asarray(list(req.support_plane), dtype=float)
+    points = np.zeros((0, 3))
+    obstacles = req.obstacles
+    if int(obstacles.width) * int(obstacles.height):
+        other = str(obstacles.header.frame_id)
+        if other and other != frame:
+            raise WrongFrame(f"obstacles are in frame '{other}' but the cloud in '{frame}'; "
+                             "express both in the cloud frame", obstacles_frame=other,
+                             cloud_frame=frame)
+        points = cloud_to_xyz(obstacles, organised=False, remove_nans=True)
+    outline = np.array([xyz(p) for p in req.support_outline], dtype=float).reshape(-1, 3)
+    return plane, points, outline
 
 
 @dataclass
@@ -203,9 +240,13 @@ def solve_task(task: SynthesisTask, solve, joints: JointStateCache | None = None
         return solve(task, task.robot, None), []
     T, locked = movo_pose(task.frame, joints or JointStateCache(), max_joint_age_s, quantum)
     R = T[:3, :3]
+    plane, points, outline = transform_scene(task.support_plane, task.scene_points, T,
+                                             task.support_outline)
     base_task = SynthesisTask(**{**task.__dict__,
                                  "cloud": transform_cloud(task.cloud, T, BASE_FRAME),
-                                 "wrench": np.concatenate([R @ task.wrench[:3], R @ task.wrench[3:]])})
+                                 "wrench": np.concatenate([R @ task.wrench[:3], R @ task.wrench[3:]]),
+                                 "support_plane": plane, "scene_points": points,
+                                 "support_outline": outline})
     results = {}
     for arm in _arm_order(arms, base_task.cloud.com):
         if results and any(r["success"] for r in results.values()) and \

@@ -9,12 +9,19 @@ A YAML sidecar is optional and may hold:
   description: one line
   pad_direction: [x, y, z]     (fingertip pad normal in each contact link's frame; or
   pad_directions: {link: [x, y, z]}; default: toward the centroid of the contact frames)
+  joint_limit_margins: {pattern: margin}  (fnmatch glob over joint names -> margin [rad, or
+      m for a prismatic joint] kept from both of that joint's limits while planning, e.g.
+      {"*": 0.06, "*gripper_finger*": 0.03}; the LAST matching pattern in file order wins;
+      a joint no pattern matches keeps its full range. Quote the patterns: a bare * is a
+      YAML alias. Applied by RobotModel to its planning limits lower/upper; see there.)
 See robots/README.md.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from fnmatch import fnmatchcase
 from pathlib import Path
 
 from unicontact_perception.errors import RobotModelError
@@ -33,6 +40,18 @@ class RobotSpec:
     locked_joints: dict[str, float] = field(default_factory=dict)
     description: str = ""
     pad_directions: dict[str, tuple[float, ...]] = field(default_factory=dict)  # "*" = all
+    # (fnmatch pattern, margin [rad or m]) in sidecar order: joint_limit_margins
+    limit_margins: tuple[tuple[str, float], ...] = ()
+
+
+def joint_margin(margins: tuple[tuple[str, float], ...], joint: str) -> float | None:
+    """The margin of `joint`: that of the last pattern in `margins` matching its name
+    (fnmatch, case-sensitive), or None when none matches."""
+    found = None
+    for pattern, margin in margins:
+        if fnmatchcase(joint, pattern):
+            found = margin
+    return found
 
 
 def read_sidecar(path: Path) -> dict:
@@ -66,7 +85,33 @@ def spec_from_sidecar(name: str, urdf_default: Path, side: dict) -> RobotSpec:
         contact_frames=tuple(frames) if frames else None,
         locked_joints={str(k): float(v) for k, v in (side.get("locked_joints") or {}).items()},
         description=str(side.get("description", "")),
-        pad_directions=_pad_directions(name, side))
+        pad_directions=_pad_directions(name, side),
+        limit_margins=_limit_margins(name, side))
+
+
+def _limit_margins(name: str, side: dict) -> tuple[tuple[str, float], ...]:
+    """`joint_limit_margins` of a sidecar, checked: a mapping of non-empty str patterns to
+    finite margins >= 0 (absent or null: none)."""
+    raw = side.get("joint_limit_margins")
+    if raw is None:
+        return ()
+    key = "joint_limit_margins"
+    if not isinstance(raw, dict):
+        raise RobotModelError(f"robot '{name}': {key} must be a mapping of joint-name "
+                              f"pattern to margin [rad or m], got {raw!r}", robot=name,
+                              key=key)
+    out = []
+    for pattern, value in raw.items():
+        if not isinstance(pattern, str) or not pattern:
+            raise RobotModelError(f"robot '{name}': {key} pattern {pattern!r} must be a "
+                                  "non-empty string (a joint-name glob)", robot=name, key=key)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(float(value)) or float(value) < 0:
+            raise RobotModelError(f"robot '{name}': {key}['{pattern}'] must be a finite "
+                                  f"number >= 0 [rad or m], got {value!r}", robot=name,
+                                  key=key, pattern=pattern)
+        out.append((pattern, float(value)))
+    return tuple(out)
 
 
 def _pad_directions(name: str, side: dict) -> dict[str, tuple[float, ...]]:

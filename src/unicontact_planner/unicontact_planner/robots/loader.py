@@ -6,11 +6,15 @@ base, URDF mimic joints and MJCF couplings as JointModelMimic) and the coal coll
 model, lock joints (MOVO torso/head, MJCF joints couplings leave no motion) with
 buildReducedModel, make the meshes usable (outward-wound surfaces,
 convex bodies for collision queries: robots/convex.py), pick the contact frames, sample
-the surfaces. Results are cached: models are immutable.
+the surfaces. The sidecar's `joint_limit_margins` narrow the RobotModel's planning limits
+(lower/upper), never the pinocchio model's own limits (RobotModel docstring). Results are
+cached (keyed also by the description's and the sidecar's modification times): models are
+immutable.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from pathlib import Path
 
@@ -19,7 +23,7 @@ import pinocchio as pin
 
 from unicontact_perception.errors import RobotModelError, UnknownRobot
 
-from .catalog import RobotSpec, bundled_specs, read_sidecar, spec_from_sidecar
+from .catalog import DATA_DIR, RobotSpec, bundled_specs, read_sidecar, spec_from_sidecar
 from .convex import convex_geometry_model, prepared_collision_model
 from .fingers import detect_fingertips, leaf_contact_links
 from .mjcf import (apply_couplings, build_mjcf, excluded_body_pairs, is_mjcf_file,
@@ -56,10 +60,7 @@ def _resolve_source(name_or_urdf: str) -> tuple[str, str, RobotSpec]:
                                robot=name_or_urdf, bundled=list(specs))
         path = path.resolve()
         spec = spec_from_sidecar(path.stem, path, read_sidecar(path.with_suffix(".yaml")))
-        spec = RobotSpec(name=str(path), urdf=path, floating_base=spec.floating_base,
-                         contact_frames=spec.contact_frames,
-                         locked_joints=spec.locked_joints, description=spec.description,
-                         pad_directions=spec.pad_directions)
+        spec = dataclasses.replace(spec, name=str(path), urdf=path)
     try:
         text = spec.urdf.read_text()
     except (OSError, UnicodeDecodeError) as exc:
@@ -141,6 +142,53 @@ def _joint_infos(model: pin.Model, locked: dict[str, float]) -> list[JointInfo]:
     return infos
 
 
+def _description_limits(model: pin.Model) -> dict[str, tuple[float, float]]:
+    """{joint: (lower, upper)} of every 1-DOF joint with its own q in `model` (call it
+    before mimic joints replace followers: their own ranges are then still there)."""
+    out = {}
+    for jid in range(1, model.njoints):
+        joint = model.joints[jid]
+        if joint.nq == 1 and joint.nv == 1 and joint.shortname() != "JointModelMimic":
+            out[model.names[jid]] = (float(model.lowerPositionLimit[joint.idx_q]),
+                                     float(model.upperPositionLimit[joint.idx_q]))
+    return out
+
+
+def _urdf_limits(root) -> dict[str, tuple[float, float]]:
+    """{joint: (lower, upper)} of every revolute / prismatic URDF joint, from its <limit>
+    (absent attributes are 0, as pinocchio and urdfdom read them); mimic followers too."""
+    out = {}
+    for joint in root.findall("joint"):
+        if joint.get("type") in ("revolute", "prismatic"):
+            lim = joint.find("limit")
+            attrs = {} if lim is None else lim.attrib
+            out[joint.get("name")] = (float(attrs.get("lower", 0.0)),
+                                      float(attrs.get("upper", 0.0)))
+    return out
+
+
+def _stamp(path: Path | None) -> int | None:
+    """Modification time [ns] of an existing file, else None (never raises)."""
+    try:
+        return path.stat().st_mtime_ns if path is not None and path.is_file() else None
+    except (OSError, ValueError):
+        return None
+
+
+def _sidecar_of(name_or_urdf: str, path: Path | None) -> Path | None:
+    """The YAML sidecar a name or description path is read with (it may not exist)."""
+    if path is None:
+        return None
+    try:
+        if path.is_file():
+            return path.with_suffix(".yaml")
+    except (OSError, ValueError):
+        return None
+    if len(name_or_urdf) < 200 and all(c.isalnum() or c in "_-." for c in name_or_urdf):
+        return DATA_DIR / f"{name_or_urdf}.yaml"    # a bundled name
+    return None
+
+
 def detect_contact_frames(tree: UrdfTree, locked: dict[str, float]) -> list[str]:
     """Leaf links of finger chains: links without children that carry collision geometry
     and move relative to the root through at least one non-locked joint (the structural
@@ -197,8 +245,11 @@ def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
         raise UnknownRobot(f"robot must be a name, URDF path or URDF string, got "
                            f"{name_or_urdf!r}")
     path = Path(name_or_urdf).expanduser() if len(name_or_urdf) < 4096 else None
-    stamp = path.stat().st_mtime_ns if path is not None and path.is_file() else None
-    key = (name_or_urdf, stamp, tuple(contact_frames) if contact_frames is not None else None,
+    stamp = _stamp(path)
+    # The sidecar (locked joints, contact frames, joint_limit_margins, ...) changes the model.
+    side_stamp = _stamp(_sidecar_of(name_or_urdf, path))
+    key = (name_or_urdf, stamp, side_stamp,
+           tuple(contact_frames) if contact_frames is not None else None,
            floating_base, tuple(sorted((locked_joints or {}).items())))
     with _LOCK:
         if key in _CACHE:
@@ -215,6 +266,7 @@ def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
         if model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer":
             floating = True     # the root body's own free joint
         tree = mjcf_tree(model, gmodel, source)
+        own_limits = _description_limits(model)     # followers' ranges, before couplings
         model, still, _ = apply_couplings(model, spec.urdf)
         for joint, value in still.items():
             if joint in locked and abs(locked[joint] - value) > 1e-9:
@@ -229,6 +281,7 @@ def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
         resolve_meshes(root, source, base_dir, [base_dir] * (base_dir is not None)
                        + default_package_dirs())
         tree = urdf_tree(root, source)
+        own_limits = _urdf_limits(root)
         model, gmodel = _build_pinocchio(to_text(root), source, floating)
         robot_label = (root.get("name") or "robot_description") if is_string else spec.name
     model, gmodel = _lock(model, gmodel, locked, source)
@@ -259,17 +312,19 @@ def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
     fmt = "mjcf" if mjcf else "urdf"
     excluded = frozenset(excluded_body_pairs(spec.urdf)) if mjcf else frozenset()
     cfg = SamplingConfig()
+    limits = dict(limit_margins=spec.limit_margins, description_limits=own_limits)
     probe = RobotModel(name, urdf_path, floating, model, gmodel, frames, {},
                        LinkSamples(np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3)), [],
                                    np.zeros(0, bool)), joints, spec.description,
-                       convex_model=convex, description_format=fmt, excluded_pairs=excluded)
+                       convex_model=convex, description_format=fmt, excluded_pairs=excluded,
+                       **limits)
     surfaces = _contact_surfaces(model, gmodel, frames, cfg, probe.mid_configuration(),
                                  spec.pad_directions)
     samples = LinkSamples(*link_samples(model, gmodel,
                                         {s.frame_id for s in surfaces.values()}, cfg))
     robot = RobotModel(name, urdf_path, floating, model, gmodel, frames, surfaces,
                        samples, joints, spec.description, convex_model=convex,
-                       description_format=fmt, excluded_pairs=excluded)
+                       description_format=fmt, excluded_pairs=excluded, **limits)
     with _LOCK:
         _CACHE[key] = robot
     return robot

@@ -5,6 +5,15 @@ Configurations q are pinocchio configurations [nq]; a floating base puts
 q[:7] = (x, y, z [m], qx, qy, qz, qw). Mimic joints (URDF <mimic>, MJCF couplings) are
 pinocchio `JointModelMimic` (no q or v entries of their own), so every q this class
 produces or reports satisfies them.
+
+Planning limits: `lower`/`upper` [nq] are what every planner part reads (IK bounds and
+clamps, seeds, mid/random/feature configurations). They are the pinocchio model's limits,
+narrowed by the sidecar's `joint_limit_margins` (robots/catalog.py; `narrowed_limits`):
+a downstream controller refuses targets within some margin of the URDF limits
+(unicontact_control keeps 0.05 rad from MOVO's arm limits), so the planner must not plan
+there. The pinocchio model itself keeps the description's true limits (`full_lower`/
+`full_upper` are its limits before the margins), and so does the independent checker
+(bench/checks.py, which reads the URDF XML and builds its own model).
 """
 
 from __future__ import annotations
@@ -15,6 +24,9 @@ import numpy as np
 import pinocchio as pin
 
 from unicontact_perception.errors import InvalidInput, RobotModelError
+
+from .catalog import joint_margin
+from .couplings import _intersect as intersect_range   # the MJCF couplings' range rule
 
 
 @dataclass(frozen=True)
@@ -61,6 +73,70 @@ def _skew_batch(r: np.ndarray) -> np.ndarray:
 
 
 SELF_COLLISION_TOLERANCE = 1e-3  # [m] overlap of two robot bodies still accepted
+BOUNDED_WIDTH = 1e6  # [rad or m] a wider range counts as unbounded (as ik_kinematics does)
+
+
+def _bounded(lo: float, hi: float) -> bool:
+    return bool(np.isfinite(lo) and np.isfinite(hi) and hi - lo < BOUNDED_WIDTH)
+
+
+def _shrunk(lo: float, hi: float, margin: float) -> tuple[float, float]:
+    """[lo + margin, hi - margin]; a range narrower than 2 margin becomes its midpoint
+    (a zero-width range: the joint does not move while planning), never inverted."""
+    if hi - lo >= 2.0 * margin:
+        return lo + margin, hi - margin
+    mid = 0.5 * (lo + hi)
+    return mid, mid
+
+
+def narrowed_limits(joints: list[JointInfo], lower: np.ndarray, upper: np.ndarray,
+                    margins: tuple[tuple[str, float], ...],
+                    follower_limits: dict[str, tuple[float, float]]
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Planning limits (copies of `lower`/`upper` [nq]) under `joint_limit_margins`.
+
+    For every independent, bounded (finite range), one-q joint (revolute, prismatic; a
+    continuous joint has no limits to keep away from): its range [lo, hi] becomes
+    [lo + m, hi - m] with m its margin (robots/catalog.py `joint_margin`: the last
+    matching pattern; none: 0); a range narrower than 2 m becomes its midpoint. Then,
+    for each mimic follower f = s * leader + o of that joint that a pattern matches and
+    whose own range (`follower_limits`: the description's, a follower has no q) is
+    bounded: that range is shrunk the same way by its own margin, mapped through the
+    mimic relation and intersected with the leader's (`couplings._intersect`, the rule the
+    MJCF couplings narrow leaders with), so every leader value keeps the follower inside
+    its own range minus margin. If the intersection is empty (the margins cannot all be
+    kept), the leader is pinned at the midpoint of the conflict, clipped into its range
+    before margins. Followers no pattern matches leave their leader as it was (URDF
+    mimic followers are otherwise not range-checked by the planner; MJCF followers are,
+    by robots/couplings.py). Locked joints are out of q: untouched.
+    """
+    lo_out, hi_out = np.array(lower, float), np.array(upper, float)
+    if not margins:
+        return lo_out, hi_out
+    followers: dict[str, list[JointInfo]] = {}
+    for j in joints:
+        if j.leader is not None and j.locked_value is None:
+            followers.setdefault(j.leader, []).append(j)
+    for j in joints:
+        if j.leader is not None or j.locked_value is not None or j.nq != 1:
+            continue
+        lo, hi = float(lower[j.idx_q]), float(upper[j.idx_q])
+        if not _bounded(lo, hi):
+            continue
+        rng = _shrunk(lo, hi, joint_margin(margins, j.name) or 0.0)
+        for f in followers.get(j.name, []):
+            m_f = joint_margin(margins, f.name)
+            own = follower_limits.get(f.name)
+            if m_f is None or own is None or not _bounded(*own) or abs(f.scaling) < 1e-12:
+                continue
+            f_lo, f_hi = _shrunk(own[0], own[1], m_f)
+            rng = intersect_range(rng, (f_lo - f.offset) / f.scaling,
+                                  (f_hi - f.offset) / f.scaling)
+        if rng[0] > rng[1]:
+            mid = float(np.clip(0.5 * (rng[0] + rng[1]), lo, hi))
+            rng = (mid, mid)
+        lo_out[j.idx_q], hi_out[j.idx_q] = rng
+    return lo_out, hi_out
 
 
 @dataclass(frozen=True)
@@ -92,8 +168,10 @@ class RobotModel:
     an MJCF mesh as its convex hull, as MuJoCo collides it): surface samples come from it.
     `convex_model` holds the same bodies as convex coal shapes (each mesh as its hull or a
     convex decomposition, robots/convex.py): every collision query runs on it, with coal's
-    signed distance. Methods share one internal pinocchio Data: safe to call repeatedly,
-    not from several threads at once.
+    signed distance. `lower`/`upper` [nq] are the planning limits: the model's, narrowed
+    by `limit_margins` (module docstring, `narrowed_limits`); `full_lower`/`full_upper`
+    the same before the margins. Methods share one internal pinocchio Data: safe to call
+    repeatedly, not from several threads at once.
     """
 
     name: str
@@ -110,6 +188,10 @@ class RobotModel:
     description_format: str = "urdf"                # "urdf" | "mjcf"
     # link pairs the description never lets collide (MJCF <exclude>, contype/conaffinity)
     excluded_pairs: frozenset = frozenset()
+    # sidecar joint_limit_margins ((pattern, margin), ...) and the description's own range
+    # of every 1-DOF joint (mimic followers included): planning limits, `narrowed_limits`
+    limit_margins: tuple = ()
+    description_limits: dict = field(default_factory=dict)
     _cloud_source: tuple | None = field(default=None, repr=False)  # (frame_ids, pts) dense
 
     def __post_init__(self) -> None:
@@ -139,7 +221,9 @@ class RobotModel:
         for j in self.independent_joints:
             if j.nq == 2:
                 lo[j.idx_q:j.idx_q + 2], hi[j.idx_q:j.idx_q + 2] = -1.0, 1.0
-        self.lower, self.upper = lo, hi
+        self.full_lower, self.full_upper = lo, hi    # before joint_limit_margins
+        self.lower, self.upper = narrowed_limits(self.joints, lo, hi, tuple(
+            self.limit_margins), dict(self.description_limits))
         self.velocity_limits = {j.name: float(self.model.velocityLimit[
             self.model.joints[self.model.getJointId(j.name)].idx_v])
             for j in self.independent_joints}
