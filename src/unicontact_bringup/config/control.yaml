@@ -25,6 +25,8 @@ joint_command_node:
     scene_clearance: 0.005          # approach / retreat keep this far from them [m]
     scene_max_age_sec: 60.0         # an older scene is not used [s]
     table_thickness: 0.04           # the support's box under its plane [m]
+    transit_time_limit_sec: 5.0     # straight approach through the scene: plan a transit (OMPL)
+    transit_clearance: 0.003        # transit states keep this much more clearance [m]
     require_scene: false            # true: refuse goals while no fresh scene is known
     arm_stiffness: 150.0            # joint stiffness K of the arm joints [N m/rad]
     finger_stiffness: 2.0           # K of the coupled finger DOF (finger1 drives all 3)

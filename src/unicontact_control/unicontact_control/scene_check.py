@@ -102,9 +102,14 @@ class PathChecker:
         self._request = coal.CollisionRequest()
         self._request.security_margin = float(config.clearance)
 
-    def collisions(self, q: np.ndarray) -> list[tuple[str, str]]:
-        """(robot body, obstacle) pairs within the clearance at model configuration q."""
+    def collisions(self, q: np.ndarray, extra: float = 0.0) -> list[tuple[str, str]]:
+        """(robot body, obstacle) pairs within the clearance (+ `extra` [m]) at model
+        configuration q."""
         pin, coal = self._pin, self._coal
+        request = self._request
+        if extra:
+            request = coal.CollisionRequest()
+            request.security_margin = float(self.config.clearance + extra)
         pin.updateGeometryPlacements(self.robot.model, self._data, self.robot.collision_model,
                                      self._gdata, np.asarray(q, float))
         objs = self.robot.collision_model.geometryObjects
@@ -114,7 +119,7 @@ class PathChecker:
             tf = coal.Transform3s(m.rotation, m.translation)
             for name, geometry, where in self._obstacles:
                 result = coal.CollisionResult()
-                if coal.collide(objs[i].geometry, tf, geometry, where, self._request, result):
+                if coal.collide(objs[i].geometry, tf, geometry, where, request, result):
                     hits.append((objs[i].name, name))
         return hits
 

@@ -159,17 +159,36 @@ def support_outline(points: np.ndarray, plane: np.ndarray, distance: float) -> n
 
 def support_box(plane: np.ndarray, outline: np.ndarray, thickness: float):
     """(half extents [3], rotation [3x3], centre [3]) [m] of the support's box: its top
-    face the outline's bounding rectangle on the plane (principal axes of the outline),
-    `thickness` [m] deep (the table top the planner avoids and execution checks)."""
+    face the outline's minimum-area bounding rectangle on the plane (one side along an
+    edge of the outline's convex hull: rotating calipers; a rectangle along the outline's
+    principal axes can overhang a partly seen table by decimetres), `thickness` [m] deep
+    (the table top the planner avoids and execution checks)."""
+    from scipy.spatial import ConvexHull, QhullError
+
     n = plane[:3] / np.linalg.norm(plane[:3])
     on_plane = outline - np.outer(outline @ n + plane[3], n)  # project onto the plane
     centre = on_plane.mean(axis=0)
     flat = on_plane - centre
-    _, _, vt = np.linalg.svd(flat - np.outer(flat @ n, n), full_matrices=True)
-    u = vt[0] - (vt[0] @ n) * n
-    u /= np.linalg.norm(u)
+    a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    xy = np.stack([flat @ a, flat @ b], axis=1)
+    try:
+        ring = xy[ConvexHull(xy).vertices]
+    except QhullError:  # degenerate (collinear) outline: its extent along the line
+        ring = xy
+    edges = np.roll(ring, -1, axis=0) - ring
+    lengths = np.linalg.norm(edges, axis=1)
+    edges, best = edges[lengths > 1e-12] / lengths[lengths > 1e-12, None], None
+    for e in edges if len(edges) else np.array([[1.0, 0.0]]):
+        f = np.array([-e[1], e[0]])
+        cu, cv = ring @ e, ring @ f
+        area = np.ptp(cu) * np.ptp(cv)
+        if best is None or area < best[0] - 1e-15:
+            best = (area, e, f, cu, cv)
+    _, e, f, cu, cv = best
+    u = e[0] * a + e[1] * b
     v = np.cross(n, u)
-    cu, cv = flat @ u, flat @ v
     half = np.array([(cu.max() - cu.min()) / 2, (cv.max() - cv.min()) / 2, thickness / 2])
     top = centre + u * (cu.max() + cu.min()) / 2 + v * (cv.max() + cv.min()) / 2
     return half, np.column_stack([u, v, n]), top - n * thickness / 2

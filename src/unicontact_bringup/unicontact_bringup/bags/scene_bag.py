@@ -34,8 +34,10 @@ from .bagio import RELIABLE_QOS, SENSOR_QOS, BagWriter
 CLOUD_TOPIC = "/movo_camera/point_cloud/points"
 JOINT_STATES_TOPIC = "/joint_states"
 TASK_TOPIC = "/unicontact/task_request"
-# MoveIt "homed" arm pose (movo_facts.md §1.6; left = sign-flipped), fingers open [rad].
-HOMED_RIGHT = (-1.5, -0.2, -0.15, -2.0, 2.0, -1.2354, -1.1)
+# MoveIt "tuck_right_arm" pose (movo_facts.md §1.6; left = sign-flipped), fingers open
+# [rad]: the arms' rest pose with the torso down. ("homed" assumes the torso at 0.35 m;
+# with it down the right forearm sits 5 cm under a 0.72 m table's near edge.)
+TUCKED_RIGHT = (-1.6, -1.5, 0.4, -2.7, 0.0, 0.5, -1.7)
 
 
 @dataclass(frozen=True)
@@ -104,8 +106,8 @@ class SceneBagSpec:
     torso: float = 0.0                 # [m] linear_joint
     pan: float = 0.0                   # [rad]
     tilt: float = -0.6                 # [rad], < 0 looks down
-    right_arm: tuple[float, ...] = HOMED_RIGHT
-    left_arm: tuple[float, ...] = tuple(-v for v in HOMED_RIGHT)
+    right_arm: tuple[float, ...] = TUCKED_RIGHT
+    left_arm: tuple[float, ...] = tuple(-v for v in TUCKED_RIGHT)
     fingers: tuple[float, float] = (0.0, 0.0)  # right, left finger angle [rad]
     noise: km.NoiseModel = field(default_factory=km.NoiseModel)
     seed: int = 0

@@ -22,8 +22,10 @@ from unicontact_control.plan import PlanParams, contact_input_from_msg, phase_ta
 from unicontact_control.safety import (TrackingMonitor, check_finite, check_fresh,
                                        check_limits, check_start, check_velocities)
 from unicontact_control.trajectory import plan_waypoints
-from unicontact_perception.errors import (ERROR_CODES, InvalidInput, StartStateMismatch,
-                                          Timeout, TrackingError, UniContactError)
+from unicontact_control.transit import TransitConfig, plan_transit
+from unicontact_perception.errors import (ERROR_CODES, InvalidInput, SceneCollision,
+                                          StartStateMismatch, Timeout, TrackingError,
+                                          UniContactError)
 
 from .messages import sample_trajectory, trajectory_msg
 
@@ -57,6 +59,8 @@ class ExecutionConfig:
     finger_stiffness: float
     max_squeeze_offset: float
     preempt_timeout_sec: float
+    transit_time_limit_sec: float = 5.0
+    transit_clearance: float = 0.003
 
 
 @dataclass(eq=False)
@@ -161,10 +165,12 @@ def _targets(ctx: GoalContext, goal, spec: ArmSpec, cfg: ExecutionConfig) -> dic
     return full
 
 
-def _plan(start, full, speed, hold, spec, cfg):
-    """Trajectory from the measured `start` through the phases, sampled and checked."""
+def _plan(start, full, speed, hold, spec, cfg, via=()):
+    """Trajectory from the measured `start` (through the transit waypoints `via`, part of
+    the approach) through the phases, sampled and checked."""
     names, lo, hi, vel, acc, _ = _vectors(spec, cfg)
-    traj = plan_waypoints(start, [("approach", full["approach"], 0.0),
+    traj = plan_waypoints(start, [*(("approach", q, 0.0) for q in via),
+                                  ("approach", full["approach"], 0.0),
                                   ("contact", full["contact"], 0.0),
                                   ("squeeze", full["squeeze"], 0.0),
                                   ("hold", full["squeeze"], hold),
@@ -191,6 +197,35 @@ def _check_scene(checker, spec, traj, samples) -> None:
             checker.check_path(phase, path)
 
 
+def _plan_clear_of_scene(checker, start, full, speed, hold, spec, cfg):
+    """_plan, and when its straight approach from `start` passes through the scene, the
+    approach through a collision-free transit (transit.py: OMPL RRT-Connect, states
+    cfg.transit_clearance clearer than the check) instead; the result is checked against
+    the scene either way (SceneCollision refuses the goal)."""
+    traj, samples = _plan(start, full, speed, hold, spec, cfg)
+    if checker is None:
+        return traj, samples
+    try:
+        _check_scene(checker, spec, traj, samples)
+        return traj, samples
+    except SceneCollision as exc:
+        if exc.details.get("phase") != "approach":
+            raise
+        straight = exc
+    _, lo, hi, *_ = _vectors(spec, cfg)
+    try:
+        path = plan_transit(
+            lambda q: not checker.collisions(spec.groups_to_model(q[:7], q[7:]),
+                                             cfg.transit_clearance),
+            start, full["approach"], np.minimum(lo, start), np.maximum(hi, start),
+            TransitConfig(time_limit_sec=cfg.transit_time_limit_sec))
+    except SceneCollision as exc:
+        raise SceneCollision(f"{straight}; {exc}", **straight.details) from exc
+    traj, samples = _plan(start, full, speed, hold, spec, cfg, via=path[1:-1])
+    _check_scene(checker, spec, traj, samples)
+    return traj, samples
+
+
 def _plan_and_publish(node, ctx, goal, spec, cfg):
     """Rest check -> plan -> start check -> publish. A start check that fails while the
     arm is still settling (e.g. onto the hold of a pre-empted goal) is retried until
@@ -201,8 +236,7 @@ def _plan_and_publish(node, ctx, goal, spec, cfg):
     checker = node.scene_checker(ctx.side)  # the scene at goal time (None: unchecked)
     while True:
         start = _wait_for_rest(node, ctx, cfg, deadline)
-        traj, samples = _plan(start, full, speed, hold, spec, cfg)
-        _check_scene(checker, spec, traj, samples)
+        traj, samples = _plan_clear_of_scene(checker, start, full, speed, hold, spec, cfg)
         try:
             t0 = _publish(node, ctx, spec, cfg, samples, start)
             return traj, t0, np.abs(full["squeeze"] - full["contact"])

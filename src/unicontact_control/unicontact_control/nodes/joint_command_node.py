@@ -38,9 +38,12 @@ Scene (issue #23): the newest SegmentedObject on `scene_topic` (default
 /unicontact/object, reliable transient-local: the segmentation node's latched output)
 carries the support plane, its outline and the clutter around the object, in base_link.
 When one younger than `scene_max_age_sec` (by arrival) is known, the planned approach
-and retreat are checked against it (unicontact_control.scene_check, coal) and a goal
-whose approach or retreat passes within `scene_clearance` of the table or clutter is
-refused with SCENE_COLLISION, nothing published. Without a scene the motion is not
+and retreat are checked against it (unicontact_control.scene_check, coal). When the
+straight approach from the measured state passes through the scene, the arm goes there
+through a collision-free transit instead (unicontact_control.transit: OMPL RRT-Connect
+within transit_time_limit_sec, states transit_clearance clearer), checked the same way;
+a goal whose approach or retreat still passes within `scene_clearance` of the table or
+clutter (or whose start is inside it) is refused with SCENE_COLLISION, nothing published. Without a scene the motion is not
 checked, unless `require_scene` (then SENSOR_STALE). /diagnostics reports the scene.
 """
 
@@ -101,6 +104,10 @@ PARAMS = {
                         "table and clutter [m]"),
     "scene_max_age_sec": (60.0, 0.0, 3600.0, "an older scene is not used [s]"),
     "table_thickness": (0.04, 0.001, 1.0, "the support's box under its plane [m]"),
+    "transit_time_limit_sec": (5.0, 0.1, 60.0, "planning time of a collision-free transit "
+                               "to the approach when the straight one hits the scene [s]"),
+    "transit_clearance": (0.003, 0.0, 0.2, "transit states keep this much more than "
+                          "scene_clearance from the scene [m]"),
     "arm_stiffness": (150.0, 1.0, 1e5, "joint stiffness K of arm joints [N m/rad]"),
     "finger_stiffness": (2.0, 0.01, 1e3, "stiffness K of the coupled finger DOF [N m/rad]"),
     "max_squeeze_offset": (0.3, 0.0, 1.0, "largest compliance offset accepted [rad]"),
