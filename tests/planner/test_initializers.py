@@ -174,7 +174,6 @@ def test_pipeline_names_the_hand_when_no_proposal_fits_it(tmp_path):
     from helpers.clouds import sphere_cloud
     from helpers.urdf_factory import write_primitive_hand_urdf
 
-    from unicontact_perception.object_cloud import ObjectCloud
     from unicontact_planner.pipeline import ContactSynthesizer, SynthesisConfig
     urdf = write_primitive_hand_urdf(tmp_path / "stiff_hand.urdf", 3, joint_limits=(-0.3, -0.25))
     hand = load_robot(str(urdf))

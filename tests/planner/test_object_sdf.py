@@ -97,6 +97,16 @@ def test_support_slab_and_scene_points_are_obstacles_only_where_they_are():
     assert abs(depth - 0.01) < 1e-9              # the deepest: 1 cm into the table top
 
 
+def _assert_gradient_matches_central_differences(env, obstacles, probe, step=1e-6):
+    """The environment's support gradient at probe [N, 3] against central differences of
+    the obstacles' exact (numpy) support distance."""
+    grad = env._plane_gradient(torch.as_tensor(probe)).numpy()
+    numeric = np.stack([(obstacles.plane_distance(probe + step * e)
+                         - obstacles.plane_distance(probe - step * e)) / (2 * step)
+                        for e in np.eye(3)], axis=1)
+    assert np.abs(grad - numeric).max() < 1e-5
+
+
 def _disc_surface(radius: float, thickness: float, spacing: float) -> np.ndarray:
     """Dense samples [S, 3] of a solid disc's surface (top at z = 0, axis z, centre 0)."""
     ring = np.arange(0.0, 2 * np.pi, spacing / radius)
@@ -135,13 +145,7 @@ def test_support_disc_reads_its_exact_signed_distance_and_gradient():
     assert np.abs(disc - exact).max() < spacing
     assert np.sign(disc[np.abs(exact) > spacing]).tolist() == np.sign(
         exact[np.abs(exact) > spacing]).tolist()
-    x = torch.as_tensor(probe)
-    grad = env._plane_gradient(x).numpy()
-    step = 1e-6
-    numeric = np.stack([(obstacles.plane_distance(probe + step * e)
-                         - obstacles.plane_distance(probe - step * e)) / (2 * step)
-                        for e in np.eye(3)], axis=1)
-    assert np.abs(grad - numeric).max() < 1e-5
+    _assert_gradient_matches_central_differences(env, obstacles, probe)
     # a point in the disc's lower half, near the axis, is pushed down, out of the bottom
     below = torch.tensor([[0.01, 0.0, -0.08]], dtype=torch.float64)
     assert np.allclose(env._plane_gradient(below).numpy(), [[0, 0, -1]])
@@ -221,9 +225,4 @@ def test_table_box_from_the_outline_reads_its_signed_distance_grown_by_the_clear
                                                                  rng=0))), obstacles)
     x = torch.as_tensor(probe)
     np.testing.assert_allclose(env._plane_distance(x).numpy(), read, atol=1e-12)
-    grad = env._plane_gradient(x).numpy()
-    step = 1e-6
-    numeric = np.stack([(obstacles.plane_distance(probe + step * e)
-                         - obstacles.plane_distance(probe - step * e)) / (2 * step)
-                        for e in np.eye(3)], axis=1)
-    assert np.abs(grad - numeric).max() < 1e-5
+    _assert_gradient_matches_central_differences(env, obstacles, probe)

@@ -20,7 +20,6 @@ BAG = REPO / "tests" / "fixtures" / "bags" / "ball_lift_sd"
 
 
 def outputs_bag(path: Path) -> Path:
-    from sensor_msgs.msg import PointCloud2
     from unicontact_msgs.msg import Contact, ContactSet, SegmentedObject
 
     from unicontact_perception.cloud_io import build_cloud

@@ -180,7 +180,7 @@ def build_cloud(arrays: Mapping[str, np.ndarray], *, frame_id: str = "",
     items = [(str(k), np.asarray(v)) for k, v in arrays.items()]
     lead = items[0][1].shape[:2] if items[0][1].ndim >= 2 else items[0][1].shape[:1]
     organised = len(lead) == 2 and items[0][1].ndim >= 2
-    fields, formats, cursor = [], [], 0
+    fields, cursor = [], 0
     for name, arr in items:
         key = arr.dtype.str[1:]
         if key not in _DATATYPE_OF:

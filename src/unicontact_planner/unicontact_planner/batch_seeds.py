@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 from .batch_ik import Seeds
 from .hand_templates import best_templates
 from .ik_kinematics import PointKinematics
-from .ik_seeds import fixed_candidates, floating_candidates, named_poses
+from .ik_seeds import floating_candidates, named_poses
 
 TEMPLATE_SEEDS = 3        # best-matching hand templates whose fits seed the batch
 PERTURB_ANGLE = 0.35      # [rad] rms of the random turn of filled-in rows

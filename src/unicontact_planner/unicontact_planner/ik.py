@@ -320,7 +320,6 @@ def push_out(robot, result: IKResult, contact_points, contact_normals, field: Po
     The result with the new configuration when it keeps every contact within reach and
     passes the self-collision check, else None."""
     config = config or IKConfig()
-    frames = list(robot.contact_frames)
     surfaces = [robot.contact_surfaces[name] for name in result.assignment]
     frame_ids = np.array([s.frame_id for s in surfaces])
     link_normals = []

@@ -3,9 +3,13 @@ uses (perception, planner, control), ros2/demos style."""
 
 from __future__ import annotations
 
+import sys
+
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+GIL_SWITCH_INTERVAL_S = 2e-4  # Python's default is 5e-3
 
 
 def spin_until_shutdown(node, threads: int | None = None) -> None:
@@ -17,6 +21,10 @@ def spin_until_shutdown(node, threads: int | None = None) -> None:
         if threads is None:
             rclpy.spin(node)
         else:
+            # The executor's Python wait loop would hold the GIL for up to a switch
+            # interval (5 ms) each time a worker's torch / numpy call gives it up: the
+            # workers' compute ran several times slower (docs/benchmarks.md).
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
             executor = MultiThreadedExecutor(num_threads=threads)
             executor.add_node(node)
             executor.spin()

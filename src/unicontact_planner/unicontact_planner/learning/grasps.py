@@ -195,7 +195,6 @@ def sample_grasps(hand: HandSampler, points: np.ndarray, normals: np.ndarray,
     tree = cKDTree(points)
     field = PotentialField(points, normals)
     cos_max = np.cos(np.deg2rad(config.max_pad_angle))
-    F = len(hand.tip_frames)
     out: list[Grasp] = []
     for _ in range(config.palm_poses):
         pos, quat = hand.palm_pose(points, rng)
