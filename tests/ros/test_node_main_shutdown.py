@@ -5,11 +5,24 @@ an RCLError that is not that race."""
 
 from __future__ import annotations
 
+import sys
+
 import pytest
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+
+from unicontact_perception.nodes.spin import GIL_SWITCH_INTERVAL_S
+
+
+@pytest.fixture(autouse=True)
+def _keep_switch_interval():
+    """main() sets the process's GIL switch interval for its executor (nodes/spin.py);
+    here that process is pytest's, whose later ROS clients must not inherit it."""
+    before = sys.getswitchinterval()
+    yield
+    sys.setswitchinterval(before)
 
 
 class _Probe(Node):
@@ -36,8 +49,11 @@ def test_spin_error_after_shutdown_is_a_clean_exit(which, monkeypatch):
         raise _rclpy.RCLError("failed to initialize wait set: the given context is not valid")
 
     monkeypatch.setattr(MultiThreadedExecutor, "spin", spin_until_context_dies)
+    sys.setswitchinterval(5e-3)
     assert _entry(which, monkeypatch)() == 0
     assert not rclpy.ok()
+    # every node's executor spins at the short GIL switch interval (nodes/spin.py)
+    assert sys.getswitchinterval() == pytest.approx(GIL_SWITCH_INTERVAL_S)
 
 
 @pytest.mark.parametrize("which", ["planner", "control", "perception"])
