@@ -166,7 +166,7 @@ def scene_obstacles(plane, points, centre, clearance: float = SCENE_CLEARANCE,
         raise InvalidInput(f"scene clearance must be >= 0 [m], got {clearance}")
     if plane.size == 0 and len(points) == 0:
         return None
-    support = None
+    support = box = None
     if plane.size:
         norm = np.linalg.norm(plane[:3]) if plane.size == 4 else np.nan
         if not (plane.size == 4 and np.all(np.isfinite(plane)) and 0.5 < norm < 2.0):
@@ -178,18 +178,21 @@ def scene_obstacles(plane, points, centre, clearance: float = SCENE_CLEARANCE,
                                f"{-(centre @ n + d):.3f} m below the support plane: its "
                                "normal must point to the free side", plane=plane.tolist())
         support = (n, d - clearance)
-        outline = np.zeros((0, 3)) if outline is None else np.asarray(outline, float)
-        if len(outline) >= 3:
-            if not np.all(np.isfinite(outline)):
-                raise InvalidInput("support_outline has non-finite points")
-            half, R, box_centre = support_box(np.r_[n, d], outline.reshape(-1, 3),
-                                              SUPPORT_BOX_THICKNESS)
-            if np.min(half[:2]) > 1e-6:
-                return Obstacles(support_plane=support, points=points,
-                                 radius=float(clearance), support_centre=centre,
-                                 support_box=(half + clearance, R, box_centre))
+        box = _grown_support_box(np.r_[n, d], outline, clearance)
     return Obstacles(support_plane=support, points=points, radius=float(clearance),
-                     support_centre=centre)
+                     support_centre=centre, support_box=box)
+
+
+def _grown_support_box(plane: np.ndarray, outline, clearance: float):
+    """The support's box under `outline` [P, 3] (perception's support_box), grown by the
+    clearance [m]; None for fewer than 3 outline points or a degenerate (flat) outline."""
+    outline = np.zeros((0, 3)) if outline is None else np.asarray(outline, float).reshape(-1, 3)
+    if len(outline) < 3:
+        return None
+    if not np.all(np.isfinite(outline)):
+        raise InvalidInput("support_outline has non-finite points")
+    half, R, centre = support_box(plane, outline, SUPPORT_BOX_THICKNESS)
+    return (half + clearance, R, centre) if np.min(half[:2]) > 1e-6 else None
 
 
 def transform_scene(plane, points, T: np.ndarray, outline=None):
@@ -415,18 +418,24 @@ class EnvironmentSDF:
         return grad
 
 
-def obstacle_depth(obstacles: Obstacles, world: np.ndarray) -> float:
-    """Deepest of world points [L, 3] [m] behind the support plane or within the scene
-    points' radius [m] (<= 0: all clear), exact (no grid)."""
+def obstacle_depths(obstacles: Obstacles, world: np.ndarray) -> np.ndarray:
+    """Depth [L] [m] of each world point [L, 3] inside the support or within the scene
+    points' radius (<= 0: clear; -inf without obstacles), exact (no grid)."""
     from scipy.spatial import cKDTree
 
-    depth = -np.inf
+    world = np.asarray(world, dtype=float).reshape(-1, 3)
+    depth = np.full(len(world), -np.inf)
     if obstacles.support_plane is not None:
-        depth = max(depth, float(np.max(-obstacles.plane_distance(world))))
+        depth = np.maximum(depth, -obstacles.plane_distance(world))
     if len(obstacles.points):
-        distance = cKDTree(obstacles.points).query(world)[0]
-        depth = max(depth, float(np.max(obstacles.radius - distance)))
+        depth = np.maximum(depth, obstacles.radius - cKDTree(obstacles.points).query(world)[0])
     return depth
+
+
+def obstacle_depth(obstacles: Obstacles, world: np.ndarray) -> float:
+    """Deepest of world points [L, 3] [m] in the obstacles (obstacle_depths; <= 0: all
+    clear)."""
+    return float(np.max(obstacle_depths(obstacles, world), initial=-np.inf))
 
 
 def approachable(points: np.ndarray, normals: np.ndarray, obstacles: Obstacles | None,
@@ -440,14 +449,7 @@ def approachable(points: np.ndarray, normals: np.ndarray, obstacles: Obstacles |
         return np.ones(len(points), dtype=bool)
     s = np.linspace(0.0, float(distance), max(int(steps), 2))
     samples = points[:, None, :] - s[None, :, None] * np.asarray(normals, float)[:, None, :]
-    flat = samples.reshape(-1, 3)
-    depth = np.full(len(flat), -np.inf)
-    if obstacles.support_plane is not None:
-        depth = np.maximum(depth, -obstacles.plane_distance(flat))
-    if len(obstacles.points):
-        from scipy.spatial import cKDTree
-
-        depth = np.maximum(depth, obstacles.radius - cKDTree(obstacles.points).query(flat)[0])
+    depth = obstacle_depths(obstacles, samples.reshape(-1, 3))
     return np.all(depth.reshape(len(points), -1) <= 0.0, axis=1)
 
 

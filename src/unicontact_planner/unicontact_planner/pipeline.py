@@ -35,8 +35,8 @@ from .robots import RobotModel, load_robot
 from .object_sdf import Obstacles
 from .stages import (ADAPT_REFINE, PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage,
                      adapted_contacts, bounded_cloud, contact_cloud, feasible_region_sets,
-                     further_failure,
-                     iter_proposals, no_proposal_failure, penetration_limit, refine_stage)
+                     further_failure, iter_proposals, no_proposal_failure, penetration_limit,
+                     refine_stage)
 
 MIN_REGIONS = 4    # coarsest segmentation tried when no region set is feasible
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")

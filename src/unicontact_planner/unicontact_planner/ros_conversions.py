@@ -7,7 +7,7 @@ functions fill message instances handed in, nested types are reached from instan
 - segmented objects between the planner nodes travel as float64 x y z normal_* clouds
   (`fill_segmented_object64` / `segmented_object_from_msg64`), so every node sees the
   exact arrays the synthesis node segmented (distributed == in_process), with the
-  request's scene (`fill_scene64` / `scene_from_msg64`);
+  request's scene (`fill_scene64` / `scene_from_msg`);
 - wrenches, points, vectors, poses, joint states <-> numpy / dicts;
 - ContactSet <-> the result object of interfaces.md §2 (`SynthesisResult.to_json()`):
   `fill_contact_set(msg, result_json, frame)` and `result_from_contact_set(msg)`;
@@ -63,6 +63,15 @@ def request_wrench_and_mu(wrench_msg: Any, friction_coefficient: float,
     if not np.isfinite(mu) or mu < 0:
         raise InvalidInput(f"friction_coefficient must be >= 0 (0 = default), got {mu}")
     return w, (mu if mu > 0 else default_mu)
+
+
+def request_max_normal_force(value: float) -> float | None:
+    """A request's max_normal_force [N], validated (InvalidInput on NaN / negative); 0
+    means the refinement's default (None)."""
+    f_max = float(value)
+    if not (np.isfinite(f_max) and f_max >= 0):
+        raise InvalidInput(f"max_normal_force must be >= 0 [N] (0 = default), got {f_max}")
+    return f_max or None
 
 
 def set_wrench(msg: Any, value) -> Any:
@@ -171,9 +180,10 @@ def fill_scene64(msg: Any, plane, points, outline=()) -> Any:
     return msg
 
 
-def scene_from_msg64(msg: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def scene_from_msg(msg: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(support plane [4] or empty, obstacle points [M, 3], support outline [P, 3]) [m]
-    of a SegmentedObject."""
+    of a message with SegmentedObject's scene fields (a SegmentedObject, a
+    SynthesizeContacts request)."""
     from unicontact_perception.cloud_io import cloud_to_xyz
 
     plane = np.asarray(list(msg.support_plane), dtype=float)

@@ -43,8 +43,9 @@ straight approach from the measured state passes through the scene, the arm goes
 through a collision-free transit instead (unicontact_control.transit: OMPL RRT-Connect
 within transit_time_limit_sec, states transit_clearance clearer), checked the same way;
 a goal whose approach or retreat still passes within `scene_clearance` of the table or
-clutter (or whose start is inside it) is refused with SCENE_COLLISION, nothing published. Without a scene the motion is not
-checked, unless `require_scene` (then SENSOR_STALE). /diagnostics reports the scene.
+clutter (or whose start is inside it) is refused with SCENE_COLLISION, nothing
+published. Without a scene the motion is not checked, unless `require_scene` (then
+SENSOR_STALE). /diagnostics reports the scene.
 """
 
 from __future__ import annotations

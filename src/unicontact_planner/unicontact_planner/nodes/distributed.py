@@ -43,7 +43,8 @@ from ..pipeline import MIN_REGIONS, ContactResult, SynthesisResult
 from ..robots import load_robot
 from ..robots.catalog import bundled_specs
 from ..ros_conversions import (contact_arrays, fill_scene64, fill_segmented_object64,
-                               joint_state_dict, pose_arrays, set_joint_state, set_wrench, wrench_array, xyz)
+                               joint_state_dict, pose_arrays, set_joint_state, set_wrench,
+                               wrench_array, xyz)
 from .common import RELIABLE
 from ..stages import (bounded_cloud, contact_cloud, further_failure, no_proposal_failure,
                       penetration_limit)
@@ -130,6 +131,10 @@ class DistributedSynthesis:
         # the IK node avoids the whole cloud and the scene
         cloud = contact_cloud(whole, task.obstacles(self.p["scene_clearance_m"]),
                               self.config.approach_distance)
+        ik_whole = None if cloud is whole else fill_scene64(
+            fill_segmented_object64(SegmentedObject(), whole, regions_from_labels(
+                whole, np.zeros(whole.num_points, dtype=np.int64), num_regions=1)),
+            task.support_plane, task.scene_points, task.support_outline)
         base = dict(robot=robot, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
 
         def result(success, status, message, stage="", **extra) -> dict:
@@ -151,11 +156,8 @@ class DistributedSynthesis:
                     ticket.stage = "segmentation"
                 regions = segment(cloud, replace(seg_cfg, num_regions=num_regions), deadline)
                 obj = fill_segmented_object64(SegmentedObject(), cloud, regions)
-                ik_obj = obj if cloud is whole else fill_segmented_object64(
-                    SegmentedObject(), whole, regions_from_labels(
-                        whole, np.zeros(whole.num_points, dtype=np.int64), num_regions=1))
-                fill_scene64(ik_obj, task.support_plane, task.scene_points,
-                             task.support_outline)
+                ik_obj = ik_whole or fill_scene64(obj, task.support_plane, task.scene_points,
+                                                  task.support_outline)
                 ms["segmentation"] += (time.perf_counter() - t) * 1e3
                 proposals = self._propose(obj, w, robot, K, mu, seed, task.init, limit, ms,
                                           deadline, ticket)

@@ -32,7 +32,7 @@ from unicontact_perception.limits import check_contacts
 from ..ik import PotentialField
 from ..object_sdf import SCENE_CLEARANCE, scene_obstacles
 from ..robots import load_robot
-from ..ros_conversions import (contact_arrays, joint_state_dict, scene_from_msg64,
+from ..ros_conversions import (contact_arrays, joint_state_dict, scene_from_msg,
                                segmented_object_from_msg64, set_joint_state, set_pose, set_xyz)
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node,
@@ -99,7 +99,7 @@ class IKNode(Node):
             check_contacts(positions.shape[0])  # bounded before work (limits.py)
             frames = tuple(str(f) for f in request.contact_frames if str(f))
             stage = self.stage(str(request.robot), frames, joint_state_dict(request.seed_state))
-            plane, points, outline = scene_from_msg64(request.object)
+            plane, points, outline = scene_from_msg(request.object)
             obstacles = scene_obstacles(plane, points, cloud.com,
                                         self.p["scene_clearance_m"], outline)
             solve_start = time.perf_counter()  # time_ms: the solve, not a first model build

@@ -18,12 +18,12 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from unicontact_msgs.srv import RefineContacts
 
-from unicontact_perception.errors import ERROR_CODES, InvalidInput, status_of
+from unicontact_perception.errors import ERROR_CODES, status_of
 from unicontact_perception.limits import check_contacts
 
 from ..refine import RegionSurfaces
-from ..ros_conversions import (fill_refined_contacts, request_wrench_and_mu,
-                               segmented_object_from_msg64)
+from ..ros_conversions import (fill_refined_contacts, request_max_normal_force,
+                               request_wrench_and_mu, segmented_object_from_msg64)
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node,
                      request_deadline)
@@ -55,14 +55,11 @@ class RefinementNode(Node):
         try:
             cloud, regions, surfaces = self.objects.get(request.object)
             w, mu = request_wrench_and_mu(request.target_wrench, request.friction_coefficient)
-            f_max = float(request.max_normal_force)
-            if not (np.isfinite(f_max) and f_max >= 0):
-                raise InvalidInput(f"max_normal_force must be >= 0 [N] (0 = default), got "
-                                   f"{f_max}")
+            f_max = request_max_normal_force(request.max_normal_force)
             indices = np.asarray(request.point_indices, dtype=np.int64)
             check_contacts(indices.size)  # bounded before work (limits.py)
             refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
-                                   deadline=deadline, max_normal_force=f_max or None)
+                                   deadline=deadline, max_normal_force=f_max)
             fill_refined_contacts(response.contacts, refined, regions.labels, w, cloud.com, mu,
                                   cloud.frame)
             response.point_indices = [int(i) for i in refined.contact_indices]

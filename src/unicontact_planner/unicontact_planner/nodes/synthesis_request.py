@@ -41,8 +41,9 @@ from unicontact_perception.scene import BASE_FRAME, IR_FRAMES, RGB_FRAMES, camer
 from ..object_sdf import scene_obstacles, transform_scene
 from ..pipeline import STAGES, failure_result
 from ..robots.catalog import bundled_specs
-from ..ros_conversions import (fill_contact_set, request_object_cloud, transform_cloud,
-                               request_wrench_and_mu, transform_result, wrench_array, xyz)
+from ..ros_conversions import (fill_contact_set, request_max_normal_force, request_object_cloud,
+                               request_wrench_and_mu, scene_from_msg, transform_cloud,
+                               transform_result, wrench_array, xyz)
 
 MOVO_ARMS = {"movo": ("movo_right", "movo_left"), "movo_right": ("movo_right",),
              "movo_left": ("movo_left",)}
@@ -138,35 +139,26 @@ def parse_request(req, default_budget_s: float, default_mu: float = 0.5,
                                  frame=frame)
     plane, points, outline = _scene(req, frame)
     scene_obstacles(plane, points, cloud.com, outline=outline)  # validated before any work
-    f_max = float(req.max_normal_force)
-    if not (math.isfinite(f_max) and f_max >= 0):
-        raise InvalidInput(f"max_normal_force must be >= 0 [N] (0 = default), got {f_max}")
+    f_max = request_max_normal_force(req.max_normal_force)
     return SynthesisTask(cloud=cloud, wrench=w, robot=robot, num_contacts=K,
                          mu=mu, seed=int(req.seed), init=init,
                          contact_frames=tuple(str(f) for f in req.contact_frames if str(f)),
                          budget_s=budget if budget > 0 else default_budget_s, frame=frame,
                          stamp=req.cloud.header.stamp, deadline=deadline,
                          support_plane=plane, scene_points=points, support_outline=outline,
-                         max_normal_force=f_max or None)
+                         max_normal_force=f_max)
 
 
 def _scene(req, frame: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(support plane [4] or empty, scene points [M, 3], support outline [P, 3]) of a
-    request, in the cloud frame."""
-    from unicontact_perception.cloud_io import cloud_to_xyz
-
-    plane = np.asarray(list(req.support_plane), dtype=float)
-    points = np.zeros((0, 3))
+    request, in the cloud frame (WrongFrame for obstacles in another)."""
     obstacles = req.obstacles
-    if int(obstacles.width) * int(obstacles.height):
-        other = str(obstacles.header.frame_id)
-        if other and other != frame:
-            raise WrongFrame(f"obstacles are in frame '{other}' but the cloud in '{frame}'; "
-                             "express both in the cloud frame", obstacles_frame=other,
-                             cloud_frame=frame)
-        points = cloud_to_xyz(obstacles, organised=False, remove_nans=True)
-    outline = np.array([xyz(p) for p in req.support_outline], dtype=float).reshape(-1, 3)
-    return plane, points, outline
+    other = str(obstacles.header.frame_id)
+    if int(obstacles.width) * int(obstacles.height) and other and other != frame:
+        raise WrongFrame(f"obstacles are in frame '{other}' but the cloud in '{frame}'; "
+                         "express both in the cloud frame", obstacles_frame=other,
+                         cloud_frame=frame)
+    return scene_from_msg(req)
 
 
 @dataclass

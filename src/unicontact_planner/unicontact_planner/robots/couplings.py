@@ -326,7 +326,7 @@ def _eliminate(equations: list[_Equation], joints: dict[str, JointSlot], source:
 
 
 # ----- ranges --------------------------------------------------------------------------
-def _intersect(rng: tuple[float, float], lo: float, hi: float) -> tuple[float, float]:
+def intersect_range(rng: tuple[float, float], lo: float, hi: float) -> tuple[float, float]:
     return max(rng[0], min(lo, hi)), min(rng[1], max(lo, hi))
 
 
@@ -468,7 +468,7 @@ def resolve_couplings(path: Path, joints: dict[str, JointSlot], source: str) -> 
                                   f"{s.upper:.4g}]", source=source, joint=name)
     for name, (leader, s, o) in followers.items():
         f = joints[name]
-        ranges[leader] = _intersect(ranges[leader], (f.lower - o) / s, (f.upper - o) / s)
+        ranges[leader] = intersect_range(ranges[leader], (f.lower - o) / s, (f.upper - o) / s)
         why[leader].append(f"{name} = {s:.4g} * {leader} + {o:.4g} in [{f.lower:.4g}, "
                            f"{f.upper:.4g}]")
     multi = []
@@ -485,7 +485,7 @@ def resolve_couplings(path: Path, joints: dict[str, JointSlot], source: str) -> 
                                       source=source, tendon=t.name)
         elif len(d) == 1:
             (leader, c), = d.items()
-            ranges[leader] = _intersect(ranges[leader], (t.range[0] - e) / c,
+            ranges[leader] = intersect_range(ranges[leader], (t.range[0] - e) / c,
                                         (t.range[1] - e) / c)
             why[leader].append(f"tendon {t.name} = {c:.4g} * {leader} + {e:.4g} in "
                                f"[{t.range[0]:.4g}, {t.range[1]:.4g}]")

@@ -26,7 +26,7 @@ import pinocchio as pin
 from unicontact_perception.errors import InvalidInput, RobotModelError
 
 from .catalog import joint_margin
-from .couplings import _intersect as intersect_range   # the MJCF couplings' range rule
+from .couplings import intersect_range   # the MJCF couplings' range rule
 
 
 @dataclass(frozen=True)
@@ -102,7 +102,7 @@ def narrowed_limits(joints: list[JointInfo], lower: np.ndarray, upper: np.ndarra
     for each mimic follower f = s * leader + o of that joint that a pattern matches and
     whose own range (`follower_limits`: the description's, a follower has no q) is
     bounded: that range is shrunk the same way by its own margin, mapped through the
-    mimic relation and intersected with the leader's (`couplings._intersect`, the rule the
+    mimic relation and intersected with the leader's (`couplings.intersect_range`, the rule the
     MJCF couplings narrow leaders with), so every leader value keeps the follower inside
     its own range minus margin. If the intersection is empty (the margins cannot all be
     kept), the leader is pinned at the midpoint of the conflict, clipped into its range
