@@ -70,6 +70,22 @@ def test_round_trip_messages_and_order(bag):
             assert back == msg
     only = list(reader.messages(topics=["/task"]))
     assert len(only) == 1 and json.loads(only[0].deserialize().data) == {"id": "t"}
+    assert [m.publish_time for m in got] == [m.log_time for m in got]  # none given
+
+
+def test_publish_time_is_the_given_send_time(tmp_path):
+    from std_msgs.msg import String
+
+    from mcap.reader import make_reader
+
+    with BagWriter(tmp_path / "b") as w:
+        w.write("/a", String(data="x"), T0 + 7, publish_time_ns=T0 + 3)
+        w.write("/a", String(data="y"), T0 + 9)
+    assert [(m.log_time, m.publish_time) for m in BagReader(tmp_path / "b").messages()] == [
+        (T0 + 7, T0 + 3), (T0 + 9, T0 + 9)]
+    with open(next((tmp_path / "b").glob("*.mcap")), "rb") as fh:  # as any mcap reader sees it
+        assert [(m.log_time, m.publish_time) for _, _, m in make_reader(fh).iter_messages()] \
+            == [(T0 + 7, T0 + 3), (T0 + 9, T0 + 9)]
 
 
 def test_metadata_is_rosbag2_v9_and_matches_the_file(bag):

@@ -201,6 +201,10 @@ def test_ik_stage_work_is_fixed_and_the_callers_deadline_only_cuts_it():
     unlimited, failure = stage.solve(contacts, inward, field, seed=0)
     assert failure and stage._batch.iterations_run == stage.batch_config.iterations
     again, _ = stage.solve(contacts, inward, field, seed=0)
-    np.testing.assert_array_equal(unlimited.q, again.q)     # same input, same answer
+    # Same input, same answer, to rounding: proxsuite's AVX2/AVX-512 builds sum in an order
+    # that depends on where their work buffers fall in memory (the same box QP solved 10
+    # times in one process differs in the last bits for 22 of 60 QPs of this very solve;
+    # the SSE build for none), so repeats agree to ~1e-15, not bit for bit.
+    np.testing.assert_allclose(unlimited.q, again.q, rtol=0.0, atol=1e-9)
     limited, failure = stage.solve(contacts, inward, field, seed=0, time_left=0.0)
     assert failure and stage._batch.iterations_run == 1

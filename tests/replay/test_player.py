@@ -25,19 +25,25 @@ def play(tmp_path, name, **kw):
 
 
 def log_times(bag, topic):
+    """Receive times [s]."""
     return np.array([m.log_time for m in BagReader(bag).messages(topics=[topic])]) * 1e-9
+
+
+def send_times(bag, topic):
+    """Publish (send) times [s]."""
+    return np.array([m.publish_time for m in BagReader(bag).messages(topics=[topic])]) * 1e-9
 
 
 @pytest.mark.parametrize("rate", [1.0, 2.0])
 def test_original_timing_scaled_by_rate(tmp_path, rate):
     out = play(tmp_path, f"r{rate}", rate=rate, topics=["/joint_states"],
                record_topics=["/joint_states"])
-    t = log_times(out, "/joint_states")
+    t = send_times(out, "/joint_states")
     assert len(t) == 51
     span = t[-1] - t[0]
-    # 0.5 s of 100 Hz joint states: never faster than the bag (scaled). The recorder's
-    # receipt times also carry its executor's stalls on a loaded 2-core machine (seen:
-    # +0.5 s), so the upper bound only catches a player that ignores the rate.
+    # 0.5 s of 100 Hz joint states: never faster than the bag (scaled). The player's own
+    # sleeps overshoot on a loaded 2-core machine, so the upper bound only catches a
+    # player that ignores the rate.
     assert 0.5 / rate - 0.05 < span < 0.5 / rate + 1.0
     assert check_bag(out).ok
 
@@ -47,10 +53,12 @@ def test_rate_zero_plays_back_to_back_and_loop_repeats(tmp_path):
                record_topics=["/joint_states"])
     t = log_times(out, "/joint_states")
     assert len(t) == 3 * 51
-    # Three 0.5 s bags played at their own timing take >= 1.5 s; back to back they take a
-    # few ms plus the recorder's stalls on a loaded machine (above 0.5 s with 8 busy
-    # processes on this 2-core machine).
-    assert t[-1] - t[0] < 1.0
+    # When the player sent them (the recorded DDS source timestamps; receipt times carry
+    # the recorder's own stalls on a loaded machine, above 1 s on a busy 2-core one):
+    # three 0.5 s bags at their own timing would take 1.5 s, back to back a few ms.
+    sent = send_times(out, "/joint_states")
+    assert np.all(np.diff(sent) >= 0) and np.all(sent <= t + 1e-3)
+    assert sent[-1] - sent[0] < 0.5
 
 
 def test_remap_and_exclude(tmp_path):

@@ -100,7 +100,10 @@ def graph(tmp_path_factory):
         assert g.spin_until(lambda: g.cloud_pub.get_subscription_count() > 0
                             and g.joint_pub.get_subscription_count() > 0
                             and g.node.count_publishers("/unicontact/object") > 0, 10.0)
-        g.publish_head()  # the node must use this tilt: the default 0 would look level
+        # The node must use this tilt (the default 0 would look level). /joint_states is
+        # best effort on the node's side: a single sample can be lost while discovery
+        # completes, so publish until its diagnostics say it holds the head joints.
+        assert g.head_in_use(timeout=20.0), "the node never used the published head tilt"
         yield g
         assert node.alive, node.log_text(tail=3000)
         g.node.destroy_node()
@@ -149,6 +152,18 @@ class Client:
                          position=[0.0, 0.0, tilt])
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.joint_pub.publish(msg)
+
+    def head_in_use(self, timeout: float) -> bool:
+        """Publish the head joint state until the node's diagnostics report it."""
+        def used() -> bool:
+            return any("tilt_joint" in kv.value for d in self.diagnostics for s in d.status
+                       for kv in s.values if kv.key == "camera_pose_source")
+
+        deadline = time.monotonic() + timeout
+        while not used() and time.monotonic() < deadline:
+            self.publish_head()
+            self.spin_until(used, min(0.5, deadline - time.monotonic()))
+        return used()
 
     def object_with_stamp(self, stamp: float, frame: PointCloud2 | None = None,
                           timeout: float = 20.0) -> SegmentedObject:

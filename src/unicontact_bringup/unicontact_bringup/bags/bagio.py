@@ -4,7 +4,8 @@
 MCAP layout (rosbag2_storage_mcap): profile "ros2"; one schema per type (name
 `pkg/msg/Type`, encoding `ros2msg`, the full definition text of schemas.py); one channel
 per topic (message encoding `cdr`, metadata `offered_qos_profiles` (YAML text) and
-`topic_type_hash` (RIHS01)); messages with log_time = publish_time = receive time [ns];
+`topic_type_hash` (RIHS01)); messages with log_time = receive time and publish_time = send
+time (the DDS source timestamp where the writer is given it, else the receive time) [ns];
 chunked, zstd-compressed (the `zstd_small` preset: 4 MiB chunks); a "rosbag2" metadata
 record with ROS_DISTRO. Messages are CDR bytes from rclpy.serialization.
 """
@@ -90,9 +91,12 @@ class BagWriter:
                       "topic_type_hash": info.type_hash})
         self.topics[name] = info
 
-    def write(self, topic: str, msg: Any, t_ns: int, type_name: str | None = None) -> None:
+    def write(self, topic: str, msg: Any, t_ns: int, type_name: str | None = None,
+              publish_time_ns: int | None = None) -> None:
         """msg: a rosidl message (serialized here) or CDR bytes (then type_name or a prior
-        add_topic is needed). t_ns: receive time [ns since epoch]."""
+        add_topic is needed). t_ns: receive time [ns since epoch] (the log time);
+        publish_time_ns: when the publisher sent it (the DDS source timestamp, as rosbag2
+        records it) [ns], default t_ns."""
         from rclpy.serialization import serialize_message
 
         if topic not in self.topics:
@@ -103,8 +107,9 @@ class BagWriter:
             else serialize_message(msg)
         t_ns = int(t_ns)
         info = self.topics[topic]
+        publish_ns = t_ns if publish_time_ns is None else int(publish_time_ns)
         self._mcap.add_message(self._channels[topic], log_time=t_ns, data=data,
-                               publish_time=t_ns, sequence=info.count)
+                               publish_time=publish_ns, sequence=info.count)
         info.count += 1
         self._t0 = t_ns if self._t0 is None else min(self._t0, t_ns)
         self._t1 = max(self._t1, t_ns)
@@ -167,8 +172,9 @@ class _NoAliases(yaml.SafeDumper):
 class BagMessage:
     topic: str
     type: str
-    log_time: int  # [ns]
+    log_time: int  # receive time [ns]
     data: bytes
+    publish_time: int = 0  # send time [ns] (rosbag2: the DDS source timestamp)
 
     def deserialize(self) -> Any:
         from rclpy.serialization import deserialize_message
@@ -215,7 +221,8 @@ class BagReader:
                 for schema, channel, message in reader.iter_messages(
                         topics=None if wanted is None else sorted(wanted), log_time_order=True):
                     yield BagMessage(channel.topic, schema.name if schema else "",
-                                     message.log_time, bytes(message.data))
+                                     message.log_time, bytes(message.data),
+                                     message.publish_time)
 
     def first_and_last(self) -> tuple[int, int]:
         """[ns] log-time range from the files' statistics."""

@@ -203,13 +203,18 @@ class BagPlayer:
                             "depth": 1000}, reliable=True)
             self._subs.append(self.node.create_subscription(
                 schemas.message_class(types[topic]), topic,
-                lambda data, t=topic: self._record(t, data), qos, raw=True))
+                lambda data, info, t=topic: self._record(t, data, sent_ns=info.get(
+                    "source_timestamp")), qos, raw=True))
 
-    def _record(self, topic: str, data, type_name: str | None = None) -> None:
+    def _record(self, topic: str, data, type_name: str | None = None,
+                sent_ns: int | None = None) -> None:
+        """Write one message: log time = now, publish time = sent_ns (the DDS source
+        timestamp [ns]) when known."""
         if self._writer is None:
             return
         with self._lock:
-            self._writer.write(topic, data, time.time_ns(), type_name=type_name)
+            self._writer.write(topic, data, time.time_ns(), type_name=type_name,
+                               publish_time_ns=sent_ns or None)
             self._recorded[topic] = self._recorded.get(topic, 0) + 1
 
     def _undrained(self) -> dict[str, tuple[int, int]]:
