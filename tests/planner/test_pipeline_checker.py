@@ -119,7 +119,7 @@ def test_checker_catches_each_corruption(hand):
         F = np.array([c["force"] for c in r["contacts"]])
         P = np.array([c["position"] for c in r["contacts"]])
         r["wrench_target"] = np.concatenate([F.sum(0), np.cross(P - com, F).sum(0)]).tolist()
-    assert corrupted(out_of_cone).failed_checks == ["cone"]
+    assert corrupted(out_of_cone).failed_checks == ["cone", "true_cone"]
 
     # 3. A joint just outside its URDF limit.
     name, (lo, hi) = next(iter(read_urdf_joints(robot.urdf_path).limits.items()))
@@ -147,6 +147,28 @@ def test_checker_catches_each_corruption(hand):
         r["contacts"][2]["position"] = (np.asarray(r["contacts"][2]["position"])
                                         - 3e-3 * np.asarray(r["contacts"][2]["normal"])).tolist()
     assert "surface" in corrupted(lifted).failed_checks
+
+    # 8. Normal and force of contact 0 turned together by 20 deg, away from the true normal
+    #    (target updated): inside the cone of the reported normal, the reported normal
+    #    still points into the object, but the force is 10 deg outside the true cone
+    #    (16.7 + 20 deg from the true normal, the cone 26.6 deg): only true_cone sees it.
+    f0 = np.asarray(good["contacts"][0]["force"])
+    t0 = f0 - (f0 @ n0) * n0
+    axis = np.cross(n0, t0 / np.linalg.norm(t0))
+    angle = np.radians(20.0)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    turn = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+    def turned_normal(r):
+        r["contacts"][0]["normal"] = (turn @ n0).tolist()
+        r["contacts"][0]["force"] = (turn @ f0).tolist()
+        F = np.array([c["force"] for c in r["contacts"]])
+        P = np.array([c["position"] for c in r["contacts"]])
+        r["wrench_target"] = np.concatenate([F.sum(0), np.cross(P - com, F).sum(0)]).tolist()
+    report = corrupted(turned_normal)
+    assert report.failed_checks == ["true_cone"], report.failures
+    assert report.figures["true_cone_margin_deg_min"] == pytest.approx(
+        np.degrees(np.arctan(MU)) - np.degrees(np.arctan(0.6 * MU)) - 20.0, abs=0.05)
 
 
 def test_checker_catches_inconsistent_mimic_joint():

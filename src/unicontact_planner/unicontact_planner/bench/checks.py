@@ -9,7 +9,10 @@ against the TRUE object shape: a signed distance function supplied by the caller
 (negative inside), not the point cloud.
 
 Checks (a successful result must pass all): wrench error <= 0.01 N and 5e-4 N m; every
-force in the cone of coefficient mu about its reported normal; reported normals point into
+force in the cone of coefficient mu about its reported normal and ("true_cone") about the
+TRUE surface normal where the contact is (minus the SDF's gradient there: a normal
+estimated from a noisy view, or one kept across a facet edge, cannot hide a force outside
+the object's own cone); reported normals point into
 the true solid (1 mm along one is deeper than 1 mm against it); contacts within 2 mm of
 the true surface; each link_point within 2 mm of its link's collision surface and, placed
 by forward kinematics of base_pose + joint_positions, within 2 mm of its contact; joints
@@ -44,9 +47,11 @@ LIMIT_TOL = 1e-6        # [rad] or [m]
 MIMIC_TOL = 1e-4        # [rad] or [m]
 COUPLING_TOL = 1e-4     # [rad] or [m] (tendon length: coef-weighted)
 SAMPLE_SPACING = 1.5e-3  # [m] collision-surface sample spacing
+CONE_ANGLE_TOL_DEG = 1e-4  # [deg] the force QP's precision
+GRADIENT_STEP = 1e-4     # [m] central differences of the true SDF (float32 meshes)
 
 SignedDistance = Callable[[np.ndarray], np.ndarray]
-CHECK_NAMES = ("wrench", "cone", "normal", "surface", "limits", "mimic", "coupling",
+CHECK_NAMES = ("wrench", "cone", "true_cone", "normal", "surface", "limits", "mimic", "coupling",
                "link_point", "reach", "penetration", "structure")
 
 
@@ -530,6 +535,28 @@ class _MujocoGeometry:
         return _Placed(world, links, names, poses)
 
 
+def true_inward_normals(signed_distance: SignedDistance, points: np.ndarray,
+                        step: float = GRADIENT_STEP) -> np.ndarray:
+    """Inward unit normals [K, 3] of the true shape at `points` [K, 3] [m]: minus the
+    central-difference gradient of its signed distance (at an edge: the direction from
+    the nearest surface point, or inside, to the nearest face)."""
+    points = np.asarray(points, dtype=float)
+    grad = np.stack([signed_distance(points + step * e) - signed_distance(points - step * e)
+                     for e in np.eye(3)], axis=1)
+    return -grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
+
+
+def cone_margin_deg(force: np.ndarray, inward_normal: np.ndarray, mu: float) -> float:
+    """Angle [deg] by which `force` [3] [N] lies inside the circular cone of coefficient
+    mu about `inward_normal` [3] (negative: outside; 0 for a zero force)."""
+    f = np.asarray(force, dtype=float)
+    norm = float(np.linalg.norm(f))
+    if norm < 1e-12:
+        return 0.0
+    cos = float(np.clip(np.asarray(inward_normal, dtype=float) @ f / norm, -1.0, 1.0))
+    return float(np.degrees(np.arctan(mu)) - np.degrees(np.arccos(cos)))
+
+
 def check_result(result: dict, urdf_path: str, floating_base: bool, signed_distance: SignedDistance,
                  mu: float = 0.5, com=(0.0, 0.0, 0.0), seed: int = 0,
                  num_contacts: int | None = None) -> CheckReport:
@@ -563,6 +590,12 @@ def check_result(result: dict, urdf_path: str, floating_base: bool, signed_dista
     ft = np.linalg.norm(forces - fn[:, None] * unit_n, axis=1)
     if np.any(fn < -1e-9) or np.any(ft > mu * fn + 1e-6):
         report.fail("cone", f"force outside the friction cone: fn={fn}, ft={ft}")
+    true_normals = true_inward_normals(signed_distance, positions)
+    margins = np.array([cone_margin_deg(f, n, mu) for f, n in zip(forces, true_normals)])
+    report.figures["true_cone_margin_deg_min"] = float(margins.min())
+    for k in np.flatnonzero(margins < -CONE_ANGLE_TOL_DEG):
+        report.fail("true_cone", f"contact {k}: force {-margins[k]:.2f} deg outside the friction "
+                                 "cone of the true surface normal")
     # Inward test by finite steps (robust at edges and creases, where the gradient is
     # not defined): 1 mm along the normal must be deeper than 1 mm against it.
     step = 1e-3
