@@ -7,6 +7,7 @@ import struct
 from types import SimpleNamespace
 
 import numpy as np
+from scipy.spatial import cKDTree
 import pytest
 
 from helpers.clouds import box_cloud, cylinder_cloud, sphere_cloud, superquadric_cloud
@@ -228,6 +229,30 @@ def test_smoothed_surface_removes_depth_noise_and_keeps_clean_clouds_and_edges()
     assert smoothing(clean) == (clean, 0.0)
     _, noise = smoothing(noisy)
     assert 0.5 < noise / np.median(before) < 1.5
+
+
+def test_a_clean_sparse_curved_cloud_is_not_smoothed_inside_the_object():
+    """A clean cloud of a small sphere, sparsely sampled: its points' offsets from their
+    neighbours' planes are curvature (r^2 / 2R), above the noise threshold, yet it has no
+    noise; smoothing it would move every point inside the sphere. It is returned as it
+    is, while the same cloud with 1 mm of depth noise is still found noisy."""
+    from helpers.clouds import object_cloud
+    from unicontact_perception.object_cloud import CLEAN_OFFSET, ObjectCloud, smoothing
+
+    radius = 0.03
+    clean = object_cloud("sphere", 512, rng=4, radius=radius)
+    _, idx = cKDTree(clean.points).query(clean.points, k=16)
+    centred = clean.points[idx] - clean.points[idx].mean(axis=1, keepdims=True)
+    plane_n = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))[1][:, :, 0]
+    offsets = np.abs(np.einsum("ij,ij->i", clean.points - clean.points[idx].mean(axis=1),
+                               plane_n))
+    assert np.median(offsets) > CLEAN_OFFSET          # a plane fit calls it noisy
+    assert smoothing(clean) == (clean, 0.0)
+    rng = np.random.default_rng(5)
+    noisy = ObjectCloud.create(clean.points + rng.normal(scale=1e-3, size=(512, 1))
+                               * clean.normals, clean.normals, com=np.zeros(3))
+    smoothed, noise = smoothing(noisy)
+    assert noise > CLEAN_OFFSET and smoothed is not noisy
 
 
 def test_edge_points_are_smoothed_onto_their_own_face():

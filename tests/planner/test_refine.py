@@ -412,3 +412,90 @@ def test_polish_stops_at_the_edge_of_the_sampled_surface():
     assert result.residual_after.weighted == pytest.approx(reference(result.positions), abs=1e-6)
     inside = result.positions - [0.0, 0.004, 0.0]
     assert reference(inside) > result.residual_after.weighted + 1e-3
+
+
+def creased_plates(half: float = 0.02, spacing: float = 0.004, flap: float = 0.012,
+                   bend: float = np.radians(30.0)):
+    """two_plates, each continued past y = half by a flap bent `bend` [rad] towards the
+    object (a crease, like a low-poly mesh's facet edge between cloud samples). Returns
+    the cloud, labels (the flat plates 0 and 1, the flaps 2 and 3) and the true inward
+    normal of the surface at a point (plate or flap by its y)."""
+    p, n, labels = two_plates(half, spacing)
+    t = np.arange(spacing, flap + 1e-9, spacing)
+    zs = np.arange(-half, half + 1e-9, spacing)
+    points, normals, flap_labels = [p], [n], [labels]
+    for k, side in enumerate((1.0, -1.0)):
+        tt, zz = (g.ravel() for g in np.meshgrid(t, zs))
+        points.append(np.column_stack([side * (half - tt * np.sin(bend)),
+                                       half + tt * np.cos(bend), zz]))
+        normals.append(np.tile([-side * np.cos(bend), -np.sin(bend), 0.0], (len(tt), 1)))
+        flap_labels.append(np.full(len(tt), 2 + k))
+
+    def true_normal(x: np.ndarray) -> np.ndarray:
+        side = np.sign(x[0])
+        if x[1] <= half + 1e-12:
+            return np.array([-side, 0.0, 0.0])
+        return np.array([-side * np.cos(bend), -np.sin(bend), 0.0])
+
+    return np.vstack(points), np.vstack(normals), np.concatenate(flap_labels), true_normal
+
+
+def test_polish_does_not_slide_across_a_crease():
+    """Issue #22: the roll torque of test_polish_stops_at_the_edge_of_the_sampled_surface
+    wants the two contacts' chord 5 mm past the plates' edge, where the surface now bends
+    by 30 deg (sampled every 4 mm: the crease lies between samples, as a facet edge does).
+    Held to their plates (regions), the contacts may still slide continuously in the
+    polish; a contact that slid past the crease keeping the plate's normal would have its
+    force judged against the flap's normal. The contacts stop at the crease; every
+    returned normal is the true normal at the returned position, within the polish
+    tolerance, and every force lies inside the true cone there (an independent test)."""
+    from unicontact_planner.refine import polish_normal_tolerance
+
+    half, f = 0.02, 10.0
+    p, n, labels, true_normal = creased_plates(half)
+    wrench = np.array([0.0, 0.0, f, f * (half + 0.005), 0.0, 0.0])
+    start = [int(np.flatnonzero(labels == k)[np.argmin(np.linalg.norm(
+        p[labels == k][:, 1:], axis=1))]) for k in (0, 1)]
+    config = RefineConfig()
+    result = refine(p, n, labels, np.array(start), wrench, np.zeros(3), config)
+    assert np.allclose(result.positions[:, 1], half, atol=1e-6)   # stopped at the crease
+    truth = np.array([true_normal(x) for x in result.positions])
+    angle = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", truth, result.normals), -1, 1)))
+    assert np.all(angle <= np.degrees(polish_normal_tolerance(config)) + 1e-9), angle
+    assert np.max(cone_violation(result.forces, truth, config.mu)) <= 1e-9
+
+
+def test_polish_turns_the_normal_on_a_curved_surface():
+    """On a sphere (exact normals) the polish slides contacts off their cloud points and
+    returns the normal the sphere has there (to 5 % of the turn), not the one of the point
+    it slid from."""
+    p, n = sphere_cloud(2048, 0.03, rng=3)
+    labels = octant_labels(p)
+    i, j = int(np.argmax(p[:, 0])), int(np.argmin(p[:, 0]))
+    wrench = np.array([0.0, 0.0, 4.5, 0.0, 0.0, 0.0])
+    result = refine(p, n, labels, np.array([i, j]), wrench, np.zeros(3), RefineConfig())
+    assert result.success
+    slid = np.linalg.norm(result.positions - p[result.contact_indices], axis=1)
+    assert slid.max() > 2e-4                          # the polish moved them
+    truth = -result.positions / np.linalg.norm(result.positions, axis=1, keepdims=True)
+    held = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", truth, n[result.contact_indices]),
+                                        -1, 1)))
+    error = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", truth, result.normals), -1, 1)))
+    assert np.all(error <= 0.05 * np.maximum(held, 1.0)), (error, held)
+
+
+def test_normal_noise_is_the_scatter_not_the_curvature():
+    """RegionSurfaces.normal_noise: ~0 for exact normals on a sphere (curved: its shape
+    operators explain the neighbours), and of the order of the scatter when each normal
+    is tilted at random by 4 deg (the median angle between two such normals is ~5.6 deg:
+    sqrt(2) x 4; the estimate compares a noisy normal with a model fitted to noisy ones)."""
+    p, n = sphere_cloud(2048, 0.03, rng=3)
+    labels = octant_labels(p)
+    assert np.degrees(RegionSurfaces(p, n, labels).normal_noise()) < 0.1
+    rng = np.random.default_rng(0)
+    tilt = rng.normal(size=n.shape)
+    tilt -= np.einsum("ij,ij->i", tilt, n)[:, None] * n
+    tilt /= np.linalg.norm(tilt, axis=1, keepdims=True)
+    noisy = np.cos(np.radians(4.0)) * n + np.sin(np.radians(4.0)) * tilt
+    noise = np.degrees(RegionSurfaces(p, noisy, labels).normal_noise())
+    assert 3.0 < noise < 8.0, noise

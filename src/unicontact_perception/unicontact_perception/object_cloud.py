@@ -171,8 +171,9 @@ def smoothed_surface(cloud: ObjectCloud, neighbours: int = 16) -> ObjectCloud:
     noise sample off it. A flat patch is unchanged; a curved one moves inward by about
     r^2 / (2 R) (r: neighbourhood radius, R: radius of curvature; ~0.3 mm for 4 mm / 3 cm).
     Normals are kept; a point at an edge (EDGE_COSINE) is fitted to its neighbours on its
-    own side only (EDGE_MIN_SIDE); a cloud whose median offset is
-    below CLEAN_OFFSET, or of fewer than `neighbours` points, is returned as it is."""
+    own side only (EDGE_MIN_SIDE); a cloud whose median plane offset, or whose median
+    residual of local quadric fits (a clean curved surface), is below CLEAN_OFFSET, or of
+    fewer than `neighbours` points, is returned as it is."""
     return smoothing(cloud, neighbours)[0]
 
 
@@ -200,7 +201,10 @@ def smoothing(cloud: ObjectCloud, neighbours: int = 16) -> tuple[ObjectCloud, fl
     # fitted to their own side only (_own_side_offsets).
     smooth = np.einsum("nkj,nj->nk", normals[idx], normals).mean(axis=1) >= EDGE_COSINE
     noise = float(np.median(np.abs(offset[smooth]))) if smooth.any() else 0.0
-    if noise < CLEAN_OFFSET:
+    # Clean is judged on quadric fits: a plane's offsets on a clean but curved or sparse
+    # cloud are its curvature (r^2 / 2R), not noise, and smoothing them away would move
+    # the whole cloud inside the object.
+    if noise < CLEAN_OFFSET or _quadric_residual(centred[smooth], vecs[smooth]) < CLEAN_OFFSET:
         return cloud, 0.0  # a clean (synthetic, or already filtered) cloud
     along = np.where(smooth, offset / np.maximum(np.einsum("ij,ij->i", normals, plane_n), 0.5),
                      0.0)
@@ -209,6 +213,25 @@ def smoothing(cloud: ObjectCloud, neighbours: int = 16) -> tuple[ObjectCloud, fl
         along[edges] = _own_side_offsets(points, normals, tree, edges, 2 * k)
     return ObjectCloud(points=points - along[:, None] * normals, normals=normals,
                        frame=cloud.frame, com=cloud.com), noise
+
+
+def _quadric_residual(centred: np.ndarray, frames: np.ndarray) -> float:
+    """Median over neighbourhoods of the RMS residual [m] of a least-squares quadric height
+    h = c0 + c1 u + c2 v + c3 u^2 + c4 u v + c5 v^2 over their plane-fit frames (centred
+    [n, k, 3]: the neighbours about their centroid; frames [n, 3, 3]: covariance
+    eigenvectors, column 0 the normal); inf when there are too few neighbours."""
+    n, k, _ = centred.shape
+    if n == 0 or k <= 6:
+        return float("inf")
+    local = np.einsum("nki,nij->nkj", centred, frames)   # (h, u, v) per neighbour
+    h, u, v = local[..., 0], local[..., 1], local[..., 2]
+    A = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)
+    AtA = np.einsum("nki,nkj->nij", A, A)
+    scale = np.einsum("nii->n", AtA)[:, None, None] / 6.0
+    coef = np.linalg.solve(AtA + 1e-12 * scale * np.eye(6),
+                           np.einsum("nki,nk->ni", A, h)[..., None])[..., 0]
+    residual = h - np.einsum("nki,ni->nk", A, coef)
+    return float(np.median(np.sqrt(np.sum(residual ** 2, axis=1) / (k - 6))))
 
 
 def _own_side_offsets(points: np.ndarray, normals: np.ndarray, tree, edges: np.ndarray,

@@ -26,12 +26,15 @@ Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i)
    rejection s = ½ min(s, longest step); s < s_min stops with "step_too_small".
 5. At convergence the forces are those of the minimum-force problem (force_qp).
 6. Polish (config.polish_radius > 0) when 3-4 stop with "step_too_small" or
-   "max_iterations": the same step QP with continuous tangent moves (normal and frame
-   held), each contact at most polish_radius from its cloud point and inside the convex
-   hull of that point's nearest cloud neighbours projected on its tangent plane (so it
-   never slides past an edge or the boundary of a partial cloud); accept on decrease. The
-   returned positions are then off the sampled points by less than that (contact_indices
-   stay the points they slide from).
+   "max_iterations": the same step QP with continuous tangent moves, each contact at
+   most polish_radius from its cloud point and inside the convex hull of those of the
+   point's nearest cloud neighbours whose normals its shape operator predicts (within
+   polish_normal_tolerance), projected on its tangent plane: it never slides past an
+   edge, the boundary of a partial cloud, or a crease or facet edge between samples. The
+   normal (and force frame) turns with the move by that shape operator; accept on
+   decrease. The returned
+   positions are then off the sampled points by less than polish_radius, with the
+   modelled normal there (contact_indices stay the points they slide from).
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ STOP_REASONS = ("converged", "infeasible", "max_iterations", "step_too_small")
 # A model decrease below this fraction of ½||W r||² is within the step QP's precision
 # (eps_abs 1e-7): the contacts are then a first-order stationary point.
 STATIONARY = 1e-6
+NOISE_TOLERANCE_FACTOR = 2.0   # polish hull: neighbours within this x the normal noise agree
 
 
 @dataclass(frozen=True)
@@ -117,6 +121,7 @@ class RegionSurfaces:
         self._shapes: dict[tuple, np.ndarray] = {}
         self._hulls: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self._tree: cKDTree | None = None   # the whole cloud (tangent_hull)
+        self._normal_noise: float | None = None
 
     def _region(self, label: int) -> tuple[cKDTree, np.ndarray]:
         if label not in self._regions:
@@ -149,14 +154,47 @@ class RegionSurfaces:
         self._shapes[key] = S
         return S
 
-    def tangent_hull(self, index: int, frame: np.ndarray, k: int = 16
+    def normal_noise(self, samples: int = 256) -> float:
+        """The cloud's normal noise [rad]: the median, over up to `samples` evenly spread
+        points, of the median angle between their region neighbours' normals and those
+        their shape operator predicts (model_normals). ~0 on exact normals of smooth or
+        faceted surfaces (away from the facet edges), the estimate's scatter on a sensor's
+        cloud. Cached."""
+        if self._normal_noise is None:
+            picks = np.unique(np.linspace(0, len(self.points) - 1, min(samples, len(self.points)))
+                              .astype(np.int64))
+            medians = []
+            for index in picks:
+                label = int(self.labels[index])
+                tree, members = self._region(label)
+                if members.size < 4:
+                    continue
+                frame = tangent_basis(self.normals[index][None])[0]
+                S = self.shape_operator(label, int(index), frame)
+                _, near = tree.query(self.points[index], k=min(10, members.size))
+                near = members[np.atleast_1d(near)]
+                U = (self.points[near] - self.points[index]) @ frame[:, :2]
+                cos = np.einsum("ij,ij->i", model_normals(frame, S, U), self.normals[near])
+                medians.append(np.median(np.arccos(np.clip(cos, -1.0, 1.0))))
+            self._normal_noise = float(np.median(medians)) if medians else 0.0
+        return self._normal_noise
+
+    def tangent_hull(self, index: int, frame: np.ndarray, k: int = 16,
+                     shape: np.ndarray | None = None, normal_tolerance: float | None = None
                      ) -> tuple[np.ndarray, np.ndarray]:
         """Half-planes (A [m, 2], b [m], A u <= b) of the convex hull of point `index` and
         its k nearest cloud neighbours (any region: labels are not the surface's edges),
         in tangent coordinates u [m] of `frame` at that point: where the sampled surface
         is, around it. b = 0 on sides through the point itself (a point on the cloud's
-        boundary or a sharp edge); no room at all when the neighbours span no area."""
-        key = (int(index), tuple(np.round(frame[:, 0], 12)))
+        boundary or a sharp edge); no room at all when the neighbours span no area.
+
+        With `normal_tolerance` [rad], only the neighbours whose normal the smooth model
+        n(u) = normalize(n + [t1 t2] `shape` u) (shape: the [2, 2] shape operator, default
+        0 = flat) predicts within that angle: the hull is then where the surface is known
+        to be that smooth patch, and stops short of a crease or a facet edge between
+        samples (a faceted mesh's normal jumps there; the model's would not)."""
+        tol = None if normal_tolerance is None else round(float(normal_tolerance), 12)
+        key = (int(index), tuple(np.round(frame[:, 0], 12)), tol)
         if key in self._hulls:
             return self._hulls[key]
         if self._tree is None:
@@ -165,6 +203,11 @@ class RegionSurfaces:
         if len(self.points) >= 3:
             _, near = self._tree.query(self.points[index], k=min(k + 1, len(self.points)))
             U = (self.points[near] - self.points[index]) @ frame[:, :2]
+            if normal_tolerance is not None:
+                predicted = model_normals(frame, np.zeros((2, 2)) if shape is None else shape, U)
+                agree = np.einsum("ij,ij->i", predicted, self.normals[near]) \
+                    >= np.cos(normal_tolerance)
+                U = U[agree]
             try:
                 facets = ConvexHull(np.vstack([np.zeros(2), U])).equations  # a.u + c <= 0
                 hull = (facets[:, :2], np.maximum(-facets[:, 2], 0.0))
@@ -310,11 +353,16 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
             if s < config.s_min:
                 stop = "step_too_small"
 
-    positions = surfaces.points[idx].copy()
+    positions, normals = surfaces.points[idx].copy(), surfaces.normals[idx].copy()
     if stop in ("step_too_small", "max_iterations") and config.polish_radius > 0:
-        hulls = [surfaces.tangent_hull(int(i), R) for i, R in zip(idx, frames)]
-        positions, sol, polished = _polish(positions, surfaces.normals[idx], frames, hulls, sol,
-                                           w, com, weights, solver, stepper, config)
+        shapes = np.stack([surfaces.shape_operator(int(r), int(i), R)
+                           for r, i, R in zip(regions, idx, frames)])
+        tolerance = max(polish_normal_tolerance(config),
+                        NOISE_TOLERANCE_FACTOR * surfaces.normal_noise())
+        hulls = [surfaces.tangent_hull(int(i), R, shape=S, normal_tolerance=tolerance)
+                 for i, R, S in zip(idx, frames, shapes)]
+        positions, normals, sol, polished = _polish(positions, frames, shapes, hulls, sol, w,
+                                                    com, weights, solver, stepper, config)
         iterations += polished
         if sol.feasible:
             stop = "converged"
@@ -322,29 +370,43 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
     od = float(np.mean(np.linalg.norm(positions - start_points, axis=1)))
     return RefineResult(
         contact_indices=idx.copy(), positions=positions,
-        normals=surfaces.normals[idx].copy(), forces=sol.forces, forces_local=sol.forces_local,
+        normals=normals, forces=sol.forces, forces_local=sol.forces_local,
         wrench_achieved=sol.wrench_achieved, residual_before=residual_before,
         residual_after=sol.residual, optimization_distance=od, iterations=iterations,
         time_ms=1e3 * (time.perf_counter() - start), stop_reason=stop,
         success=stop == "converged", wrench_margin=sol.wrench_margin)
 
 
-def _polish(base: np.ndarray, normals: np.ndarray, frames: np.ndarray, hulls: list,
+def polish_normal_tolerance(config: RefineConfig) -> float:
+    """Largest angle [rad] between a polished contact's modelled normal and the cloud's
+    normals around it: half the room the error-tolerance cone leaves inside the true one
+    (atan(mu) - atan(tolerance_mu_scale mu)), 1 deg without that mode. On a noisy cloud
+    the polish allows NOISE_TOLERANCE_FACTOR x its normal noise instead when that is
+    larger: a crease below the noise cannot be told from it."""
+    if not config.error_tolerance:
+        return float(np.radians(1.0))
+    return 0.5 * float(np.arctan(config.mu) - np.arctan(config.tolerance_mu_scale * config.mu))
+
+
+def _polish(base: np.ndarray, frames: np.ndarray, shapes: np.ndarray, hulls: list,
             sol: ForceSolution, w: np.ndarray, com: np.ndarray, weights: np.ndarray,
             solver: ContactForceSolver, stepper: _PositionStep, config: RefineConfig):
     """Continuous tangent-plane moves of at most polish_radius from `base` [K, 3] [m],
-    each inside its point's tangent_hull (hulls: (A, b) per contact), so no contact
-    slides past the edge of the sampled surface (module docstring, step 6). Returns
-    positions, their force solution, steps taken."""
+    each inside its point's hull (hulls: (A, b) per contact, RegionSurfaces.tangent_hull
+    of the neighbours that fit the point's smooth patch), so no contact slides past the
+    edge of the sampled surface or across a crease. The normal turns with the move by
+    the point's shape operator (`shapes` [K, 2, 2]; model_normals), and so do the force
+    frames. Returns positions, normals, their force solution, steps taken."""
     radius = config.polish_radius
     offset = np.zeros((len(base), 2))
-    positions, s, steps = base, radius, 0
+    positions, normals, moved, s, steps = base, frames[:, :, 2].copy(), frames, radius, 0
     for _ in range(config.polish_iterations):
         if sol.feasible or s < 1e-3 * radius:
             break
         steps += 1
-        G = wrench_basis(positions, normals, com, frames=frames)
-        J = wrench_tangent_jacobian(positions, normals, sol.forces_local, com, frames=frames)
+        G = wrench_basis(positions, normals, com, frames=moved)
+        J = wrench_tangent_jacobian(positions, normals, sol.forces_local, com, frames=moved,
+                                    shape_operators=shapes)
         dp, predicted = stepper.solve(G, J, sol.forces_local, sol.wrench_achieved - w, weights, s)
         if predicted <= STATIONARY * 0.5 * sol.residual.weighted ** 2:
             break
@@ -353,13 +415,36 @@ def _polish(base: np.ndarray, normals: np.ndarray, frames: np.ndarray, hulls: li
         trial_offset *= np.minimum(1.0, radius / np.maximum(norms, 1e-15))
         trial_offset = np.array([_inside_hull(o, A, b) for o, (A, b) in zip(trial_offset, hulls)])
         trial_positions = base + np.einsum("kij,kj->ki", frames[:, :, :2], trial_offset)
-        trial = solver.solve(wrench_basis(trial_positions, normals, com, frames=frames),
-                             frames, w, weights)
+        trial_normals = np.vstack([model_normals(R, S, u)
+                                   for R, S, u in zip(frames, shapes, trial_offset)])
+        trial_frames = turned_frames(frames, trial_normals)
+        trial = solver.solve(wrench_basis(trial_positions, trial_normals, com,
+                                          frames=trial_frames), trial_frames, w, weights)
         if trial.residual.weighted < sol.residual.weighted:
             offset, positions, sol = trial_offset, trial_positions, trial
+            normals, moved = trial_normals, trial_frames
         else:
             s *= 0.5
-    return positions, sol, steps
+    return positions, normals, sol, steps
+
+
+def model_normals(frame: np.ndarray, shape: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Unit normals [M, 3] at tangent offsets [M, 2] [m] from a point with `frame` [3, 3]
+    (columns t1, t2, n) and shape operator `shape` [2, 2] [1/m]: n + [t1 t2] S u, normalized
+    (first order in u)."""
+    n = frame[:, 2] + np.atleast_2d(offsets) @ (frame[:, :2] @ shape).T
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def turned_frames(frames: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Frames [K, 3, 3] turned by the smallest rotation taking each frame's normal
+    (column 2) onto `normals` [K, 3] (unit; no twist about the normal)."""
+    out = np.empty_like(frames)
+    for k, (R, n) in enumerate(zip(frames, normals)):
+        v, c = np.cross(R[:, 2], n), float(R[:, 2] @ n)
+        V = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+        out[k] = (np.eye(3) + V + V @ V / (1.0 + c)) @ R
+    return out
 
 
 def _inside_hull(offset: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
