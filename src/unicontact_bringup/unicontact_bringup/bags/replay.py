@@ -173,11 +173,20 @@ class BagPlayer:
             return (self._pubs[topic].get_subscription_count() > 0
                     and (recorder is None or recorder.get_publisher_count() > 0))
 
-        while pending and time.monotonic() < deadline:
+        # A recorded topic that the graph's nodes publish (the arm driver's /joint_states):
+        # its recorder must have matched them, or a short playback records none of it.
+        played = {self.opt.remap.get(t, t) for t in self._pubs}
+        outside = [t for t, sub in recorders.items()
+                   if t not in played and self.node.count_publishers(t) > 0]
+        while (pending or outside) and time.monotonic() < deadline:
             pending = [t for t in pending if not matched(t)]
+            outside = [t for t in outside if recorders[t].get_publisher_count() == 0]
             time.sleep(0.05)
         for topic in pending:
             self.opt.log(f"[replay] warning: nobody subscribes to {topic} after "
+                         f"{self.opt.wait_for_timeout_s} s; playing anyway")
+        for topic in outside:
+            self.opt.log(f"[replay] warning: not yet recording {topic} after "
                          f"{self.opt.wait_for_timeout_s} s; playing anyway")
 
     def _subscribe_outputs(self) -> None:
