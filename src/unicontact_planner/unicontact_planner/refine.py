@@ -32,9 +32,9 @@ Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i)
    polish_normal_tolerance), projected on its tangent plane: it never slides past an
    edge, the boundary of a partial cloud, or a crease or facet edge between samples. The
    normal (and force frame) turns with the move by that shape operator; accept on
-   decrease. The returned
-   positions are then off the sampled points by less than polish_radius, with the
-   modelled normal there (contact_indices stay the points they slide from).
+   decrease. The returned positions are then off the sampled points by less than
+   polish_radius, with the modelled normal there (contact_indices stay the points they
+   slide from).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from unicontact_perception.deadline import Deadline, check_deadline
 from unicontact_perception.errors import InvalidInput
-from unicontact_perception.wrench import (inscribed_polygon_halfspaces, tangent_basis,
+from unicontact_perception.wrench import (inscribed_polygon_halfspaces, skew, tangent_basis,
                                           wrench_basis, wrench_tangent_jacobian)
 
 from .force_qp import (_INF, ContactForceSolver, ForceSolution, WrenchResidual, _DenseQP,
@@ -438,13 +438,11 @@ def model_normals(frame: np.ndarray, shape: np.ndarray, offsets: np.ndarray) -> 
 
 def turned_frames(frames: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """Frames [K, 3, 3] turned by the smallest rotation taking each frame's normal
-    (column 2) onto `normals` [K, 3] (unit; no twist about the normal)."""
-    out = np.empty_like(frames)
-    for k, (R, n) in enumerate(zip(frames, normals)):
-        v, c = np.cross(R[:, 2], n), float(R[:, 2] @ n)
-        V = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-        out[k] = (np.eye(3) + V + V @ V / (1.0 + c)) @ R
-    return out
+    (column 2) onto `normals` [K, 3] (unit; no twist about the normal): Rodrigues,
+    I + [v]x + [v]x^2 / (1 + c) with v = n0 x n, c = n0 . n."""
+    V = skew(np.cross(frames[:, :, 2], normals))
+    c = np.einsum("ki,ki->k", frames[:, :, 2], normals)
+    return (np.eye(3) + V + V @ V / (1.0 + c)[:, None, None]) @ frames
 
 
 def _inside_hull(offset: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
