@@ -499,3 +499,122 @@ def test_normal_noise_is_the_scatter_not_the_curvature():
     noisy = np.cos(np.radians(4.0)) * n + np.sin(np.radians(4.0)) * tilt
     noise = np.degrees(RegionSurfaces(p, noisy, labels).normal_noise())
     assert 3.0 < noise < 8.0, noise
+
+
+# --- normal uncertainty (refine step 7) ---------------------------------------------------
+
+def _noisy_box_with_estimated_normals(rng, half=(0.03, 0.02, 0.04), n=2000, noise=0.001):
+    """Area-uniform samples of a box surface, 1 mm position noise, normals estimated as a
+    sensor pipeline does (PCA over 30 neighbours); with the true face normals."""
+    from unicontact_perception.object_cloud import estimate_inward_normals
+
+    half = np.asarray(half)
+    areas = 4 * np.array([half[1] * half[2], half[0] * half[2], half[0] * half[1]])
+    axes = rng.choice(3, size=n, p=areas / areas.sum())
+    signs = rng.choice([-1.0, 1.0], size=n)
+    points = rng.uniform(-half, half, size=(n, 3))
+    points[np.arange(n), axes] = signs * half[axes]
+    true = np.zeros((n, 3))
+    true[np.arange(n), axes] = -signs
+    noisy = points + rng.normal(scale=noise, size=points.shape)
+    return noisy, estimate_inward_normals(noisy, knn=30), true
+
+
+def test_normal_uncertainty_flags_blurred_box_edges_and_spares_a_noisy_sphere():
+    """RegionSurfaces.normal_uncertainty against the true normals: on a noisy box whose
+    normals were estimated (blurred across its edges), most points whose estimate is more
+    than 25 deg off get at least 5 deg, few good points do; on a noisy sphere's estimated
+    normals (curved everywhere, no edge) almost none does; exact normals have none."""
+    rng = np.random.default_rng(3)
+    points, estimated, true = _noisy_box_with_estimated_normals(rng)
+    error = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", estimated, true), -1, 1)))
+    u = np.degrees(RegionSurfaces(points, estimated, np.zeros(len(points), int))
+                   .normal_uncertainty())
+    assert (error > 25).sum() > 100          # the blur is real
+    assert np.mean(u[error > 25] >= 5) > 0.7
+    assert np.mean(u[error < 5] >= 5) < 0.06
+
+    from unicontact_perception.object_cloud import estimate_inward_normals
+    d = rng.normal(size=(1500, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    sphere = 0.03 * d + rng.normal(scale=0.001, size=d.shape)
+    u = RegionSurfaces(sphere, estimate_inward_normals(sphere, knn=30),
+                       np.zeros(len(sphere), int)).normal_uncertainty()
+    assert np.mean(np.degrees(u) >= 5) < 0.01
+
+    p, n, labels = labelled_cloud("box")
+    assert np.all(RegionSurfaces(p, n, labels).normal_uncertainty() == 0.0)
+
+
+def test_per_contact_cones_bound_each_force():
+    """ContactForceSolver(cone_mu=...): each force inside its own cone (circular test),
+    the wrench still met where feasible; cone_mu = mu_opt everywhere is the default."""
+    from unicontact_planner.force_qp import ContactForceSolver
+
+    config = RefineConfig()
+    n = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 0, 1.0]])
+    p = -0.03 * n
+    frames = tangent_basis(n)
+    from unicontact_perception.wrench import wrench_basis
+    G = wrench_basis(p, n, np.zeros(3), frames=frames)
+    w = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
+    weights = config.weights(characteristic_length(p, np.zeros(3), config))
+    default = ContactForceSolver(3, config).solve(G, frames, w, weights)
+    same = ContactForceSolver(3, config, cone_mu=[config.mu_opt] * 3).solve(G, frames, w, weights)
+    np.testing.assert_allclose(same.forces, default.forces, atol=1e-9)
+    cone_mu = np.array([0.1, 0.0, config.mu_opt])
+    narrowed = ContactForceSolver(3, config, cone_mu=cone_mu).solve(G, frames, w, weights)
+    assert narrowed.feasible
+    local = narrowed.forces_local
+    assert np.all(np.linalg.norm(local[:, :2], axis=1) <= cone_mu * local[:, 2] + 1e-9)
+    achieved = net_wrench(p, narrowed.forces, np.zeros(3))
+    assert np.linalg.norm(achieved - w) < 1e-4
+    with pytest.raises(InvalidInput):
+        ContactForceSolver(3, config, cone_mu=[0.1, -0.1, 0.2])
+
+
+def test_forces_stay_in_the_true_cone_when_one_normal_is_off(monkeypatch):
+    """Two plates pinched for a lift whose torque puts 4/5 of the weight on contact i;
+    normals scattered 2 deg (an estimate), and the
+    normal of one contact point tilted 20 deg upward, against all its neighbours (a bad
+    estimate). Planned in that normal's cone, the lifting force leans ~42 deg from the
+    true plate normal (outside its 26.6 deg cone: the control below). With the
+    uncertainty, that contact's cone shrinks by its excess disagreement and every force
+    stays within atan(mu) of the true normals."""
+    points, true, labels = two_plates(spacing=0.002)
+    rng = np.random.default_rng(4)
+    tilt = rng.normal(size=true.shape)
+    tilt -= np.einsum("ij,ij->i", tilt, true)[:, None] * true
+    tilt /= np.linalg.norm(tilt, axis=1, keepdims=True)
+    normals = np.cos(np.radians(2.0)) * true + np.sin(np.radians(2.0)) * tilt
+    left = np.flatnonzero(labels == 0)
+    i = int(left[np.argmin(np.linalg.norm(points[left, 1:], axis=1))])
+    j = int(np.flatnonzero(labels == 1)[np.argmin(np.linalg.norm(points[labels == 1, 1:], axis=1))])
+    a = np.radians(20.0)
+    normals[i] = np.cos(a) * true[i] + np.sin(a) * np.array([0.0, 0.0, 1.0])
+    # tau_y = -x_i f_iz - x_j f_jz with x = +-0.02 m, f_iz = 1.2 N, f_jz = 0.3 N
+    wrench = np.array([0.0, 0.0, 1.5, 0.0, -0.02 * (1.2 - 0.3), 0.0])
+    config = RefineConfig(polish_radius=0.0)
+
+    def plan(surfaces):
+        return refine(points, normals, labels, np.array([i, j]), wrench, np.zeros(3), config,
+                      surfaces=surfaces)
+
+    def angles_to_true(result):
+        f = result.forces / np.linalg.norm(result.forces, axis=1, keepdims=True)
+        cos = np.einsum("ij,ij->i", f, true[result.contact_indices])
+        return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+    surfaces = RegionSurfaces(points, normals, labels)
+    assert np.degrees(surfaces.normal_uncertainty()[i]) > 15
+    result = plan(surfaces)
+    assert result.success and list(result.contact_indices) == [i, j]
+    assert within_tolerance(result.residual_after)
+    assert np.max(angles_to_true(result)) <= np.degrees(np.arctan(config.mu))
+    assert np.max(cone_violation(result.forces, result.normals, config.mu)) <= 1e-12
+
+    blind = RegionSurfaces(points, normals, labels)
+    monkeypatch.setattr(blind, "normal_uncertainty", lambda: np.zeros(len(points)))
+    control = plan(blind)
+    assert control.success
+    assert np.max(angles_to_true(control)) > np.degrees(np.arctan(config.mu)) + 5

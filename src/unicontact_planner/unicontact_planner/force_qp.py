@@ -111,28 +111,43 @@ def residual_norms(achieved: np.ndarray, target: np.ndarray, weights: np.ndarray
                           float(np.linalg.norm(weights * e)))
 
 
-def cone_constraints(num_contacts: int, config: RefineConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(C, l, u) with l <= C f <= u: polyhedral cone facets and eta <= f_n <= f_max."""
-    facets = friction_cone_facets(config.mu_opt, config.num_edges)
-    k = facets.shape[0]
+def _cone_mu(num_contacts: int, config: RefineConfig, cone_mu=None) -> np.ndarray:
+    """[K] friction coefficient of each contact's planning cone: config.mu_opt, or the
+    given per-contact coefficients (narrower cones where a normal is uncertain)."""
+    if cone_mu is None:
+        return np.full(num_contacts, config.mu_opt)
+    mu = np.asarray(cone_mu, dtype=np.float64).reshape(-1)
+    if mu.shape != (num_contacts,) or not np.all(np.isfinite(mu)) or np.any(mu < 0.0):
+        raise InvalidInput(f"cone_mu must be {num_contacts} finite coefficients >= 0, got "
+                           f"{mu.tolist()}", cone_mu=mu.tolist())
+    return np.minimum(mu, config.mu_opt)
+
+
+def cone_constraints(num_contacts: int, config: RefineConfig, cone_mu=None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C, l, u) with l <= C f <= u: polyhedral cone facets (of config.mu_opt, or of each
+    contact's `cone_mu` [K]) and eta <= f_n <= f_max."""
+    mus = _cone_mu(num_contacts, config, cone_mu)
+    k = config.num_edges
     rows = k + 1
     C = np.zeros((rows * num_contacts, 3 * num_contacts))
     l = np.empty(rows * num_contacts)
     u = np.empty(rows * num_contacts)
     for i in range(num_contacts):
-        C[rows * i:rows * i + k, 3 * i:3 * i + 3] = facets
+        C[rows * i:rows * i + k, 3 * i:3 * i + 3] = friction_cone_facets(mus[i], k)
         C[rows * i + k, 3 * i + 2] = 1.0
         l[rows * i:rows * i + k], u[rows * i:rows * i + k] = -_INF, 0.0
         l[rows * i + k], u[rows * i + k] = config.eta_opt, config.f_max
     return C, l, u
 
 
-def polish_forces(forces_local: np.ndarray, config: RefineConfig) -> np.ndarray:
-    """Clip solver-precision violations: f_n into [eta, f_max], ||f_t|| <= mu_opt f_n."""
+def polish_forces(forces_local: np.ndarray, config: RefineConfig, cone_mu=None) -> np.ndarray:
+    """Clip solver-precision violations: f_n into [eta, f_max], ||f_t|| <= mu f_n (mu:
+    config.mu_opt or each contact's `cone_mu`)."""
     f = np.array(forces_local, dtype=np.float64)
     f[:, 2] = np.clip(f[:, 2], config.eta_opt, config.f_max)
     ft = np.linalg.norm(f[:, :2], axis=1)
-    limit = config.mu_opt * f[:, 2]
+    limit = _cone_mu(len(f), config, cone_mu) * f[:, 2]
     scale = np.where(ft > limit, limit / np.maximum(ft, 1e-300), 1.0)
     f[:, :2] *= scale[:, None]
     return f
@@ -164,12 +179,15 @@ def wrench_margin(G: np.ndarray, forces_local: np.ndarray, weights: np.ndarray,
 class ContactForceSolver:
     """Eq. (2) and the minimum-force problem for K contacts, with warm-started QPs."""
 
-    def __init__(self, num_contacts: int, config: RefineConfig) -> None:
+    def __init__(self, num_contacts: int, config: RefineConfig, cone_mu=None) -> None:
+        """cone_mu [K]: each contact's planning cone coefficient (<= config.mu_opt);
+        default config.mu_opt for all."""
         if num_contacts < 1:
             raise InvalidInput("need at least one contact", K=num_contacts)
         self.K = num_contacts
         self.config = config
-        self.C, self.l, self.u = cone_constraints(num_contacts, config)
+        self.cone_mu = _cone_mu(num_contacts, config, cone_mu)
+        self.C, self.l, self.u = cone_constraints(num_contacts, config, self.cone_mu)
         n, n_in = 3 * num_contacts, self.C.shape[0]
         self._residual_qp = _DenseQP(n, 0, n_in, config)
         self._min_force_qps: dict[int, _DenseQP] = {}  # by rank of W G (K = 2 has rank 5)
@@ -188,7 +206,7 @@ class ContactForceSolver:
             i = self._residual_qp.qp.results.info
             raise OptimizationFailed("contact force QP (eq. 2) did not solve",
                                      status=str(i.status), iter=i.iter, pri=i.pri_res, dua=i.dua_res)
-        f_local = polish_forces(f.reshape(self.K, 3), cfg)
+        f_local = polish_forces(f.reshape(self.K, 3), cfg, self.cone_mu)
         residual = residual_norms(Gm @ f_local.ravel(), wrench, weights)
         minimal = False
         if residual.within(cfg) and cfg.minimize_force:
@@ -205,7 +223,7 @@ class ContactForceSolver:
             f_min, ok = qp.solve(self._eye, np.zeros(3 * self.K), Ur.T @ WG,
                                  Ur.T @ (WG @ f_local.ravel()), self.C, self.l, self.u)
             if ok and np.all(np.isfinite(f_min)):
-                f_min_local = polish_forces(f_min.reshape(self.K, 3), cfg)
+                f_min_local = polish_forces(f_min.reshape(self.K, 3), cfg, self.cone_mu)
                 res_min = residual_norms(Gm @ f_min_local.ravel(), wrench, weights)
                 if res_min.within(cfg) and res_min.weighted <= max(residual.weighted, 1e-7):
                     f_local, residual, minimal = f_min_local, res_min, True

@@ -35,6 +35,16 @@ Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i)
    decrease. The returned positions are then off the sampled points by less than
    polish_radius, with the modelled normal there (contact_indices stay the points they
    slide from).
+7. Normal uncertainty (converged contacts): a cloud's normals are estimates, and where a
+   point's normal disagrees with those of most of its neighbours by more than the
+   cloud's typical disagreement (RegionSurfaces.normal_uncertainty: at a crease that an
+   estimate blurred, or a flipped normal), its true normal may be that much further from
+   the given one (about half the blur's error at a box edge, and 0 on a noisy sphere,
+   docs/benchmarks.md). Each contact's planning cone is narrowed by its point's uncertainty u:
+   atan(mu_i) = atan(mu_opt) - u (0 when u exceeds it: a push along the normal only). If
+   a force leaves its narrowed cone, the forces are solved again at the final contacts
+   in those cones; if no forces there reach the wrench, stop "normal_uncertain". Exact
+   normals (a mesh's, shared by neighbours on one face) have no uncertainty.
 """
 
 from __future__ import annotations
@@ -57,11 +67,15 @@ from .refine_config import RefineConfig, characteristic_length
 __all__ = ["RefineConfig", "RefineResult", "RegionSurfaces", "WrenchResidual", "ForceSolution",
            "refine", "solve_contact_forces"]
 
-STOP_REASONS = ("converged", "infeasible", "max_iterations", "step_too_small")
+STOP_REASONS = ("converged", "infeasible", "max_iterations", "step_too_small",
+                "normal_uncertain")
 # A model decrease below this fraction of ½||W r||² is within the step QP's precision
 # (eps_abs 1e-7): the contacts are then a first-order stationary point.
 STATIONARY = 1e-6
 NOISE_TOLERANCE_FACTOR = 2.0   # polish hull: neighbours within this x the normal noise agree
+UNCERTAINTY_FACTOR = 1.5       # a normal is uncertain beyond this x the cloud's typical disagreement
+UNCERTAINTY_NEIGHBOURS = 10
+EXACT_AGREEMENT = np.radians(0.05)  # [rad] neighbours' normals this close are one face's
 
 
 @dataclass(frozen=True)
@@ -122,6 +136,7 @@ class RegionSurfaces:
         self._hulls: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self._tree: cKDTree | None = None   # the whole cloud (tangent_hull)
         self._normal_noise: float | None = None
+        self._normal_uncertainty: np.ndarray | None = None
 
     def _region(self, label: int) -> tuple[cKDTree, np.ndarray]:
         if label not in self._regions:
@@ -178,6 +193,33 @@ class RegionSurfaces:
                 medians.append(np.median(np.arccos(np.clip(cos, -1.0, 1.0))))
             self._normal_noise = float(np.median(medians)) if medians else 0.0
         return self._normal_noise
+
+    def normal_uncertainty(self) -> np.ndarray:
+        """[N] [rad] per point: how much its normal disagrees with its neighbours beyond
+        what is usual on this cloud. d_i = the upper quartile of the angles between point
+        i's normal and those of its UNCERTAINTY_NEIGHBOURS nearest cloud points (any
+        region); u_i = max(0, d_i - UNCERTAINTY_FACTOR x median_j d_j). ~0 where the
+        normals vary as smoothly (or scatter as evenly) as on the rest of the cloud;
+        large where many neighbours face another way: an estimate blurred across a
+        crease, a flipped normal. All 0 when the normals are exact (a mesh's: most
+        points share their normal with at least two neighbours to EXACT_AGREEMENT, which
+        no estimate from noisy points does); a point beside a sharp edge then has its own
+        face's normal. Cached."""
+        if self._normal_uncertainty is not None:
+            return self._normal_uncertainty
+        self._normal_uncertainty = np.zeros(len(self.points))
+        k = min(UNCERTAINTY_NEIGHBOURS + 1, len(self.points))
+        if k >= 2:
+            if self._tree is None:
+                self._tree = cKDTree(self.points)
+            _, near = self._tree.query(self.points, k=k)
+            cos = np.einsum("nkj,nj->nk", self.normals[near[:, 1:]], self.normals)
+            angles = np.arccos(np.clip(cos, -1.0, 1.0))
+            shared = np.sum(angles < EXACT_AGREEMENT, axis=1) >= 2
+            if np.mean(shared) < 0.5:
+                d = np.percentile(angles, 75, axis=1)
+                self._normal_uncertainty = np.maximum(0.0, d - UNCERTAINTY_FACTOR * np.median(d))
+        return self._normal_uncertainty
 
     def tangent_hull(self, index: int, frame: np.ndarray, k: int = 16,
                      shape: np.ndarray | None = None, normal_tolerance: float | None = None
@@ -366,6 +408,12 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
         iterations += polished
         if sol.feasible:
             stop = "converged"
+    if stop == "converged":
+        sol = _within_uncertain_cones(positions, normals, surfaces.normal_uncertainty()[idx],
+                                      sol, w, com, weights, config)
+        if sol is None:
+            stop = "normal_uncertain"
+            sol = evaluate(idx)[0]
     start_points = surfaces.points[np.asarray(contact_indices, dtype=np.int64)]
     od = float(np.mean(np.linalg.norm(positions - start_points, axis=1)))
     return RefineResult(
@@ -386,6 +434,28 @@ def polish_normal_tolerance(config: RefineConfig) -> float:
     if not config.error_tolerance:
         return float(np.radians(1.0))
     return 0.5 * float(np.arctan(config.mu) - np.arctan(config.tolerance_mu_scale * config.mu))
+
+
+def uncertain_cone_mu(uncertainty: np.ndarray, config: RefineConfig) -> np.ndarray:
+    """[K] planning-cone coefficients narrowed by each contact's normal uncertainty
+    [rad] (module doc, step 7): tan(max(0, atan(mu_opt) - u))."""
+    angle = np.arctan(config.mu_opt) - np.asarray(uncertainty, dtype=np.float64)
+    return np.tan(np.maximum(angle, 0.0))
+
+
+def _within_uncertain_cones(positions, normals, uncertainty, sol: ForceSolution, w, com,
+                            weights, config: RefineConfig) -> ForceSolution | None:
+    """`sol` when every force lies in its contact's narrowed cone; else the forces solved
+    again in those cones at the same contacts, or None when they cannot reach the wrench."""
+    cone_mu = uncertain_cone_mu(uncertainty, config)
+    frames = tangent_basis(normals)
+    local = np.einsum("kji,kj->ki", frames, sol.forces)
+    if np.all(np.linalg.norm(local[:, :2], axis=1) <= cone_mu * local[:, 2] + 1e-9):
+        return sol
+    solver = ContactForceSolver(len(positions), config, cone_mu=cone_mu)
+    narrowed = solver.solve(wrench_basis(positions, normals, com, frames=frames), frames, w,
+                            weights)
+    return narrowed if narrowed.feasible else None
 
 
 def _polish(base: np.ndarray, frames: np.ndarray, shapes: np.ndarray, hulls: list,
