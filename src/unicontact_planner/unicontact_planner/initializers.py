@@ -13,20 +13,19 @@ point indices, the i-th inside the i-th region of the set. They are chosen by na
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
 
-from unicontact_perception.errors import InvalidInput, OptimizationFailed
+from unicontact_perception.errors import InvalidInput
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.segmentation import Regions
 
-from .force_qp import solve_contact_forces
 from .hand_templates import hand_templates, matcher, place, placed_penetration
 from .potential_field import PotentialField
 from .refine import RegionSurfaces
 from .refine_config import RefineConfig
+from .residual_ranking import wrench_residual
 
 INITIALIZERS = ("heuristic", "random", "network")
 # Floating hands with fewer joints than this to spare once the K contacts are held
@@ -60,41 +59,6 @@ def uniform_tuples(regions: Regions, region_set: tuple[int, ...], count: int,
                     picks[clash, i] = members[rng.integers(len(members), size=int(clash.sum()))]
                     clash = picks[:, i] == picks[:, j]
     return picks
-
-
-def _best_forces(points: np.ndarray, normals: np.ndarray, wrench: np.ndarray,
-                 com: np.ndarray, refine: RefineConfig):
-    """The force QP's solution at these contacts (force_qp.solve_contact_forces), or
-    None when the QP fails."""
-    try:
-        return solve_contact_forces(points, normals, wrench, com, refine)
-    except OptimizationFailed:
-        return None
-
-
-def wrench_residual(points: np.ndarray, normals: np.ndarray, wrench: np.ndarray,
-                    com: np.ndarray, refine: RefineConfig) -> float:
-    """Weighted wrench residual [N] of the best in-cone forces at these contacts (points
-    [K,3] m, inward normals [K,3], wrench [6] about com); inf when the QP fails."""
-    sol = _best_forces(points, normals, wrench, com, refine)
-    return np.inf if sol is None else sol.residual.weighted
-
-
-def rank_by_residual(cloud: ObjectCloud, tuples, wrench: np.ndarray, keep: int,
-                     refine: RefineConfig | None = None) -> list[np.ndarray]:
-    """The `keep` tuples (arrays [K] of cloud indices) whose contacts come closest to
-    producing `wrench`, best first: those that already produce it (residual within the
-    refinement tolerance) in their given order, then by residual. Tuples whose force QP
-    fails are dropped. Only the residual QP runs (eq. 2, no minimum-force step)."""
-    refine = replace(refine or RefineConfig(), minimize_force=False)
-    scored = []
-    for order, idx in enumerate(tuples):
-        sol = _best_forces(cloud.points[idx], cloud.normals[idx], wrench, cloud.com, refine)
-        if sol is None:
-            continue
-        scored.append((0.0 if sol.feasible else sol.residual.weighted, order, idx))
-    scored.sort(key=lambda item: item[:2])
-    return [np.asarray(idx).copy() for _, _, idx in scored[:keep]]
 
 
 class RandomInitializer:

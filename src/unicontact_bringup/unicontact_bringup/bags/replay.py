@@ -37,6 +37,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .bagio import RELIABLE_QOS, BagReader, BagWriter
+from .outcome import (EXECUTE_ACTION, OBJECT_OUT, RESULT_OUT, SEGMENT_SRV,  # noqa: F401
+                      SOLUTION_OUT, SYNTH_SRV, TaskOutcome)
 from .scene_bag import TASK_TOPIC, TaskRequest
 
 TRAJECTORY_TOPICS = tuple(f"/movo/{side}_{kind}_controller/joint_trajectory"
@@ -47,11 +49,6 @@ RECORD_TYPES = {"/unicontact/object": "unicontact_msgs/msg/SegmentedObject",
                 "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
                 **{t: "trajectory_msgs/msg/JointTrajectory" for t in TRAJECTORY_TOPICS}}
 DEFAULT_RECORD = ("/unicontact/object", *TRAJECTORY_TOPICS, "/joint_states")
-OBJECT_OUT, SOLUTION_OUT, RESULT_OUT = ("/unicontact/replay/object", "/unicontact/replay/solution",
-                                        "/unicontact/replay/result")
-SEGMENT_SRV, SYNTH_SRV, EXECUTE_ACTION = ("/unicontact/segment_object",
-                                          "/unicontact/synthesize_contacts",
-                                          "/unicontact/execute_contacts")
 
 
 @dataclass
@@ -77,33 +74,6 @@ class ReplayOptions:
     wait_for_timeout_s: float = 10.0
     min_discovery_s: float = 0.5
     log: Callable[[str], None] = print
-
-
-@dataclass
-class TaskOutcome:
-    id: str
-    stage: str = ""                      # the stage that failed ("" = all passed)
-    error_code: int = 1
-    message: str = ""
-    object_points: int = 0
-    num_regions: int = 0
-    segment_ms: float = 0.0
-    stage_times_ms: dict = field(default_factory=dict)
-    attempts: int = 0                    # synthesis calls made (seeds tried)
-    reachable_arms: list = field(default_factory=list)
-    arm: str = ""
-    force_error: float = float("nan")
-    torque_error: float = float("nan")
-    contacts: list = field(default_factory=list)  # [{link, position, force}]
-    executed: bool = False
-    execute_code: int = 0
-    execute_phase: str = ""
-    max_tracking_error: float = float("nan")
-    execute_s: float = 0.0
-
-    @property
-    def success(self) -> bool:
-        return self.error_code == 1 and (not self.executed or self.execute_code == 1)
 
 
 class BagPlayer:

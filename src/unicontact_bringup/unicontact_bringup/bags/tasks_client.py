@@ -51,7 +51,7 @@ def _synthesize(player, request, timeout_s: float, log):
     most timeout_s [s] in all: (response | None, error_code, message)."""
     from unicontact_msgs.srv import SynthesizeContacts
 
-    from .replay import SYNTH_SRV
+    from .outcome import SYNTH_SRV
 
     deadline = time.monotonic() + timeout_s
     while True:
@@ -74,7 +74,7 @@ def _fail(out, stage: str, code: int, message: str, log):
 def run_task(player, task):
     from unicontact_msgs.srv import SegmentObject, SynthesizeContacts
 
-    from .replay import OBJECT_OUT, SEGMENT_SRV, TaskOutcome
+    from .outcome import OBJECT_OUT, SEGMENT_SRV, TaskOutcome
 
     log, opt = player.opt.log, player.opt
     out = TaskOutcome(id=task.id)
@@ -147,7 +147,7 @@ def run_task(player, task):
 
 
 def _report_solution(player, task, res, out, seed: int, round_trip_ms: float, log) -> None:
-    from .replay import SOLUTION_OUT
+    from .outcome import SOLUTION_OUT
 
     sol = res.solution
     player._record(SOLUTION_OUT, sol)
@@ -171,7 +171,7 @@ def _execute(player, solution, out, log) -> None:
     from rclpy.action import ActionClient
     from unicontact_msgs.action import ExecuteContacts
 
-    from .replay import EXECUTE_ACTION
+    from .outcome import EXECUTE_ACTION
 
     cache = player.__dict__.setdefault("_clients", {})
     if EXECUTE_ACTION not in cache:

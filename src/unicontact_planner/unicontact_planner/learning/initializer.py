@@ -6,7 +6,7 @@
 Tuple 0 is the greedy selection; the others are sampled from the network's distribution
 (Gumbel-max with a seed drawn from `rng`), duplicates dropped. With `candidates` > 0,
 that many tuples are drawn and the proposals are the best of them by wrench residual
-(initializers.rank_by_residual: tuples that already produce the wrench first, in the
+(residual_ranking.rank_by_residual: tuples that already produce the wrench first, in the
 network's order): the network has not learned wrench feasibility well (docs/learning.md),
 the force QP checks it in ~0.5 ms per tuple. candidates=0 gives the network's raw tuples.
 Clouds larger than `max_points` are subsampled (seeded; every region of the set keeps
@@ -26,7 +26,7 @@ import torch
 
 from unicontact_perception.errors import InvalidInput
 
-from ..initializers import rank_by_residual
+from ..residual_ranking import rank_by_residual
 from .model import UniContactNet
 from .robot_features import SCALE, PointCloudAE, robot_tokens
 

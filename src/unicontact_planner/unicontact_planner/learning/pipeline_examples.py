@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .dataset import DatasetConfig, ShardWriter, check_hands, shard_path
+from .shards import DatasetConfig, ShardWriter, check_hands, shard_path
 from .grasps import Grasp
 
 SEED_OFFSET = 3_000_000_019   # above the grasp set's (1_000_000_007 + [0, 2**31))

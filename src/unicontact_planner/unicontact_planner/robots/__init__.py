@@ -20,8 +20,7 @@ API as agreed in robot_api.md, with these small additions (no deviations):
 Data files: see robots/README.md (setup.py package_data glob: "robots/data/*").
 """
 
-from .catalog import bundled_robots
-from .loader import detect_contact_frames, load_robot
+from .loader import bundled_robots, detect_contact_frames, load_robot
 from .model import ContactSurface, JointInfo, LinkSamples, RobotModel
 
 __all__ = ["load_robot", "bundled_robots", "RobotModel", "ContactSurface", "LinkSamples",

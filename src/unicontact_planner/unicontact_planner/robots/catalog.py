@@ -139,18 +139,3 @@ def bundled_specs() -> dict[str, RobotSpec]:
 
     return {n: spec_from_sidecar(n, default(n), read_sidecar(DATA_DIR / f"{n}.yaml"))
             for n in names}
-
-
-def bundled_robots() -> list[dict]:
-    """interfaces.md §2 listing: name, urdf (absolute), floating_base, contact_frames,
-    dof, description. Loads each robot (cached) to report its detected frames and dof."""
-    from .loader import load_robot
-
-    out = []
-    for name, spec in bundled_specs().items():
-        robot = load_robot(name)
-        out.append({"name": name, "urdf": str(spec.urdf),
-                    "floating_base": robot.floating_base,
-                    "contact_frames": list(robot.contact_frames), "dof": robot.dof,
-                    "description": spec.description})
-    return out

@@ -29,7 +29,7 @@ from .fingers import detect_fingertips, leaf_contact_links
 from .mjcf import (apply_couplings, build_mjcf, excluded_body_pairs, is_mjcf_file,
                    loop_closures, mjcf_tree, reference_configuration)
 from .model import ContactSurface, JointInfo, LinkSamples, RobotModel
-from .samples import (SamplingConfig, contact_surface_points, dense_cloud, distal_centroid,
+from .samples import (SamplingConfig, contact_surface_points, distal_centroid,
                       distal_direction, link_samples)
 from .surfaces import unit_or_none
 from .urdf_text import (UrdfTree, default_package_dirs, parse_urdf, resolve_meshes, to_text,
@@ -330,6 +330,14 @@ def load_robot(name_or_urdf: str, contact_frames: list[str] | None = None,
     return robot
 
 
-def dense_cloud_source(robot: RobotModel):
-    """Lazily built pool for RobotModel.robot_cloud."""
-    return dense_cloud(robot.model, robot.collision_model, SamplingConfig())
+def bundled_robots() -> list[dict]:
+    """interfaces.md §2 listing: name, urdf (absolute), floating_base, contact_frames,
+    dof, description. Loads each robot (cached) to report its detected frames and dof."""
+    out = []
+    for name, spec in bundled_specs().items():
+        robot = load_robot(name)
+        out.append({"name": name, "urdf": str(spec.urdf),
+                    "floating_base": robot.floating_base,
+                    "contact_frames": list(robot.contact_frames), "dof": robot.dof,
+                    "description": spec.description})
+    return out

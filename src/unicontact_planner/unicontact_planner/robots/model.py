@@ -27,6 +27,7 @@ from unicontact_perception.errors import InvalidInput, RobotModelError
 
 from .catalog import joint_margin
 from .couplings import intersect_range   # the MJCF couplings' range rule
+from .samples import SamplingConfig, dense_cloud
 
 
 @dataclass(frozen=True)
@@ -371,10 +372,9 @@ class RobotModel:
         Without `rng` the first `num_points` of a fixed farthest-point ordering are used,
         so the same q always gives the same cloud.
         """
-        from .loader import dense_cloud_source
-
         if self._cloud_source is None:
-            object.__setattr__(self, "_cloud_source", dense_cloud_source(self))
+            object.__setattr__(self, "_cloud_source",
+                               dense_cloud(self.model, self.collision_model, SamplingConfig()))
         fids, pts = self._cloud_source
         if rng is None:
             idx = np.arange(num_points) % len(pts)
