@@ -542,8 +542,11 @@ def test_normal_uncertainty_flags_blurred_box_edges_and_spares_a_noisy_sphere():
                        np.zeros(len(sphere), int)).normal_uncertainty()
     assert np.mean(np.degrees(u) >= 5) < 0.01
 
-    p, n, labels = labelled_cloud("box")
+    p, n, labels = labelled_cloud("box")      # a faceted solid's exact normals
     assert np.all(RegionSurfaces(p, n, labels).normal_uncertainty() == 0.0)
+    # a smooth solid's exact normals (its uneven sampling alone gives up to 0.8 deg)
+    p, n = sphere_cloud(2048, 0.03, rng=3)
+    assert np.all(RegionSurfaces(p, n, octant_labels(p)).normal_uncertainty() == 0.0)
 
 
 def test_per_contact_cones_bound_each_force():

@@ -309,6 +309,21 @@ def _timed(client, srv, service, req, timeout=60.0):
     return response, time.monotonic() - start
 
 
+def _refused_fast(client, srv, service, req, limit: str, tries: int = 3) -> float:
+    """The quickest of `tries` round trips [s] of a request the node must refuse naming
+    `limit` (every answer checked): a refusal is fast on every try, while the transport
+    and the machine's other load (the 500 MB field just before) delay some single ones."""
+    best = float("inf")
+    for _ in range(tries):
+        response, seconds = _timed(client, srv, service, req)
+        assert response.error_code == C["INVALID_INPUT"] and limit in response.error_message, \
+            response.error_message
+        best = min(best, seconds)
+        if best < REFUSE_S:
+            break
+    return best
+
+
 @pytest.mark.parametrize("service", [DISTRIBUTED, IN_PROCESS])
 def test_absurd_requests_are_refused_at_once_naming_the_limit(graph, client, sphere, service,
                                                               ready):
@@ -346,9 +361,7 @@ def test_stage_services_refuse_absurd_k_and_s(graph, client, sphere):
     obj, regions = _segmented(sphere)
     req = ProposeContacts.Request(object=obj, robot=HAND, num_contacts=255, seed=0, init="random")
     req.target_wrench.force.z = LIFT[2]
-    response, seconds = _timed(client, ProposeContacts, PROPOSE, req)
-    assert response.error_code == C["INVALID_INPUT"] and "MAX_CONTACTS" in response.error_message
-    assert seconds < REFUSE_S
+    assert _refused_fast(client, ProposeContacts, PROPOSE, req, "MAX_CONTACTS") < REFUSE_S
     # S = 10000 regions: every point its own label (the cloud has 2048 points, so the
     # object says 10000 regions of which most are empty)
     many = _segmented(sphere)[0]
@@ -357,13 +370,9 @@ def test_stage_services_refuse_absurd_k_and_s(graph, client, sphere):
     many.labels = [i % 10000 for i in range(len(many.labels))]
     req = ProposeContacts.Request(object=many, robot=HAND, num_contacts=3, seed=0, init="random")
     req.target_wrench.force.z = LIFT[2]
-    response, seconds = _timed(client, ProposeContacts, PROPOSE, req)
-    assert response.error_code == C["INVALID_INPUT"] and "MAX_REGIONS" in response.error_message
-    assert seconds < REFUSE_S
+    assert _refused_fast(client, ProposeContacts, PROPOSE, req, "MAX_REGIONS") < REFUSE_S
     refine = RefineContacts.Request(object=obj, point_indices=list(range(255)))
-    response, seconds = _timed(client, RefineContacts, REFINE, refine)
-    assert response.error_code == C["INVALID_INPUT"] and "MAX_CONTACTS" in response.error_message
-    assert seconds < REFUSE_S
+    assert _refused_fast(client, RefineContacts, REFINE, refine, "MAX_CONTACTS") < REFUSE_S
     graph.check_alive()
 
 

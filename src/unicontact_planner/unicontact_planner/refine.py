@@ -44,7 +44,8 @@ Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i)
    atan(mu_i) = atan(mu_opt) - u (0 when u exceeds it: a push along the normal only). If
    a force leaves its narrowed cone, the forces are solved again at the final contacts
    in those cones; if no forces there reach the wrench, stop "normal_uncertain". Exact
-   normals (a mesh's, shared by neighbours on one face) have no uncertainty.
+   normals (a mesh's, shared by neighbours on one face, or a smooth surface's, that its
+   shape operators predict) have no uncertainty.
 """
 
 from __future__ import annotations
@@ -76,6 +77,8 @@ NOISE_TOLERANCE_FACTOR = 2.0   # polish hull: neighbours within this x the norma
 UNCERTAINTY_FACTOR = 1.5       # a normal is uncertain beyond this x the cloud's typical disagreement
 UNCERTAINTY_NEIGHBOURS = 10
 EXACT_AGREEMENT = np.radians(0.05)  # [rad] neighbours' normals this close are one face's
+EXACT_NOISE = np.radians(0.5)  # [rad] a smooth exact cloud's normal noise is below this
+NARROWING_RESOLUTION = np.radians(0.1)  # [rad] forces this close to a narrowed cone stay
 
 
 @dataclass(frozen=True)
@@ -201,10 +204,10 @@ class RegionSurfaces:
         region); u_i = max(0, d_i - UNCERTAINTY_FACTOR x median_j d_j). ~0 where the
         normals vary as smoothly (or scatter as evenly) as on the rest of the cloud;
         large where many neighbours face another way: an estimate blurred across a
-        crease, a flipped normal. All 0 when the normals are exact (a mesh's: most
-        points share their normal with at least two neighbours to EXACT_AGREEMENT, which
-        no estimate from noisy points does); a point beside a sharp edge then has its own
-        face's normal. Cached."""
+        crease, a flipped normal. All 0 when the normals are exact, as no estimate from
+        noisy points is: a faceted mesh's (most points share their normal with at least
+        two neighbours to EXACT_AGREEMENT; a point beside a sharp edge then has its own
+        face's normal) or a smooth surface's (normal_noise below EXACT_NOISE). Cached."""
         if self._normal_uncertainty is not None:
             return self._normal_uncertainty
         self._normal_uncertainty = np.zeros(len(self.points))
@@ -216,7 +219,7 @@ class RegionSurfaces:
             cos = np.einsum("nkj,nj->nk", self.normals[near[:, 1:]], self.normals)
             angles = np.arccos(np.clip(cos, -1.0, 1.0))
             shared = np.sum(angles < EXACT_AGREEMENT, axis=1) >= 2
-            if np.mean(shared) < 0.5:
+            if np.mean(shared) < 0.5 and self.normal_noise() >= EXACT_NOISE:
                 d = np.percentile(angles, 75, axis=1)
                 self._normal_uncertainty = np.maximum(0.0, d - UNCERTAINTY_FACTOR * np.median(d))
         return self._normal_uncertainty
@@ -450,7 +453,8 @@ def _within_uncertain_cones(positions, normals, uncertainty, sol: ForceSolution,
     cone_mu = uncertain_cone_mu(uncertainty, config)
     frames = tangent_basis(normals)
     local = np.einsum("kji,kj->ki", frames, sol.forces)
-    if np.all(np.linalg.norm(local[:, :2], axis=1) <= cone_mu * local[:, 2] + 1e-9):
+    angle = np.arctan2(np.linalg.norm(local[:, :2], axis=1), local[:, 2])
+    if np.all(angle <= np.arctan(cone_mu) + NARROWING_RESOLUTION):
         return sol
     solver = ContactForceSolver(len(positions), config, cone_mu=cone_mu)
     narrowed = solver.solve(wrench_basis(positions, normals, com, frames=frames), frames, w,

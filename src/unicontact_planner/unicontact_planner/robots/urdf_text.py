@@ -263,14 +263,20 @@ def urdf_tree(root: ET.Element, source: str) -> UrdfTree:
     return tree
 
 
+def _subtree_links(root: ET.Element, link: str) -> set[str]:
+    """`link` and every link below it."""
+    tree = urdf_tree(root, "edit")
+    below, stack = set(), [link]
+    while stack:
+        name = stack.pop()
+        below.add(name)
+        stack += tree.children.get(name, [])
+    return below
+
+
 def remove_subtree(root: ET.Element, link: str) -> list[str]:
     """Delete `link`, everything below it and its parent joint; returns removed joints."""
-    tree = urdf_tree(root, "edit")
-    doomed_links, stack = set(), [link]
-    while stack:
-        ln = stack.pop()
-        doomed_links.add(ln)
-        stack += tree.children.get(ln, [])
+    doomed_links = _subtree_links(root, link)
     removed = []
     for joint in list(root.findall("joint")):
         if joint.find("child").get("link") in doomed_links:
@@ -284,12 +290,7 @@ def remove_subtree(root: ET.Element, link: str) -> list[str]:
 
 def keep_subtree(root: ET.Element, link: str) -> None:
     """Make `link` the new root: delete every link/joint not below it."""
-    tree = urdf_tree(root, "edit")
-    keep, stack = set(), [link]
-    while stack:
-        ln = stack.pop()
-        keep.add(ln)
-        stack += tree.children.get(ln, [])
+    keep = _subtree_links(root, link)
     for joint in list(root.findall("joint")):
         child = joint.find("child").get("link")
         if child not in keep or child == link:
