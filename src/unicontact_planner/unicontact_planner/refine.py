@@ -412,11 +412,13 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
         if sol.feasible:
             stop = "converged"
     if stop == "converged":
-        sol = _within_uncertain_cones(positions, normals, surfaces.normal_uncertainty()[idx],
-                                      sol, w, com, weights, config)
-        if sol is None:
+        narrowed = _within_uncertain_cones(positions, normals,
+                                           surfaces.normal_uncertainty()[idx], sol, w, com,
+                                           weights, config)
+        if narrowed is None:   # the result keeps the forces the given normals allow
             stop = "normal_uncertain"
-            sol = evaluate(idx)[0]
+        else:
+            sol = narrowed
     start_points = surfaces.points[np.asarray(contact_indices, dtype=np.int64)]
     od = float(np.mean(np.linalg.norm(positions - start_points, axis=1)))
     return RefineResult(
