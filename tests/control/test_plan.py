@@ -99,6 +99,38 @@ def test_single_contact_approach_is_exact():
     assert targets.approach_residual < 1e-4
 
 
+def test_offsets_shorten_until_the_scene_is_clear():
+    """A wall behind the contact, `wall` [m] out along -n: a configuration is clear when
+    its contact point (forward kinematics, independent of plan.py) stays in front of it.
+    The approach (nominal 5 cm) and retreat (8 cm) halve until clear; a wall closer than
+    the shortest offset keeps the nominal target (for the scene check to refuse)."""
+    robot, q, c = fingertip_contacts("right", HOMED, 0.4)
+    one = ContactInput(c.robot, c.joint_positions, c.positions[:1], c.normals[:1],
+                       c.forces[:1], c.links[:1], c.link_points[:1])
+    fid = [robot.frame_id(c.links[0])]
+
+    def out_along_normal(qm):
+        p = robot.point_positions(qm, fid, c.link_points[:1])[0]
+        return float((p - c.positions[0]) @ -c.normals[0])
+
+    params = PlanParams(approach_distance=0.05, retreat_distance=0.08)
+    wall = lambda d: (lambda qm: out_along_normal(qm) < d)  # noqa: E731
+    calls = []
+    counted = lambda d: (lambda qm: calls.append(qm) or out_along_normal(qm) < d)  # noqa: E731
+    got = phase_targets("right", one, params, counted(0.035), wall(0.035))
+    assert (got.approach_distance, got.retreat_distance) == (0.025, 0.02)
+    assert out_along_normal(got.approach) == pytest.approx(0.025, abs=1e-4)
+    assert out_along_normal(got.retreat) == pytest.approx(0.02, abs=1e-4)
+    assert len(calls) == 2                     # 5 cm tried, then 2.5 cm
+    free = phase_targets("right", one, params, wall(1.0), wall(1.0))
+    assert (free.approach_distance, free.retreat_distance) == (0.05, 0.08)
+    nominal = phase_targets("right", one, params)
+    blocked = phase_targets("right", one, params, wall(0.004), wall(0.004))
+    assert (blocked.approach_distance, blocked.retreat_distance) == (0.05, 0.08)
+    assert np.allclose(blocked.approach, nominal.approach, atol=1e-12)
+    assert np.allclose(blocked.retreat, nominal.retreat, atol=1e-12)
+
+
 def test_contact_set_message_is_moved_into_base_link():
     robot, q, c = fingertip_contacts("right", HOMED, 0.5)
     # Express the contact set in an "object" frame: base_link sits at (t, R) in it.

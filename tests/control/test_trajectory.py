@@ -64,6 +64,11 @@ def test_segment_is_synchronised_and_as_short_as_the_slowest_joint():
     seg = plan_segment("x", np.zeros(3), d, vmax, amax)
     # Joint 0 alone (trapezoid: 1/0.6 + 0.6/1), independently computed.
     assert seg.duration == pytest.approx(1.0 / 0.6 + 0.6)
+    # Every sample on the straight line from q0 to q1 (what the scene check checked).
+    for tau in np.linspace(0.0, seg.duration, 97):
+        q = seg.sample(tau)[0]
+        along = q @ d / (d @ d)
+        assert np.allclose(q, along * d, atol=1e-12) and -1e-12 <= along <= 1 + 1e-12
     t = np.linspace(0, seg.duration, 4001)
     q = np.array([seg.sample(x)[0] for x in t])
     moving = np.abs(q - d) > 1e-9
@@ -74,6 +79,21 @@ def test_segment_is_synchronised_and_as_short_as_the_slowest_joint():
     # Triangle profile for a short move: T = 2 sqrt(d / a).
     tri = plan_segment("x", [0.0], [0.04], [1.0], [1.0])
     assert tri.duration == pytest.approx(2 * np.sqrt(0.04))
+
+
+def test_segment_limited_by_different_joints_stays_on_its_line():
+    """Joint 0 limits the velocity, joint 1 the acceleration: the shared path parameter
+    obeys both, each joint within its limits (finite differences), on the line."""
+    vmax, amax = np.array([0.5, 5.0]), np.array([10.0, 0.5])
+    d = np.array([1.0, 0.8])
+    seg = plan_segment("x", np.zeros(2), d, vmax, amax)
+    t = np.linspace(0.0, seg.duration, 20001)
+    q = np.array([seg.sample(x)[0] for x in t])
+    v = np.diff(q, axis=0) / np.diff(t)[:, None]
+    a = np.diff(v, axis=0) / np.diff(t)[1:, None]
+    assert np.all(np.abs(v) <= vmax * (1 + 1e-6)) and np.all(np.abs(a) <= amax * (1 + 1e-3))
+    assert np.abs(q[:, 1] * d[0] - q[:, 0] * d[1]).max() < 1e-12
+    assert np.allclose(q[-1], d) and np.allclose(q[0], 0.0)
 
 
 def test_speed_scale_stretches_time_by_its_inverse():

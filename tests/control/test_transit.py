@@ -73,7 +73,7 @@ def test_the_transit_goes_around_the_table_the_straight_segment_crosses(setup):
     assert table_distance(TUCK) > CLEARANCE and table_distance(OVER_BALL) > CLEARANCE
     straight = _dense(np.array([TUCK, OVER_BALL]))
     assert min(table_distance(q) for q in straight) < 0   # through the table top
-    path = plan_transit(free, TUCK, OVER_BALL, lo, hi, TransitConfig(time_limit_sec=20.0))
+    path = plan_transit(free, TUCK, OVER_BALL, lo, hi)   # the node's default budget
     np.testing.assert_array_equal(path[0], TUCK)
     np.testing.assert_array_equal(path[-1], OVER_BALL)
     dense = _dense(path)
@@ -90,3 +90,19 @@ def test_no_transit_from_or_to_the_inside_of_the_table(setup):
         plan_transit(free, TUCK, inside, lo, hi, TransitConfig(time_limit_sec=1.0))
     with pytest.raises(SceneCollision, match="start"):
         plan_transit(free, inside, TUCK, lo, hi, TransitConfig(time_limit_sec=1.0))
+
+
+def test_the_search_ends_on_its_check_budget_not_on_time(setup):
+    """A budget below what any path here needs (one straight edge around the table is
+    hundreds of checks at 0.02 rad): refused after that many checks of is_free (counted
+    here), however much time is left."""
+    _, free, lo, hi = setup
+    calls = []
+    counted = lambda g: calls.append(1) or free(g)  # noqa: E731
+    with pytest.raises(SceneCollision, match="within 20 state checks") as info:
+        plan_transit(counted, TUCK, OVER_BALL, lo, hi,
+                     TransitConfig(max_checks=20, time_limit_sec=600.0))
+    # start and goal checks, then the search: it stops at the first planner iteration
+    # past the budget (an iteration extends and connects: a few hundred checks each)
+    assert 20 <= len(calls) < 20 + 2000, len(calls)
+    assert info.value.details["checks"] == len(calls) - 2

@@ -13,7 +13,7 @@ from unicontact_perception import kinect_model as km
 from unicontact_perception.cloud_io import build_cloud, xyz_to_cloud
 from unicontact_perception.errors import InvalidInput, ObjectNotFound, WrongFrame
 from unicontact_perception.scene import SceneConfig, camera_pose_in_base, extract_object
-from unicontact_perception.scene_steps import plane_sample
+from unicontact_perception.scene_steps import plane_sample, support_plane
 
 BOX = (0.16, 0.10, 0.12)
 DISTRACTOR = ((0.20, 0.20, 0.14), (0.95, 0.30))  # larger than the target box
@@ -139,6 +139,30 @@ def test_full_kinect_noise_model_still_gives_the_box(kinect_noise_frame):
         assert inward_share(obj, center) > 0.97
     largest = extract_object(cloud, config)
     np.testing.assert_allclose(measured_size(largest, trim=1.0), DISTRACTOR[0], atol=0.01)
+
+
+def test_support_plane_is_the_same_whatever_sample_ransac_draws():
+    """A tilted noisy table (1.5 mm) with boxes on it: every RANSAC seed gives the same
+    plane, bit for bit, and it is the least-squares plane (SVD, computed here) of exactly
+    the points within the inlier distance of itself."""
+    rng = np.random.default_rng(7)
+    xy = rng.uniform([-0.4, -0.6], [0.4, 0.6], size=(6000, 2))
+    normal = np.array([0.03, -0.02, 1.0]) / np.linalg.norm([0.03, -0.02, 1.0])
+    z = 0.72 - (xy @ normal[:2]) / normal[2] + rng.normal(scale=0.0015, size=len(xy))
+    table = np.column_stack([xy, z])
+    boxes = rng.uniform([-0.2, -0.3, 0.73], [0.2, 0.3, 0.85], size=(1500, 3))
+    points = np.vstack([table, boxes])
+    planes = [support_plane(points, 0.008, 300, 0.35, seed) for seed in range(8)]
+    for plane in planes[1:]:
+        np.testing.assert_array_equal(plane, planes[0])
+    plane = planes[0]
+    inliers = points[np.abs(points @ plane[:3] + plane[3]) <= 0.008]
+    centred = inliers - inliers.mean(axis=0)
+    fitted = np.linalg.svd(centred, full_matrices=False)[2][-1]
+    fitted = fitted if fitted[2] > 0 else -fitted
+    np.testing.assert_allclose(plane[:3], fitted, atol=1e-9)
+    assert abs(plane[3] + fitted @ inliers.mean(axis=0)) < 1e-9
+    assert np.degrees(np.arccos(plane[:3] @ normal)) < 0.2  # and it is the table
 
 
 def test_plane_subsample_matches_the_full_fit(scene, config):

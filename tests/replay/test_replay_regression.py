@@ -146,9 +146,12 @@ def test_contacts_pass_the_independent_physical_checks(runs, name):
     report = check_result(result, robot.urdf_path, robot.floating_base, true_sdf,
                           mu=result["mu"], com=result["com"], num_contacts=g["task"]["contacts"])
     # The contacts lie on the measured cloud, which is within the Kinect noise (sigma ~1.3
-    # mm at 0.5 m, 1 mm quantisation) of the true surface; everything else is exact.
-    assert set(report.failed_checks) <= {"surface"}, report.failures
+    # mm at 0.5 m, 1 mm quantisation) of the true surface; a fingertip on a point that lies
+    # inside the true surface is inside it by as much, plus at most the planner's 0.8 mm
+    # penetration limit into the cloud. Everything else is exact.
+    assert set(report.failed_checks) <= {"surface", "penetration"}, report.failures
     assert report.figures["surface_distance_max"] < 0.005
+    assert report.figures["penetration_max"] <= report.figures["surface_distance_max"] + 1e-3
     np.testing.assert_allclose(result["wrench_target"], g["task"]["wrench"], atol=1e-9)
     assert {c["link"] for c in result["contacts"]} <= set(g["solution"]["links"])
     assert sol.force_error < 0.01 and sol.torque_error < 5e-4
@@ -193,6 +196,44 @@ def test_trajectories_inside_movo_limits_and_reaching_the_plan(runs, name):
     states = [m.deserialize() for m in reader.messages(topics=["/joint_states"])]
     measured = np.array([[dict(zip(s.name, s.position))[n] for n in names] for s in states])
     assert np.abs(measured - q_plan).max(axis=1).min() < 0.02
+
+
+@pytest.mark.parametrize("name", EXECUTED)
+def test_executed_motion_stays_out_of_the_true_table(runs, name):
+    """Every measured configuration of the executing arm (the recorded /joint_states,
+    every 5th) keeps each moving collision body of MOVO's URDF out of the table the scene
+    generator placed (kinect_model.TableScene: its top, size and centre; 4 cm thick),
+    by coal's exact distance: the plan and the controller only ever saw the table
+    through the segmented cloud."""
+    import coal
+    import pinocchio as pin
+
+    from unicontact_perception.kinect_model import TableScene
+
+    (outcome,) = runs[name][0]
+    robot = load_robot(f"movo_{outcome.arm}")
+    table = TableScene()
+    size_x, size_y = table.table_size
+    box = coal.Box(size_x, size_y, 0.04)
+    where = coal.Transform3s(np.eye(3), np.array([*table.table_xy, table.table_height - 0.02]))
+    data, gdata = robot.model.createData(), pin.GeometryData(robot.collision_model)
+    moving = [g for g in robot.collision_model.geometryObjects if g.parentJoint > 0]
+    states = [m.deserialize() for m in BagReader(runs[name][1]).messages(topics=["/joint_states"])]
+    # arm, torso and finger1 (the gripper's DOF: the measured finger2/3 follow it only
+    # within tracking error); the head moves no body of this model
+    own = {n for n in robot.joint_positions(robot.mid_configuration())
+           if n not in ("pan_joint", "tilt_joint") and "finger2" not in n and "finger3" not in n}
+    closest = np.inf
+    for state in states[::5]:
+        joints = {n: v for n, v in zip(state.name, state.position) if n in own}
+        q = robot.configuration_from(joints)
+        pin.updateGeometryPlacements(robot.model, data, robot.collision_model, gdata, q)
+        for g in moving:
+            m = gdata.oMg[robot.collision_model.getGeometryId(g.name)]
+            closest = min(closest, coal.distance(g.geometry, coal.Transform3s(
+                m.rotation, m.translation), box, where, coal.DistanceRequest(),
+                coal.DistanceResult()))
+    assert closest > 0.0, f"a robot body {closest * 1e3:.1f} mm inside the table"
 
 
 def summary_of(outcome) -> dict:

@@ -258,6 +258,7 @@ class Client:
 
 
 TEST_STATE_TIMEOUT = 1.5  # [s]
+TEST_SCENE_MAX_AGE = 6.0  # [s] (shipped 60 s): test_a_stale_scene_refuses_goals waits it out
 
 
 def test_shipped_state_timeout_is_the_specified_one():
@@ -271,7 +272,8 @@ def graph(tmp_path_factory):
         # can trip when a 2-core CI machine starves the sim driver; here it is 1.5 s.
         override = tmp_path_factory.mktemp("control_params") / "override.yaml"
         override.write_text(yaml.safe_dump({"joint_command_node": {"ros__parameters": {
-            "state_timeout_sec": TEST_STATE_TIMEOUT}}}))
+            "state_timeout_sec": TEST_STATE_TIMEOUT,
+            "scene_max_age_sec": TEST_SCENE_MAX_AGE}}}))
         g.add("unicontact_control", "sim_arm_driver", params_files=[CONFIG])
         g.add("unicontact_control", "joint_command_node", params_files=[CONFIG, override])
         g.wait_for_services(["/unicontact/stop", "/sim_arm_driver/set_publishing",
@@ -686,4 +688,39 @@ def test_motions_through_the_scene_are_refused(client, sets):
         assert result.error_code == ErrorCode.SUCCESS, result.error_message
     finally:
         _publish_scene(client, publisher, _scene_msg())  # no scene for what follows
+        client.node.destroy_publisher(publisher)
+
+
+def _scene_age(client) -> float:
+    with client.lock:
+        for d in reversed(client.diag):
+            for status in d.status:
+                if status.name.startswith("joint_command_node"):
+                    values = {kv.key: kv.value for kv in status.values}
+                    if "scene_age_s" in values:
+                        return float(values["scene_age_s"])
+    return -1.0
+
+
+def test_a_stale_scene_refuses_goals(client, sets):
+    """Once a scene was received, a goal is never run unchecked because it aged: SENSOR_STALE,
+    nothing published (the goal itself is clear of that scene: a table far below)."""
+    from rclpy.qos import DurabilityPolicy
+    from unicontact_msgs.msg import SegmentedObject
+
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    publisher = client.node.create_publisher(SegmentedObject, "/unicontact/object", latched)
+    msg, _, _ = sets["right"]
+    low, r = 0.1, 1.0
+    try:
+        _publish_scene(client, publisher, _scene_msg(
+            [0, 0, 1, -low], [(-r, -r, low), (r, -r, low), (r, r, low), (-r, r, low)]))
+        deadline = time.monotonic() + 3 * TEST_SCENE_MAX_AGE
+        while _scene_age(client) <= TEST_SCENE_MAX_AGE + 0.5:  # the node says it aged
+            assert time.monotonic() < deadline, "joint_command_node did not age the scene"
+            time.sleep(0.1)
+        res = _refused(client, msg, "right", ErrorCode.SENSOR_STALE)
+        assert "scene" in res.error_message and "old" in res.error_message
+    finally:
         client.node.destroy_publisher(publisher)

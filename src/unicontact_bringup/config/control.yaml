@@ -23,9 +23,11 @@ joint_command_node:
     retreat_distance: 0.08          # retreat offset [m]
     scene_topic: /unicontact/object # SegmentedObject: support plane, outline, clutter
     scene_clearance: 0.005          # approach / retreat keep this far from them [m]
-    scene_max_age_sec: 60.0         # an older scene is not used [s]
+    scene_max_age_sec: 60.0         # an older scene refuses goals (SENSOR_STALE) [s]
     table_thickness: 0.04           # the support's box under its plane [m]
-    transit_time_limit_sec: 5.0     # straight approach through the scene: plan a transit (OMPL)
+    transit_max_checks: 30000       # straight approach through the scene: a transit (OMPL) may
+                                    # spend this many state checks (a work budget, not time)
+    transit_time_limit_sec: 120.0   # safety cap on that search [s]
     transit_clearance: 0.003        # transit states keep this much more clearance [m]
     require_scene: false            # true: refuse goals while no fresh scene is known
     arm_stiffness: 150.0            # joint stiffness K of the arm joints [N m/rad]

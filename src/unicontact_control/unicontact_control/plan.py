@@ -14,6 +14,11 @@ Phases and their joint targets (model joints: 7 arm joints + finger1, finger2/3 
   q_squeeze = q_contact + K^-1 sum_i J_i^T f_i   (f_i: force the robot applies [N]).
 - hold: squeeze target kept for hold_time.
 - retreat: contact points `retreat_distance` [m] out along the normals (as approach).
+With a scene, the caller passes predicates that say whether an approach / retreat
+configuration is clear of it: an offset configuration that is not is computed again at
+half the distance, down to `min_offset_distance` (the contact configuration itself, which
+the planner kept clear, is the limit of that shortening; below the minimum the nominal
+target is kept and the scene check refuses it).
 Contact positions/normals/forces are given in the ContactSet header frame and are moved
 into `base_link` with `base_pose`; the offsets are applied to the forward-kinematics
 position of each contact's `link_point` at the contact configuration, so the IK residual
@@ -22,6 +27,7 @@ of the solution does not leak into the approach direction.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +52,7 @@ class PlanParams:
     tangent_weight: float = 0.3          # weight of the along-surface error
     arm_margin: float = 0.05             # [rad] kept from every arm joint's URDF limits
     gripper_margin: float = 0.02         # [rad] kept from the finger limits
+    min_offset_distance: float = 0.01    # [m] shortest approach / retreat offset tried
 
 
 @dataclass(frozen=True)
@@ -71,6 +78,8 @@ class PhaseTargets:
     retreat: np.ndarray
     approach_residual: float   # [m] max distance of a contact point from its offset target
     retreat_residual: float
+    approach_distance: float = 0.0   # [m] the offsets used (shortened where the scene
+    retreat_distance: float = 0.0    # was in the way of the nominal ones)
 
 
 def _vec(v) -> np.ndarray:
@@ -175,8 +184,12 @@ def squeeze_offset(robot, q, fids, link_points, forces, k) -> np.ndarray:
     return np.einsum("kin,ki->n", jac, forces) / k
 
 
-def phase_targets(side: str, contacts: ContactInput, params: PlanParams) -> PhaseTargets:
-    """Joint targets of the five phases; raises InvalidInput on an unusable ContactSet."""
+def phase_targets(side: str, contacts: ContactInput, params: PlanParams,
+                  approach_clear: Callable[[np.ndarray], bool] | None = None,
+                  retreat_clear: Callable[[np.ndarray], bool] | None = None) -> PhaseTargets:
+    """Joint targets of the five phases; raises InvalidInput on an unusable ContactSet.
+    `approach_clear` / `retreat_clear` (model q [8] -> bool; None: no scene) shorten an
+    offset whose configuration is not clear (module docstring)."""
     spec = arm_spec(side)
     if contacts.robot not in ("", "movo", spec.robot_name):
         raise InvalidInput(f"ContactSet robot '{contacts.robot}' cannot run on the {side} "
@@ -193,17 +206,28 @@ def phase_targets(side: str, contacts: ContactInput, params: PlanParams) -> Phas
     fids = np.array([robot.frame_id(name) for name in contacts.links], int)
     margin = margins(spec, params)
     lo, hi = spec.model_lower + margin, spec.model_upper - margin
-    if len(fids):
-        q_a, res_a = _offset_targets(robot, q_c, fids, contacts.link_points, contacts.normals,
-                                     params.approach_distance, lo, hi, params)
-        q_r, res_r = _offset_targets(robot, q_c, fids, contacts.link_points, contacts.normals,
-                                     params.retreat_distance, lo, hi, params)
-    else:
-        q_a, res_a, q_r, res_r = q_c.copy(), 0.0, q_c.copy(), 0.0
+
+    def offset(distance: float, is_clear) -> tuple[np.ndarray, float, float]:
+        """(q, residual [m], distance [m]) of the longest clear offset (module doc)."""
+        if not len(fids):
+            return q_c.copy(), 0.0, 0.0
+        nominal = None
+        while distance >= params.min_offset_distance or nominal is None:
+            q, res = _offset_targets(robot, q_c, fids, contacts.link_points, contacts.normals,
+                                     distance, lo, hi, params)
+            if nominal is None:
+                nominal = (q, res, distance)
+            if is_clear is None or is_clear(q):
+                return q, res, distance
+            distance *= 0.5
+        return nominal
+
+    q_a, res_a, d_a = offset(params.approach_distance, approach_clear)
+    q_r, res_r, d_r = offset(params.retreat_distance, retreat_clear)
     dq = squeeze_offset(robot, q_c, fids, contacts.link_points, contacts.forces,
                         stiffness(spec, params))
     if np.max(np.abs(dq), initial=0.0) > params.max_squeeze_offset:
         raise InvalidInput(f"planned forces imply a squeeze offset of {np.abs(dq).max():.3f} "
                            f"rad (> {params.max_squeeze_offset} rad) at the given stiffness",
                            offset=dq.tolist())
-    return PhaseTargets(q_a, q_c, q_c + dq, q_r, res_a, res_r)
+    return PhaseTargets(q_a, q_c, q_c + dq, q_r, res_a, res_r, d_a, d_r)

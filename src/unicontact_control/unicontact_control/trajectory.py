@@ -2,11 +2,13 @@
 segment, chained through the phase waypoints (approach -> contact -> squeeze -> hold ->
 retreat).
 
-Each segment moves every joint from q0 to q1 in the same duration T: T is the largest
-per-joint minimum time under |v| <= v_max, |a| <= a_max, and every other joint runs its
-own trapezoid (same a_max, lower cruise velocity) that also ends at T. Stopping at every
-waypoint keeps each phase a separate, checkable motion (the robot is at rest at contact
-and at the squeeze target). Units: [rad], [s], [rad/s], [rad/s^2].
+Each segment moves along the straight joint-space line q0 + s (q1 - q0), one trapezoid
+for the path parameter s in [0, 1] shared by every joint, its peak rate and acceleration
+the largest that keep |v| <= v_max and |a| <= a_max on every joint: the arm follows the
+very line the scene check and the transit planner checked (per-joint trapezoids that all
+end at T would bow off it). Stopping at every waypoint keeps each phase a separate,
+checkable motion (the robot is at rest at contact and at the squeeze target).
+Units: [rad], [s], [rad/s], [rad/s^2].
 """
 
 from __future__ import annotations
@@ -55,7 +57,8 @@ class Segment:
 
 
 def plan_segment(phase: str, q0, q1, vmax, amax, min_duration: float = 0.0) -> Segment:
-    """Synchronised trapezoid q0 -> q1 within `vmax`, `amax` (per joint, > 0)."""
+    """Straight-line trapezoid q0 -> q1 within `vmax`, `amax` (per joint, > 0), lasting
+    at least `min_duration` [s]."""
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
     vmax, amax = np.asarray(vmax, float), np.asarray(amax, float)
     if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(q1))):
@@ -64,14 +67,18 @@ def plan_segment(phase: str, q0, q1, vmax, amax, min_duration: float = 0.0) -> S
         raise InvalidInput("velocity and acceleration limits must be finite and > 0",
                            vmax=vmax.tolist(), amax=amax.tolist())
     dist = np.abs(q1 - q0)
-    T = max(float(np.max(_min_time(dist, vmax, amax), initial=0.0)), float(min_duration))
-    if T <= 0.0:
-        return Segment(phase, q0, q1, 0.0, np.zeros_like(q0), np.zeros_like(q0))
-    # Cruise velocity that ends the joint's trapezoid (accel amax) exactly at T:
-    # dist = v (T - v / a)  =>  v = (a T - sqrt(a^2 T^2 - 4 a dist)) / 2.
-    disc = np.maximum((amax * T) ** 2 - 4.0 * amax * dist, 0.0)
-    cruise = 0.5 * (amax * T - np.sqrt(disc))
-    return Segment(phase, q0, q1, T, np.where(dist > 0, amax, 0.0), cruise)
+    moving = dist > 0
+    if not moving.any():
+        T = float(min_duration)
+        return Segment(phase, q0, q1, max(T, 0.0), np.zeros_like(q0), np.zeros_like(q0))
+    # limits of the path parameter s: joint j moves dist_j per unit of s
+    s_vmax = float(np.min(vmax[moving] / dist[moving]))
+    s_amax = float(np.min(amax[moving] / dist[moving]))
+    T = max(float(_min_time(1.0, s_vmax, s_amax)), float(min_duration))
+    # Cruise rate that ends the trapezoid (accel s_amax) exactly at T:
+    # 1 = v (T - v / a)  =>  v = (a T - sqrt(a^2 T^2 - 4 a)) / 2.
+    s_cruise = 0.5 * (s_amax * T - np.sqrt(max((s_amax * T) ** 2 - 4.0 * s_amax, 0.0)))
+    return Segment(phase, q0, q1, T, dist * s_amax, dist * s_cruise)
 
 
 @dataclass

@@ -10,11 +10,15 @@ the scene as `is_free` judges (the node: its clearance plus transit_clearance, s
 time-sampled final check does not meet a state the planner passed at the bound), then
 shortened by OMPL's path simplifier. The caller checks the whole trajectory again,
 exactly as without a transit.
+The search ends after `max_checks` validity checks: a work budget, so whether a transit
+is found does not depend on how fast the machine is (docs/benchmarks.md has the counts
+the demo's transits take). `time_limit_sec` is only a safety cap.
 Units: [rad], [m], [s].
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -25,15 +29,17 @@ from unicontact_perception.errors import InvalidInput, SceneCollision
 
 @dataclass(frozen=True)
 class TransitConfig:
-    time_limit_sec: float = 5.0       # [s] RRT-Connect's planning time
+    max_checks: int = 30000           # validity checks RRT-Connect may spend (module doc)
+    time_limit_sec: float = 120.0     # [s] safety cap on the search
     resolution: float = 0.02          # [rad] largest joint step between checked states
     seed: int = 0                     # OMPL's random seed (set once per process)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.time_limit_sec) and self.time_limit_sec > 0
-                and np.isfinite(self.resolution) and self.resolution > 0):
-            raise InvalidInput("TransitConfig: time_limit_sec and resolution must be > 0",
-                               config=repr(self))
+                and np.isfinite(self.resolution) and self.resolution > 0
+                and self.max_checks >= 1):
+            raise InvalidInput("TransitConfig: max_checks, time_limit_sec and resolution "
+                               "must be > 0", config=repr(self))
 
 
 _SEEDED = False
@@ -45,7 +51,8 @@ def plan_transit(is_free: Callable[[np.ndarray], bool], start: np.ndarray, goal:
     """Waypoints [W, n] from `start` to `goal` (both included) with every state and every
     straight step between consecutive waypoints (at `config.resolution`) free by
     `is_free(q)` and inside [lower, upper]. Raises SceneCollision when start or goal is
-    not free or no path is found within config.time_limit_sec."""
+    not free or no path is found within config.max_checks calls of is_free (or the
+    config.time_limit_sec safety cap)."""
     from ompl import base as ob, geometric as og, util as ou
 
     global _SEEDED
@@ -67,7 +74,13 @@ def plan_transit(is_free: Callable[[np.ndarray], bool], start: np.ndarray, goal:
         bounds.setHigh(i, float(max(upper[i], start[i], goal[i])))
     space.setBounds(bounds)
     setup = og.SimpleSetup(space)
-    setup.setStateValidityChecker(lambda s: bool(is_free(np.array([s[i] for i in range(n)]))))
+    checks = [0]
+
+    def valid(state) -> bool:
+        checks[0] += 1
+        return bool(is_free(np.array([state[i] for i in range(n)])))
+
+    setup.setStateValidityChecker(valid)
     info = setup.getSpaceInformation()
     info.setStateValidityCheckingResolution(config.resolution / space.getMaximumExtent())
     a, b = space.allocState(), space.allocState()
@@ -75,10 +88,15 @@ def plan_transit(is_free: Callable[[np.ndarray], bool], start: np.ndarray, goal:
         a[i], b[i] = float(start[i]), float(goal[i])
     setup.setStartAndGoalStates(a, b)
     setup.setPlanner(og.RRTConnect(info))
-    solved = setup.solve(float(config.time_limit_sec))
+    cap = time.monotonic() + float(config.time_limit_sec)
+    spent = ob.PlannerTerminationCondition(
+        lambda: checks[0] >= config.max_checks or time.monotonic() > cap)
+    solved = setup.solve(spent)
     if not (solved and setup.haveExactSolutionPath()):
-        raise SceneCollision(f"no collision-free transit to the approach found within "
-                             f"{config.time_limit_sec:g} s", phase="approach")
+        why = (f"{config.max_checks} state checks" if checks[0] >= config.max_checks
+               else f"{config.time_limit_sec:g} s")
+        raise SceneCollision(f"no collision-free transit to the approach found within {why}",
+                             phase="approach", checks=checks[0])
     setup.simplifySolution()
     path = setup.getSolutionPath()
     out = np.array([[path.getState(k)[i] for i in range(n)]

@@ -9,7 +9,8 @@ small point sets):
     along +x), or an explicit 4x4 camera pose;
  2. support plane: RANSAC (must be near-horizontal) on an even subsample of at most
     plane_sample_points finite points inside the workspace box, refit by least squares on
-    its inliers;
+    its inliers until they stop changing (the same plane, and so the same object points,
+    whichever sample RANSAC's threads drew);
  3. one pass over the frame: the points more than plane_distance above the plane (NaN
     rows drop out here), then the workspace box on those;
  4. voxel downsample, statistical outlier removal (on these object-level points);

@@ -92,10 +92,25 @@ def plane_sample(cols: list[np.ndarray], T: np.ndarray, lo: Any, hi: Any,
     return p
 
 
+REFIT_ROUNDS = 20  # most least-squares refits on the way to the fixed point
+
+
+def _plane_fit(q: np.ndarray) -> np.ndarray:
+    """Least-squares plane (a, b, c, d) of points q [M, 3], unit normal pointing up."""
+    centre = q.mean(axis=0)
+    d = q - centre
+    normal = np.linalg.eigh(np.einsum("ni,nj->ij", d, d))[1][:, 0]  # smallest eigenvalue
+    normal = normal if normal[2] > 0 else -normal
+    return np.append(normal, -normal @ centre)
+
+
 def support_plane(points: np.ndarray, distance: float, iterations: int, max_tilt: float,
                   seed: int) -> np.ndarray:
-    """Near-horizontal RANSAC plane (Open3D) of points [N, 3] m, least-squares refit on its
-    inliers; (a, b, c, d) with the unit normal pointing up (+z)."""
+    """Near-horizontal RANSAC plane (Open3D) of points [N, 3] m, refit by least squares on
+    its inliers until the inliers (within `distance` of the refit plane) stop changing:
+    that fixed point does not depend on which sample RANSAC drew (Open3D's threads draw
+    differently from run to run), so the same frame gives the same plane and the same
+    object points; (a, b, c, d) with the unit normal pointing up (+z)."""
     import open3d as o3d
 
     if points.shape[0] < 3:
@@ -108,12 +123,15 @@ def support_plane(points: np.ndarray, distance: float, iterations: int, max_tilt
     if np.arccos(min(1.0, abs(n[2]) / np.linalg.norm(n))) > max_tilt:
         raise ObjectNotFound("the dominant plane is not a horizontal support",
                              normal=(n / np.linalg.norm(n)).tolist())
-    q = points[np.asarray(inliers)]
-    centre = q.mean(axis=0)
-    d = q - centre
-    normal = np.linalg.eigh(np.einsum("ni,nj->ij", d, d))[1][:, 0]  # smallest eigenvalue
-    normal = normal if normal[2] > 0 else -normal
-    return np.append(normal, -normal @ centre)
+    inside = np.zeros(points.shape[0], dtype=bool)
+    inside[np.asarray(inliers)] = True
+    plane = _plane_fit(points[inside])
+    for _ in range(REFIT_ROUNDS):
+        now = np.abs(points @ plane[:3] + plane[3]) <= distance
+        if np.array_equal(now, inside) or now.sum() < 3:
+            break
+        inside, plane = now, _plane_fit(points[now])
+    return plane
 
 
 def choose_cluster(labels: np.ndarray, points: np.ndarray, masked: np.ndarray | None,

@@ -8,11 +8,13 @@ from the camera, so a lift of a box seen from one side has no feasible force set
 preset asks for a push away from the robot instead. Objects stand where MOVO's right arm
 reaches with the torso down (x 0.72 m, y -0.22 m, table top 0.72 m); a distractor stands on
 the left. The head tilts down 0.6 rad so the table fills the view. Each task allows 6
-synthesis attempts (seeds 0..5; ball_lift, which executes, 10): the pipeline is
-stochastic and some seeds end in NO_IK_SOLUTION on these partial views (in-process
-trials: about half of the seeds of ball_lift, all of ball_lift_sd at 0.2 kg), and the
-controller refuses some plans of ball_lift (an approach target within 5 mm of the table:
-the task does not pass the scene to the planner; docs/benchmarks.md).
+synthesis attempts (seeds 0..5; ball_lift, which executes, 20): the pipeline is
+stochastic and some seeds fail on these partial views (in-process trials: about half of
+the seeds of ball_lift without the scene, all of ball_lift_sd at 0.2 kg). ball_lift plans
+with the scene (plan_with_scene: the table and clutter go with the request), so its plans
+keep the hand clear of the table the controller checks against: 3 of 12 seeds give a
+plan then, each one the controller executes (docs/benchmarks.md); without the scene its
+plans put the idle finger up to 2.5 cm into the table.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ def ball_lift(**kwargs) -> SceneBagSpec:
     other = km.SceneItem("cylinder", (0.04, 0.15), (0.95, 0.25), rgb=(40, 80, 200))
     task = TaskRequest(id="ball_lift", robot="movo_right", contacts=2, wrench=LIFT_100G,
                        target_point=_target_point(target), execute=True,
-                       attempts=10, max_normal_force=KG3_PRESS)
+                       attempts=20, max_normal_force=KG3_PRESS, plan_with_scene=True)
     kwargs.setdefault("frames", 1)
     return _spec(target, other, task, **kwargs)
 

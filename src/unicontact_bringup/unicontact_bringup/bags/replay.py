@@ -113,6 +113,7 @@ class BagPlayer:
                 cls, out, make_qos(qos_of.get(topic), reliable=True, min_depth=64))
         self._writer, self._lock = None, threading.Lock()
         self._published: dict[str, int] = {}  # output topic -> messages published
+        self.last_played: dict[str, object] = {}  # bag topic -> its last BagMessage played
         self._recorded: dict[str, int] = {}   # topic -> messages recorded
         if self.opt.record is not None:
             self._writer = BagWriter(self.opt.record)
@@ -266,6 +267,7 @@ class BagPlayer:
                 if delay > 0:
                     time.sleep(delay)
             self._pubs[m.topic].publish(m.data)
+            self.last_played[m.topic] = m
             out = self.opt.remap.get(m.topic, m.topic)
             self._published[out] = self._published.get(out, 0) + 1
             if m.topic == TASK_TOPIC and self.opt.run_tasks:

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from .outcome import TaskOutcome
 from .ros_helpers import wait_future
 
 SERVICE_UNAVAILABLE, TIMED_OUT, WRONG_FRAME, SENSOR_STALE, BUSY = -17, -5, -16, -7, -18
@@ -71,39 +72,56 @@ def _fail(out, stage: str, code: int, message: str, log):
     return out
 
 
-def run_task(player, task):
-    from unicontact_msgs.srv import SegmentObject, SynthesizeContacts
+def _segment(player, task, out, log, cloud=None):
+    """SegmentObject for the task (the newest frame, or `cloud`): the object message, or
+    None with `out` failed."""
+    from unicontact_msgs.srv import SegmentObject
 
-    from .outcome import OBJECT_OUT, SEGMENT_SRV, TaskOutcome
+    from .outcome import OBJECT_OUT, SEGMENT_SRV
 
-    log, opt = player.opt.log, player.opt
-    out = TaskOutcome(id=task.id)
-    log(f"[replay] task {task.id}: robot {task.robot}, K={task.contacts}, wrench "
-        f"{np.round(task.wrench, 3).tolist()} in {task.frame}")
     seg = SegmentObject.Request()
+    if cloud is not None:
+        seg.cloud = cloud
     if task.target_point is not None:
         seg.use_target_point = True
         seg.target_point.x, seg.target_point.y, seg.target_point.z = task.target_point
     t0 = time.monotonic()
     for _ in range(4):  # SENSOR_STALE right after playback: a big frame may still be in flight
-        res, code, msg = _call(player, SegmentObject, SEGMENT_SRV, seg, opt.segment_timeout_s)
+        res, code, msg = _call(player, SegmentObject, SEGMENT_SRV, seg,
+                               player.opt.segment_timeout_s)
         if res is None or res.error_code != SENSOR_STALE:
             break
         time.sleep(0.5)
     out.segment_ms = (time.monotonic() - t0) * 1e3
     if res is None:
-        return _fail(out, "segmentation", code, msg, log)
+        _fail(out, "segmentation", code, msg, log)
+        return None
     if res.error_code != 1:
-        return _fail(out, "segmentation", res.error_code, res.error_message, log)
+        _fail(out, "segmentation", res.error_code, res.error_message, log)
+        return None
     obj = res.object
     player._record(OBJECT_OUT, obj)
     out.object_points = int(obj.cloud.width * obj.cloud.height)
     out.num_regions = len(obj.regions)
     log(f"[replay]   segmentation: {out.object_points} points, {out.num_regions} regions, "
         f"{out.segment_ms:.0f} ms (round trip)")
-    if task.frame != obj.header.frame_id:
-        return _fail(out, "request", WRONG_FRAME, f"task wrench frame '{task.frame}' is not "
-                     f"the object frame '{obj.header.frame_id}'", log)
+    return obj
+
+
+def _last_camera_frame(player):
+    """The last camera cloud the player published (a PointCloud2), None if none."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import PointCloud2
+
+    from .scene_bag import CLOUD_TOPIC
+
+    m = getattr(player, "last_played", {}).get(CLOUD_TOPIC)
+    return None if m is None else deserialize_message(bytes(m.data), PointCloud2)
+
+
+def _synthesis_request(task, obj):
+    from unicontact_msgs.srv import SynthesizeContacts
+
     req = SynthesizeContacts.Request()
     req.cloud = obj.cloud
     req.target_wrench.header = obj.header
@@ -117,6 +135,21 @@ def run_task(player, task):
     if task.plan_with_scene:  # the planner keeps clear of what execution checks
         req.support_plane, req.obstacles = list(obj.support_plane), obj.obstacles
         req.support_outline = list(obj.support_outline)
+    return req
+
+
+def run_task(player, task):
+    log, opt = player.opt.log, player.opt
+    out = TaskOutcome(id=task.id)
+    log(f"[replay] task {task.id}: robot {task.robot}, K={task.contacts}, wrench "
+        f"{np.round(task.wrench, 3).tolist()} in {task.frame}")
+    obj = _segment(player, task, out, log)
+    if obj is None:
+        return out
+    if task.frame != obj.header.frame_id:
+        return _fail(out, "request", WRONG_FRAME, f"task wrench frame '{task.frame}' is not "
+                     f"the object frame '{obj.header.frame_id}'", log)
+    req = _synthesis_request(task, obj)
     execute = task.execute if opt.execute is None else opt.execute
     for attempt in range(task.attempts):
         req.seed = int(task.seed) + attempt
@@ -138,6 +171,14 @@ def run_task(player, task):
         if not execute:
             break
         _execute(player, res.solution, out, log)
+        if out.execute_code == SENSOR_STALE and out.execute_phase == "validate":
+            # the scene aged while planning: look at the last frame again (the controller
+            # checks the plan against what that segmentation publishes), execute once more
+            log("[replay]   the controller's scene is stale; segmenting the last camera "
+                "frame again")
+            if _segment(player, task, out, log, _last_camera_frame(player)) is None:
+                return out
+            _execute(player, res.solution, out, log)
         # A plan the controller refuses before moving (e.g. a squeeze beyond its limit) is
         # re-planned with the next seed, as a task planner would; anything later is final.
         if out.execute_code == 1 or out.execute_phase != "validate" or attempt + 1 == task.attempts:
@@ -184,7 +225,8 @@ def _execute(player, solution, out, log) -> None:
         return
     goal = ExecuteContacts.Goal(contacts=solution, arm=out.arm)
     t0 = time.monotonic()
-    handle = wait_future(client.send_goal_async(goal), 10.0)
+    # a busy graph may take seconds to answer the goal request (acceptance is immediate)
+    handle = wait_future(client.send_goal_async(goal), player.opt.service_wait_s)
     if handle is None or not handle.accepted:
         out.execute_code, out.execute_phase = (TIMED_OUT if handle is None else -1), "start"
         log(f"[replay]   execute: goal {'timed out' if handle is None else 'rejected'}")

@@ -59,7 +59,8 @@ class ExecutionConfig:
     finger_stiffness: float
     max_squeeze_offset: float
     preempt_timeout_sec: float
-    transit_time_limit_sec: float = 5.0
+    transit_max_checks: float = 30000
+    transit_time_limit_sec: float = 120.0
     transit_clearance: float = 0.003
 
 
@@ -152,12 +153,26 @@ def _goal_settings(goal, cfg: ExecutionConfig) -> tuple[float, float]:
     return speed, hold
 
 
-def _targets(ctx: GoalContext, goal, spec: ArmSpec, cfg: ExecutionConfig) -> dict:
-    """Validated phase targets [10] (arm + 3 fingers) of the goal."""
+def _targets(ctx: GoalContext, goal, spec: ArmSpec, cfg: ExecutionConfig, checker=None,
+             log=None) -> dict:
+    """Validated phase targets [10] (arm + 3 fingers) of the goal. With a scene checker,
+    approach and retreat offsets are shortened where their configuration is not clear
+    (plan.phase_targets); the approach keeps the transit's clearance too, so a transit
+    can reach it."""
     params = PlanParams(cfg.approach_distance, cfg.retreat_distance, cfg.arm_stiffness,
                         cfg.finger_stiffness, cfg.max_squeeze_offset,
                         arm_margin=cfg.arm_limit_margin, gripper_margin=cfg.gripper_limit_margin)
-    targets = phase_targets(ctx.side, contact_input_from_msg(goal.contacts), params)
+    approach_clear = retreat_clear = None
+    if checker is not None:
+        approach_clear = lambda q: not checker.collisions(q, cfg.transit_clearance)  # noqa: E731
+        retreat_clear = lambda q: not checker.collisions(q)  # noqa: E731
+    targets = phase_targets(ctx.side, contact_input_from_msg(goal.contacts), params,
+                            approach_clear, retreat_clear)
+    if log is not None and (targets.approach_distance < cfg.approach_distance
+                            or targets.retreat_distance < cfg.retreat_distance):
+        log(f"{ctx.side}: scene in the way of the nominal offsets: approach "
+            f"{targets.approach_distance * 1e3:.0f} mm, retreat "
+            f"{targets.retreat_distance * 1e3:.0f} mm from the contacts")
     names, lo, hi, *_ = _vectors(spec, cfg)
     full = {p: np.concatenate(spec.model_to_groups(getattr(targets, p)))
             for p in ("approach", "contact", "squeeze", "retreat")}
@@ -218,7 +233,8 @@ def _plan_clear_of_scene(checker, start, full, speed, hold, spec, cfg):
             lambda q: not checker.collisions(spec.groups_to_model(q[:7], q[7:]),
                                              cfg.transit_clearance),
             start, full["approach"], np.minimum(lo, start), np.maximum(hi, start),
-            TransitConfig(time_limit_sec=cfg.transit_time_limit_sec))
+            TransitConfig(max_checks=int(cfg.transit_max_checks),
+                          time_limit_sec=cfg.transit_time_limit_sec))
     except SceneCollision as exc:
         raise SceneCollision(f"{straight}; {exc}", **straight.details) from exc
     traj, samples = _plan(start, full, speed, hold, spec, cfg, via=path[1:-1])
@@ -231,9 +247,9 @@ def _plan_and_publish(node, ctx, goal, spec, cfg):
     arm is still settling (e.g. onto the hold of a pre-empted goal) is retried until
     start_settle_timeout_sec, then refused. Returns (trajectory, t0, squeeze band)."""
     speed, hold = _goal_settings(goal, cfg)
-    full = _targets(ctx, goal, spec, cfg)
-    deadline = time.monotonic() + cfg.start_settle_timeout_sec
     checker = node.scene_checker(ctx.side)  # the scene at goal time (None: unchecked)
+    full = _targets(ctx, goal, spec, cfg, checker, node.get_logger().info)
+    deadline = time.monotonic() + cfg.start_settle_timeout_sec
     while True:
         start = _wait_for_rest(node, ctx, cfg, deadline)
         traj, samples = _plan_clear_of_scene(checker, start, full, speed, hold, spec, cfg)

@@ -41,11 +41,14 @@ When one younger than `scene_max_age_sec` (by arrival) is known, the planned app
 and retreat are checked against it (unicontact_control.scene_check, coal). When the
 straight approach from the measured state passes through the scene, the arm goes there
 through a collision-free transit instead (unicontact_control.transit: OMPL RRT-Connect
-within transit_time_limit_sec, states transit_clearance clearer), checked the same way;
+within transit_max_checks state checks, states transit_clearance clearer), checked the
+same way;
 a goal whose approach or retreat still passes within `scene_clearance` of the table or
 clutter (or whose start is inside it) is refused with SCENE_COLLISION, nothing
 published. Without a scene the motion is not checked, unless `require_scene` (then
-SENSOR_STALE). /diagnostics reports the scene.
+SENSOR_STALE). A scene older than `scene_max_age_sec` is SENSOR_STALE whatever
+`require_scene` says: once the table was seen, a plan never runs unchecked because that
+view aged. /diagnostics reports the scene.
 """
 
 from __future__ import annotations
@@ -103,10 +106,12 @@ PARAMS = {
     "retreat_distance": (0.08, 0.0, 0.3, "retreat offset along the normals [m]"),
     "scene_clearance": (0.005, 0.0, 0.2, "approach / retreat keep this far from the "
                         "table and clutter [m]"),
-    "scene_max_age_sec": (60.0, 0.0, 3600.0, "an older scene is not used [s]"),
+    "scene_max_age_sec": (60.0, 0.0, 3600.0, "an older scene refuses goals "
+                          "(SENSOR_STALE) [s]"),
     "table_thickness": (0.04, 0.001, 1.0, "the support's box under its plane [m]"),
-    "transit_time_limit_sec": (5.0, 0.1, 60.0, "planning time of a collision-free transit "
-                               "to the approach when the straight one hits the scene [s]"),
+    "transit_max_checks": (30000, 100, 1e7, "state checks a collision-free transit to the "
+                           "approach may spend when the straight one hits the scene"),
+    "transit_time_limit_sec": (120.0, 0.1, 600.0, "safety cap on planning a transit [s]"),
     "transit_clearance": (0.003, 0.0, 0.2, "transit states keep this much more than "
                           "scene_clearance from the scene [m]"),
     "arm_stiffness": (150.0, 1.0, 1e5, "joint stiffness K of arm joints [N m/rad]"),
@@ -209,15 +214,21 @@ class JointCommandNode(Node):
             self._checkers.clear()
 
     def scene_checker(self, side: str) -> PathChecker | None:
-        """The checker of `side` against the newest fresh scene; None when there is none
-        (SensorStale instead when require_scene)."""
+        """The checker of `side` against the newest scene; None when none was ever received
+        (SensorStale instead when require_scene); SensorStale when the newest is older than
+        scene_max_age_sec."""
         with self._lock:
             entry = self._scene
-        if entry is None or self.now() - entry[1] > self.config.scene_max_age_sec:
+        if entry is None:
             if self.require_scene:
-                raise SensorStale(f"no scene younger than {self.config.scene_max_age_sec} s "
-                                  f"on the scene topic (require_scene)")
+                raise SensorStale("no scene on the scene topic (require_scene)")
             return None
+        age = self.now() - entry[1]
+        if age > self.config.scene_max_age_sec:
+            # the world was seen once: a plan must not run unchecked because that view aged
+            raise SensorStale(f"the scene is {age:.1f} s old (> scene_max_age_sec "
+                              f"{self.config.scene_max_age_sec} s): segment the object again",
+                              age_s=age)
         scene, _, seq = entry
         if scene.empty:
             return None
