@@ -638,15 +638,21 @@ def _scene_msg(plane=None, outline=(), clutter=None):
     return msg
 
 
-def _scene_seq(client):
+def _scene_value(client, key: str) -> str | None:
+    """The newest value of `key` in joint_command_node's /diagnostics, None before one."""
     with client.lock:
         for d in reversed(client.diag):
             for status in d.status:
                 if status.name.startswith("joint_command_node"):
                     values = {kv.key: kv.value for kv in status.values}
-                    if "scene_seq" in values:
-                        return int(values["scene_seq"])
-    return -1
+                    if key in values:
+                        return values[key]
+    return None
+
+
+def _scene_seq(client) -> int:
+    value = _scene_value(client, "scene_seq")
+    return -1 if value is None else int(value)
 
 
 def _publish_scene(client, publisher, msg):
@@ -692,14 +698,8 @@ def test_motions_through_the_scene_are_refused(client, sets):
 
 
 def _scene_age(client) -> float:
-    with client.lock:
-        for d in reversed(client.diag):
-            for status in d.status:
-                if status.name.startswith("joint_command_node"):
-                    values = {kv.key: kv.value for kv in status.values}
-                    if "scene_age_s" in values:
-                        return float(values["scene_age_s"])
-    return -1.0
+    value = _scene_value(client, "scene_age_s")
+    return -1.0 if value in (None, "none") else float(value)
 
 
 def test_a_stale_scene_refuses_goals(client, sets):
