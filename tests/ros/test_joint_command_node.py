@@ -664,13 +664,21 @@ def _publish_scene(client, publisher, msg):
         time.sleep(0.05)
 
 
-def test_motions_through_the_scene_are_refused(client, sets):
+@pytest.fixture(scope="module")
+def scene_publisher(client):
+    """The latched scene topic, as the segmentation node offers it. Not destroyed here:
+    destroying it under the client's spinning executor races in rclpy; the client's
+    node takes it down after its executor has stopped."""
     from rclpy.qos import DurabilityPolicy
     from unicontact_msgs.msg import SegmentedObject
 
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    publisher = client.node.create_publisher(SegmentedObject, "/unicontact/object", latched)
+    return client.node.create_publisher(SegmentedObject, "/unicontact/object", latched)
+
+
+def test_motions_through_the_scene_are_refused(client, sets, scene_publisher):
+    publisher = scene_publisher
     msg, robot, _ = sets["right"]
     arm, fingers = names("right")
     home = robot.configuration_from(dict(zip(arm + fingers[:1], client.q("right")[:8])))
@@ -694,7 +702,6 @@ def test_motions_through_the_scene_are_refused(client, sets):
         assert result.error_code == ErrorCode.SUCCESS, result.error_message
     finally:
         _publish_scene(client, publisher, _scene_msg())  # no scene for what follows
-        client.node.destroy_publisher(publisher)
 
 
 def _scene_age(client) -> float:
@@ -702,25 +709,16 @@ def _scene_age(client) -> float:
     return -1.0 if value in (None, "none") else float(value)
 
 
-def test_a_stale_scene_refuses_goals(client, sets):
+def test_a_stale_scene_refuses_goals(client, sets, scene_publisher):
     """Once a scene was received, a goal is never run unchecked because it aged: SENSOR_STALE,
     nothing published (the goal itself is clear of that scene: a table far below)."""
-    from rclpy.qos import DurabilityPolicy
-    from unicontact_msgs.msg import SegmentedObject
-
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    publisher = client.node.create_publisher(SegmentedObject, "/unicontact/object", latched)
     msg, _, _ = sets["right"]
     low, r = 0.1, 1.0
-    try:
-        _publish_scene(client, publisher, _scene_msg(
-            [0, 0, 1, -low], [(-r, -r, low), (r, -r, low), (r, r, low), (-r, r, low)]))
-        deadline = time.monotonic() + 3 * TEST_SCENE_MAX_AGE
-        while _scene_age(client) <= TEST_SCENE_MAX_AGE + 0.5:  # the node says it aged
-            assert time.monotonic() < deadline, "joint_command_node did not age the scene"
-            time.sleep(0.1)
-        res = _refused(client, msg, "right", ErrorCode.SENSOR_STALE)
-        assert "scene" in res.error_message and "old" in res.error_message
-    finally:
-        client.node.destroy_publisher(publisher)
+    _publish_scene(client, scene_publisher, _scene_msg(
+        [0, 0, 1, -low], [(-r, -r, low), (r, -r, low), (r, r, low), (-r, r, low)]))
+    deadline = time.monotonic() + 3 * TEST_SCENE_MAX_AGE
+    while _scene_age(client) <= TEST_SCENE_MAX_AGE + 0.5:  # the node says it aged
+        assert time.monotonic() < deadline, "joint_command_node did not age the scene"
+        time.sleep(0.1)
+    res = _refused(client, msg, "right", ErrorCode.SENSOR_STALE)
+    assert "scene" in res.error_message and "old" in res.error_message
