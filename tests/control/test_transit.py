@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers.table_clearance import TableClearance
 from unicontact_control.arms import arm_spec
 from unicontact_control.scene_check import PathChecker, Scene, SceneCheckConfig
 from unicontact_control.transit import TransitConfig, plan_transit
@@ -30,29 +31,14 @@ CLEARANCE = 0.005
 
 @pytest.fixture(scope="module")
 def setup():
-    import coal
-    import pinocchio as pin
-
     spec, robot = arm_spec("right"), load_robot("movo_right")
     scene = Scene(np.array([0.0, 0.0, 1.0, -TABLE_Z]), OUTLINE, np.zeros((0, 3)))
     checker = PathChecker(robot, scene, SceneCheckConfig(clearance=CLEARANCE))
-    box = coal.Box(0.8, 1.4, 0.04)
-    where = coal.Transform3s(np.eye(3), np.array([1.0, 0.0, TABLE_Z - 0.02]))
-    data, gdata = robot.model.createData(), pin.GeometryData(robot.collision_model)
+    clearance = TableClearance(robot, (0.8, 1.4), (1.0, 0.0), TABLE_Z)
 
     def table_distance(groups):
         """Smallest coal distance [m] of a moving body to the table box (< 0: inside)."""
-        q = spec.groups_to_model(groups[:7], groups[7:])
-        pin.updateGeometryPlacements(robot.model, data, robot.collision_model, gdata, q)
-        out = np.inf
-        for i, obj in enumerate(robot.collision_model.geometryObjects):
-            if obj.parentJoint == 0:
-                continue
-            m = gdata.oMg[i]
-            out = min(out, coal.distance(obj.geometry, coal.Transform3s(m.rotation, m.translation),
-                                         box, where, coal.DistanceRequest(),
-                                         coal.DistanceResult()))
-        return out
+        return clearance(spec.groups_to_model(groups[:7], groups[7:]))
 
     lo = np.concatenate([spec.arm.lower, spec.gripper.lower])
     hi = np.concatenate([spec.arm.upper, spec.gripper.upper])

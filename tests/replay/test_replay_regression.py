@@ -205,34 +205,20 @@ def test_executed_motion_stays_out_of_the_true_table(runs, name):
     generator placed (kinect_model.TableScene: its top, size and centre; 4 cm thick),
     by coal's exact distance: the plan and the controller only ever saw the table
     through the segmented cloud."""
-    import coal
-    import pinocchio as pin
-
+    from helpers.table_clearance import TableClearance
     from unicontact_perception.kinect_model import TableScene
 
     (outcome,) = runs[name][0]
     robot = load_robot(f"movo_{outcome.arm}")
     table = TableScene()
-    size_x, size_y = table.table_size
-    box = coal.Box(size_x, size_y, 0.04)
-    where = coal.Transform3s(np.eye(3), np.array([*table.table_xy, table.table_height - 0.02]))
-    data, gdata = robot.model.createData(), pin.GeometryData(robot.collision_model)
-    moving = [g for g in robot.collision_model.geometryObjects if g.parentJoint > 0]
+    clearance = TableClearance(robot, table.table_size, table.table_xy, table.table_height)
     states = [m.deserialize() for m in BagReader(runs[name][1]).messages(topics=["/joint_states"])]
     # arm, torso and finger1 (the gripper's DOF: the measured finger2/3 follow it only
     # within tracking error); the head moves no body of this model
     own = {n for n in robot.joint_positions(robot.mid_configuration())
            if n not in ("pan_joint", "tilt_joint") and "finger2" not in n and "finger3" not in n}
-    closest = np.inf
-    for state in states[::5]:
-        joints = {n: v for n, v in zip(state.name, state.position) if n in own}
-        q = robot.configuration_from(joints)
-        pin.updateGeometryPlacements(robot.model, data, robot.collision_model, gdata, q)
-        for g in moving:
-            m = gdata.oMg[robot.collision_model.getGeometryId(g.name)]
-            closest = min(closest, coal.distance(g.geometry, coal.Transform3s(
-                m.rotation, m.translation), box, where, coal.DistanceRequest(),
-                coal.DistanceResult()))
+    closest = min(clearance(robot.configuration_from(
+        {n: v for n, v in zip(s.name, s.position) if n in own})) for s in states[::5])
     assert closest > 0.0, f"a robot body {closest * 1e3:.1f} mm inside the table"
 
 

@@ -12,8 +12,8 @@ synthesis attempts (seeds 0..5; ball_lift, which executes, 20): the pipeline is
 stochastic and some seeds fail on these partial views (in-process trials: about half of
 the seeds of ball_lift without the scene, all of ball_lift_sd at 0.2 kg). ball_lift plans
 with the scene (plan_with_scene: the table and clutter go with the request), so its plans
-keep the hand clear of the table the controller checks against: 3 of 12 seeds give a
-plan then, each one the controller executes (docs/benchmarks.md); without the scene its
+keep the hand clear of the table the controller checks against: 6 of seeds 0..19 give
+a plan then, each one the controller executes (docs/benchmarks.md); without the scene its
 plans put the idle finger up to 2.5 cm into the table.
 """
 

@@ -115,7 +115,7 @@ def _last_camera_frame(player):
 
     from .scene_bag import CLOUD_TOPIC
 
-    m = getattr(player, "last_played", {}).get(CLOUD_TOPIC)
+    m = player.last_played.get(CLOUD_TOPIC)
     return None if m is None else deserialize_message(bytes(m.data), PointCloud2)
 
 
