@@ -11,7 +11,7 @@ from helpers.physical_checks import check_result
 
 RESULT_KEYS = {"success", "status", "message", "robot", "base_pose", "joint_positions", "contacts",
                "wrench_target", "wrench_achieved", "wrench_error", "optimization_distance", "timing_ms"}
-CONTACT_KEYS = {"position", "normal", "force", "link", "link_point", "region"}
+CONTACT_KEYS = {"position", "normal", "force", "link", "link_point", "region", "friction_margin_deg"}
 TIMING_KEYS = {"segmentation", "region_sets", "initialization", "optimization", "ik", "total"}
 RADIUS = 0.04
 
@@ -49,6 +49,34 @@ def test_single_task_result_is_complete_and_physically_valid(sphere_npy, tmp_pat
     assert set(robot.joint_names) <= result["joint_positions"].keys()
     report = check_result(result, robot.urdf_path, True, _sphere_sdf, mu=0.5)
     assert report.ok, report.failures
+    _assert_friction_margins(result, mu=0.5, margin=0.2)
+
+
+def _assert_friction_margins(result: dict, mu: float, margin: float) -> None:
+    """friction_margin_deg = atan(mu) - angle(force, normal), recomputed here, and every
+    force within atan(mu (1 - margin)) of its normal (interfaces.md §6)."""
+    for c in result["contacts"]:
+        f, n = np.asarray(c["force"]), np.asarray(c["normal"])
+        angle = np.arccos(np.clip(f @ n / np.linalg.norm(f) / np.linalg.norm(n), -1, 1))
+        assert c["friction_margin_deg"] == pytest.approx(np.degrees(np.arctan(mu) - angle), abs=1e-9)
+        assert angle <= np.arctan(mu * (1 - margin)) + 1e-6
+
+
+def test_friction_margin_option_narrows_the_planning_cones_and_bad_values_exit_2(sphere_npy, tmp_path):
+    out = tmp_path / "result.json"
+    done = _unicontact("synthesize", "--cloud", str(sphere_npy), "--task", "lift", "--mass", "0.2",
+                       "--robot", "kinova_kg3", "--contacts", "3", "--friction-margin", "0.5",
+                       "--json", str(out))
+    assert done.returncode == 0, done.stderr + done.stdout
+    result = json.loads(out.read_text())
+    _assert_friction_margins(result, mu=0.5, margin=0.5)
+    assert min(c["friction_margin_deg"] for c in result["contacts"]) >= \
+        np.degrees(np.arctan(0.5) - np.arctan(0.25)) - 1e-6
+    for mode in (("--cloud", str(sphere_npy), "--task", "lift", "--mass", "0.2",
+                  "--robot", "kinova_kg3", "--contacts", "3"),
+                 ("--batch", str(tmp_path / "never_read.jsonl"), "--out", str(tmp_path / "r.jsonl"))):
+        bad = _unicontact("synthesize", *mode, "--friction-margin", "0.95")
+        assert bad.returncode == 2 and "friction margin" in bad.stderr, bad.stderr
 
 
 def test_bad_input_exits_non_zero_with_a_message(sphere_npy, tmp_path):
@@ -79,6 +107,10 @@ def test_batch_runs_every_line_and_bad_tasks_become_failures(sphere_npy, tmp_pat
         {"id": "unknown-robot", "cloud": str(sphere_npy), "wrench": [0, 0, 1, 0, 0, 0],
          "robot": "no_such_hand", "contacts": 3},
         {"id": "no-wrench", "cloud": str(sphere_npy), "robot": "allegro", "contacts": 3},
+        {"id": "bad-margin", "cloud": str(sphere_npy), "wrench": [0, 0, 1, 0, 0, 0],
+         "robot": "kinova_kg3", "contacts": 3, "friction_margin": 0.95},
+        {"id": "text-margin", "cloud": str(sphere_npy), "wrench": [0, 0, 1, 0, 0, 0],
+         "robot": "kinova_kg3", "contacts": 3, "friction_margin": "big"},
     ]
     tasks_path, out = tmp_path / "tasks.jsonl", tmp_path / "results.jsonl"
     tasks_path.write_text("\n".join(json.dumps(t) for t in tasks) + "\nnot json\n")
@@ -87,7 +119,9 @@ def test_batch_runs_every_line_and_bad_tasks_become_failures(sphere_npy, tmp_pat
                        "--time-budget", "60")
     assert done.returncode == 0, done.stderr
     results = [json.loads(line) for line in out.read_text().splitlines()]
-    assert [r["id"] for r in results] == ["good", "unknown-robot", "no-wrench", 4]
+    assert [r["id"] for r in results] == ["good", "unknown-robot", "no-wrench", "bad-margin",
+                                          "text-margin", 6]
     assert results[0]["success"] and RESULT_KEYS <= results[0].keys()
-    assert [r["status"] for r in results[1:]] == ["UNKNOWN_ROBOT", "INVALID_INPUT", "INVALID_INPUT"]
+    assert [r["status"] for r in results[1:]] == ["UNKNOWN_ROBOT"] + ["INVALID_INPUT"] * 4
+    assert "friction margin" in results[3]["message"] and "friction margin" in results[4]["message"]
     assert all(not r["success"] and r["message"] for r in results[1:])

@@ -213,7 +213,7 @@ def test_error_tolerance_mode_certifies_force_closure_for_zero_wrench():
                                     (0, [-0.05, 0.012, -0.01]), (0, [-0.05, -0.012, 0.01])])
     labels = labels.copy()
     labels[idx] = [11, 12, 13, 14]  # one region each (single points: the contacts stay put)
-    config = RefineConfig(error_tolerance=True, tolerance_mu_scale=0.7, tolerance_eta=1.0)
+    config = RefineConfig(error_tolerance=True, friction_margin=0.3, tolerance_eta=1.0)
     r = refine(p, n, labels, idx, np.zeros(6), np.zeros(3), config)
     assert r.success and within_tolerance(r.residual_after)
     fn = np.einsum("ij,ij->i", r.forces, r.normals)
@@ -249,6 +249,39 @@ def test_default_plans_every_force_inside_the_cone_of_0_8_mu():
     ft = np.linalg.norm(r.forces - fn[:, None] * r.normals, axis=1)
     assert np.all(fn >= 0.1 - 1e-9)
     assert np.all(np.arctan2(ft, fn) <= np.arctan(0.8 * config.mu) + 1e-6)
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.5, 0.9])
+def test_friction_margin_bounds_every_force_angle(margin):
+    """refine_stage's friction_margin M (the CLI's --friction-margin, a batch key, a node
+    parameter) keeps every force within atan((1 - M) mu) of its normal; the same lift at
+    M = 0 uses angles beyond the narrower cones (so the bound is not met by accident)."""
+    from unicontact_perception.object_cloud import ObjectCloud
+    from unicontact_planner.stages import refine_stage
+
+    p, n = box_cloud(3000, BOX, rng=5)
+    labels = face_labels(n)
+    idx = _box_contacts(p, labels, [(1, [0.05, 0.015, 0.01]), (0, [-0.05, -0.012, 0.01])])
+    cloud = ObjectCloud.create(p, n, com=np.zeros(3))
+    wrench = np.array([0.0, 0.0, 6.0, 0.0, 0.0, 0.0])        # lift 6 N by two side contacts
+    r = refine_stage(cloud, labels, idx, wrench, 0.5, friction_margin=margin)
+    assert r.success, r.stop_reason
+    fn = np.einsum("ij,ij->i", r.forces, r.normals)
+    angles = np.arctan2(np.linalg.norm(r.forces - fn[:, None] * r.normals, axis=1), fn)
+    assert np.all(angles <= np.arctan((1.0 - margin) * 0.5) + 1e-6)
+    if margin == 0.0:   # minimum force: the lift rides the cone boundary
+        assert np.max(angles) > np.arctan(0.8 * 0.5) + 1e-3
+
+
+@pytest.mark.parametrize("bad", [-0.1, 0.95, float("nan"), "0.2", True])
+def test_friction_margin_outside_0_to_0_9_is_invalid_input(bad):
+    from unicontact_planner.refine_config import check_friction_margin
+
+    with pytest.raises(InvalidInput, match="friction margin"):
+        check_friction_margin(bad)
+    if not isinstance(bad, (str, bool)):
+        with pytest.raises(InvalidInput, match="friction_margin"):
+            RefineConfig(friction_margin=bad)
 
 
 def test_margin_is_zero_without_force_closure_and_the_lp_agrees():

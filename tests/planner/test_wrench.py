@@ -166,3 +166,22 @@ def test_bad_inputs_raise_invalid_input():
     with pytest.raises(InvalidInput, match="shape_operators"):
         wrench_tangent_jacobian(np.zeros((2, 3)), np.tile([0, 0, 1.0], (2, 1)), np.ones((2, 3)),
                                 shape_operators=np.zeros((1, 2, 2)))
+
+
+def test_cone_margin_deg_is_atan_mu_minus_the_angle_to_the_normal():
+    """Forces built at known angles about random normals: margin = atan(mu) - angle,
+    negative outside the cone and for a pull; a zero force is at the apex (0)."""
+    from unicontact_perception.wrench import cone_margin_deg, tangent_basis
+
+    rng = np.random.default_rng(7)
+    normals = rng.normal(size=(6, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    frames = tangent_basis(normals)
+    angles = np.radians([0.0, 10.0, 26.0, 30.0, 120.0, 45.0])
+    forces = 3.0 * (np.cos(angles)[:, None] * normals + np.sin(angles)[:, None] * frames[:, :, 0])
+    forces[-1] = 0.0
+    margin = cone_margin_deg(forces, 2.0 * normals, mu=0.5)   # the normal's length is irrelevant
+    expected = np.degrees(np.arctan(0.5) - angles)
+    expected[-1] = 0.0
+    np.testing.assert_allclose(margin, expected, atol=1e-9)
+    assert margin[2] > 0 > margin[3]    # atan(0.5) = 26.57 deg lies between them

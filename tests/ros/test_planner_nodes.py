@@ -273,6 +273,19 @@ def test_bad_params_file_exits_with_a_clear_message(tmp_path):
     assert "diagnostics_period_s" in refine_node.log_text()
 
 
+def test_friction_margin_parameter_outside_0_to_0_9_is_refused(tmp_path):
+    """friction_margin is a parameter of synthesis_node (in_process) and refinement_node
+    (distributed mode), 0-0.9 as on the CLI (interfaces.md §6)."""
+    bad = tmp_path / "bad_margin.yaml"
+    bad.write_text("/**/synthesis_node:\n  ros__parameters:\n    friction_margin: 0.95\n"
+                   "/**/refinement_node:\n  ros__parameters:\n    friction_margin: -0.1\n")
+    with NodeGraph(log_dir=tmp_path) as g:
+        synth = g.add(P, "synthesis_node", params_files=[bad])
+        refine_node = g.add(P, "refinement_node", params_files=[bad])
+        assert synth.wait(timeout=60) == 2 and refine_node.wait(timeout=60) == 2
+    assert "friction_margin" in synth.log_text() and "friction_margin" in refine_node.log_text()
+
+
 # ----- issue #23: absurd requests, load, deadlines, faults ------------------------------
 REFUSE_S = 2.0  # [s] an absurd request is refused within this (round trip)
 

@@ -3,9 +3,11 @@
 # Keys are /**/NAME so a node started in a namespace (-r __ns:=/x) gets them too.
 # Parameters are typed and range-checked at start-up (a bad value exits with status 2);
 # write floats with a decimal point (3.0, not 3).
-# Pipeline tuning (init, time_budget_s, num_regions, max_region_sets, proposals_per_set,
-# max_points) defaults to unicontact_planner.pipeline.SynthesisConfig, the CLI's values;
-# set them here only to deviate (give synthesis_node and inference_node the same ones).
+# Pipeline tuning (init, time_budget_s, num_regions, friction_margin, max_region_sets,
+# proposals_per_set, max_points) defaults to unicontact_planner.pipeline.SynthesisConfig,
+# the CLI's values; set them here only to deviate (give synthesis_node and inference_node
+# the same ones, and refinement_node the same friction_margin: in distributed mode its
+# own value decides).
 /**/synthesis_node:
   ros__parameters:
     mode: distributed            # distributed | in_process (read-only)

@@ -178,3 +178,15 @@ def cone_violation(forces_world: np.ndarray, normals: np.ndarray, mu: float) -> 
     fn = np.einsum("ij,ij->i", f, n)
     ft = np.linalg.norm(f - fn[:, None] * n, axis=1)
     return np.maximum(0.0, np.maximum(ft - mu * fn, -fn))
+
+
+def cone_margin_deg(forces_world: np.ndarray, normals: np.ndarray, mu: float) -> np.ndarray:
+    """Per contact [deg]: atan(mu) - the angle between its force and its inward normal, the
+    angle by which the force lies inside (>= 0) or outside (< 0) the true friction cone.
+    A zero force sits at the apex: margin 0."""
+    f = _as_points(forces_world, "forces")
+    n = _as_points(normals, "normals")
+    norm_f, norm_n = np.linalg.norm(f, axis=1), np.linalg.norm(n, axis=1)
+    cos = np.einsum("ij,ij->i", f, n) / np.maximum(norm_f * norm_n, 1e-300)
+    margin = np.degrees(np.arctan(mu) - np.arccos(np.clip(cos, -1.0, 1.0)))
+    return np.where(norm_f > 1e-12, margin, 0.0)

@@ -1,7 +1,9 @@
 """Task dictionaries (interfaces.md §2 batch keys) -> result JSON, with reused pipelines.
 
 A task: {"id", "cloud", "wrench", "robot", "contacts"} and optionally "mu", "seed",
-"com", "contact_frames", "init"; unknown keys are ignored. One ContactSynthesizer per
+"com", "contact_frames", "init", "friction_margin" (0-0.9, default 0.2: forces planned in
+the cones of mu x (1 - margin), interfaces.md §6); unknown keys (e.g. "mesh", the true
+shape `unicontact simcheck` reads) are ignored. One ContactSynthesizer per
 (robot, contact frames) is built on first use and reused for the following tasks.
 """
 
@@ -16,6 +18,7 @@ import numpy as np
 from unicontact_perception.errors import InvalidInput, UniContactError
 from unicontact_perception.object_cloud import load_object_cloud
 
+from .refine_config import check_friction_margin
 from .pipeline import DEFAULT_TIME_CAP_S, ContactSynthesizer, SynthesisConfig, failure_result
 
 REQUIRED_KEYS = ("cloud", "wrench", "robot", "contacts")
@@ -25,10 +28,14 @@ class BatchRunner:
     """Runs task dicts (interfaces.md §2 batch keys) with one synthesizer per robot.
 
     time_budget_s: each task's wall-clock cap [s] (0 or inf: none); the pipeline's work
-    budget decides the result below it."""
+    budget decides the result below it. friction_margin: that of tasks without the key
+    (None: the pipeline's default, 0.2)."""
 
-    def __init__(self, time_budget_s: float = DEFAULT_TIME_CAP_S) -> None:
+    def __init__(self, time_budget_s: float = DEFAULT_TIME_CAP_S,
+                 friction_margin: float | None = None) -> None:
         self.time_budget_s = float(time_budget_s) if time_budget_s > 0 else float("inf")
+        self.friction_margin = None if friction_margin is None else check_friction_margin(
+            friction_margin)
         self._synthesizers: dict[tuple, ContactSynthesizer] = {}
 
     def synthesizer(self, robot: str, contact_frames: list[str] | None) -> ContactSynthesizer:
@@ -61,6 +68,9 @@ class BatchRunner:
         contacts = task["contacts"]
         if isinstance(contacts, bool) or not isinstance(contacts, int) or contacts < 1:
             raise InvalidInput(f"contacts must be an integer >= 1, got {contacts!r}")
+        margin = task.get("friction_margin", self.friction_margin)
+        if margin is not None:
+            margin = check_friction_margin(margin)   # before the cloud is read
         frames = task.get("contact_frames")
         if isinstance(frames, str):
             frames = [f.strip() for f in frames.split(",") if f.strip()]
@@ -70,7 +80,8 @@ class BatchRunner:
         synth = self.synthesizer(str(task["robot"]), frames)
         result = synth.synthesize(cloud, task["wrench"], num_contacts=contacts,
                                   seed=int(task.get("seed", 0)), init=task.get("init") or None,
-                                  mu=float(task.get("mu", 0.5))).to_json()
+                                  mu=float(task.get("mu", 0.5)),
+                                  friction_margin=margin).to_json()
         result["timing_ms"]["segmentation"] += load_ms  # reading + normals belong to it
         result["timing_ms"]["total"] += load_ms
         return result

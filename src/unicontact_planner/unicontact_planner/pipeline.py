@@ -27,10 +27,12 @@ from unicontact_perception.limits import check_contacts
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.region_sets import RegionSetConfig
 from unicontact_perception.segmentation import SegmentationConfig, segment
+from unicontact_perception.wrench import cone_margin_deg
 
 from .ik import IKConfig, PotentialField
 from .initializers import make_initializer
 from .refine import RefineConfig, RegionSurfaces
+from .refine_config import DEFAULT_FRICTION_MARGIN, check_friction_margin
 from .robots import RobotModel, load_robot
 from .object_sdf import Obstacles
 from .stages import (ADAPT_REFINE, PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage,
@@ -56,6 +58,7 @@ class SynthesisConfig:
 
     num_contacts: int = 3            # K
     mu: float = 0.5                  # friction coefficient every returned force obeys
+    friction_margin: float = DEFAULT_FRICTION_MARGIN  # forces planned in mu x (1 - margin)
     num_regions: int = 16            # S
     init: str = "heuristic"          # initializer name (initializers.py)
     seed: int = 0
@@ -80,6 +83,7 @@ class SynthesisConfig:
             raise InvalidInput(f"number of contacts K must be an integer >= 1, got {self.num_contacts}")
         if not (np.isfinite(self.mu) and self.mu > 0):
             raise InvalidInput(f"friction coefficient mu must be > 0, got {self.mu}")
+        check_friction_margin(self.friction_margin)
         if not self.time_budget_s > 0:
             raise InvalidInput("time_budget_s must be > 0")
         if self.max_attempts < 1 or self.adapt_rounds < 0:
@@ -121,8 +125,16 @@ class SynthesisResult:
         diff = np.asarray(self.wrench_achieved) - np.asarray(self.wrench_target)
         return float(np.linalg.norm(diff[:3])), float(np.linalg.norm(diff[3:]))
 
+    def friction_margins_deg(self) -> np.ndarray:
+        """[K] deg: how far each contact's force lies inside the cone of the true mu about
+        its normal (wrench.cone_margin_deg; >= 0 on success, interfaces.md §6)."""
+        if not self.contacts:
+            return np.zeros(0)
+        return cone_margin_deg(np.array([c.force for c in self.contacts]),
+                               np.array([c.normal for c in self.contacts]), self.mu)
+
     def to_json(self) -> dict:
-        """The result object of interfaces.md §2."""
+        """The result object of interfaces.md §2 (with §6's friction_margin_deg)."""
         force_err, torque_err = self.wrench_error
         return {
             "success": self.success,
@@ -134,8 +146,9 @@ class SynthesisResult:
             "joint_positions": {k: float(v) for k, v in self.joint_positions.items()},
             "contacts": [{"position": c.position.tolist(), "normal": c.normal.tolist(),
                           "force": c.force.tolist(), "link": c.link,
-                          "link_point": c.link_point.tolist(), "region": int(c.region)}
-                         for c in self.contacts],
+                          "link_point": c.link_point.tolist(), "region": int(c.region),
+                          "friction_margin_deg": float(margin_deg)}
+                         for c, margin_deg in zip(self.contacts, self.friction_margins_deg())],
             "wrench_target": [float(v) for v in self.wrench_target],
             "wrench_achieved": [float(v) for v in self.wrench_achieved],
             "wrench_error": {"force": force_err, "torque": torque_err},
@@ -183,15 +196,18 @@ class ContactSynthesizer:
                    seed: int | None = None, init: str | None = None, mu: float | None = None,
                    obstacles: Obstacles | None = None, seed_q: np.ndarray | None = None,
                    deadline: Deadline | None = None,
-                   max_normal_force: float | None = None) -> SynthesisResult:
+                   max_normal_force: float | None = None,
+                   friction_margin: float | None = None) -> SynthesisResult:
         """Contacts, forces and a robot configuration producing `wrench` [6] ([N; N m],
         object frame, torque about cloud.com) on `cloud`. obstacles: scene geometry (support
         plane, scene points; object frame) the robot must stay clear of; seed_q: the
         measured configuration [nq] of a fixed-base arm (a seed of its IK); deadline: when
         to stop (default: config.time_budget_s from now); past it the result is TIMED_OUT
         with failed_stage = the stage that noticed; max_normal_force [N]: the most any
-        contact may press (a gripper's squeeze limit; default: the refinement's f_max).
-        Raises InvalidInput on bad input.
+        contact may press (a gripper's squeeze limit; default: the refinement's f_max);
+        friction_margin: forces are planned in the cones of mu x (1 - friction_margin),
+        0-0.9 (default: the config's, 0.2), so they stay inside the true cone under normal
+        or friction errors of that order. Raises InvalidInput on bad input.
 
         Work: at most config.max_attempts refinements of proposals (best region sets
         first), each followed by the IK and up to config.adapt_rounds rounds of adaptation
@@ -202,7 +218,7 @@ class ContactSynthesizer:
         deadline = deadline or Deadline.after(self.config.time_budget_s)
         try:
             return self._synthesize(timer, deadline, cloud, wrench, num_contacts, seed, init, mu,
-                                    obstacles, seed_q, max_normal_force)
+                                    obstacles, seed_q, max_normal_force, friction_margin)
         except Timeout as exc:
             w = np.asarray(wrench, dtype=np.float64).reshape(-1)
             return SynthesisResult(False, "TIMED_OUT", str(exc), robot=self._robot_label,
@@ -211,10 +227,12 @@ class ContactSynthesizer:
                                    mu=self.config.mu if mu is None else float(mu))
 
     def _synthesize(self, timer, deadline, cloud, wrench, num_contacts, seed, init, mu,
-                    obstacles, seed_q, max_normal_force) -> SynthesisResult:
+                    obstacles, seed_q, max_normal_force, friction_margin) -> SynthesisResult:
         K = self.config.num_contacts if num_contacts is None else int(num_contacts)
         seed = self.config.seed if seed is None else int(seed)
         mu = self.config.mu if mu is None else float(mu)
+        margin = check_friction_margin(self.config.friction_margin if friction_margin is None
+                                       else friction_margin)
         w = np.asarray(wrench, dtype=np.float64).reshape(-1)
         if w.shape != (6,) or not np.all(np.isfinite(w)):
             raise InvalidInput(f"target wrench must be 6 finite numbers, got {np.asarray(wrench).tolist()}")
@@ -276,7 +294,7 @@ class ContactSynthesizer:
                 try:
                     refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
                                            c.refine if round_ == 0 else ADAPT_REFINE,
-                                           deadline, max_normal_force)
+                                           deadline, max_normal_force, margin)
                 except OptimizationFailed as exc:  # a QP the solver could not finish
                     timer.add("optimization", t)
                     furthest, message = further_failure(furthest, message, exc.status, str(exc))

@@ -433,12 +433,12 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
 def polish_normal_tolerance(config: RefineConfig) -> float:
     """Largest angle [rad] between a polished contact's modelled normal and the cloud's
     normals around it: half the room the error-tolerance cone leaves inside the true one
-    (atan(mu) - atan(tolerance_mu_scale mu)), 1 deg without that mode. On a noisy cloud
+    (atan(mu) - atan(mu_opt)), 1 deg without that mode. On a noisy cloud
     the polish allows NOISE_TOLERANCE_FACTOR x its normal noise instead when that is
     larger: a crease below the noise cannot be told from it."""
     if not config.error_tolerance:
         return float(np.radians(1.0))
-    return 0.5 * float(np.arctan(config.mu) - np.arctan(config.tolerance_mu_scale * config.mu))
+    return 0.5 * float(np.arctan(config.mu) - np.arctan(config.mu_opt))
 
 
 def uncertain_cone_mu(uncertainty: np.ndarray, config: RefineConfig) -> np.ndarray:

@@ -8,6 +8,23 @@ import numpy as np
 
 from unicontact_perception.errors import InvalidInput
 
+# Plans use the cone of mu x (1 - margin) (interfaces.md §6): 0.2 keeps every force
+# atan(0.5) - atan(0.4) = 4.8 deg inside the true cone at mu 0.5.
+DEFAULT_FRICTION_MARGIN = 0.2
+MAX_FRICTION_MARGIN = 0.9
+
+
+def check_friction_margin(friction_margin) -> float:
+    """friction_margin as a float; InvalidInput (naming the range) unless it is a number in
+    [0, MAX_FRICTION_MARGIN]."""
+    ok = (isinstance(friction_margin, (int, float, np.integer, np.floating))
+          and not isinstance(friction_margin, bool)
+          and np.isfinite(friction_margin) and 0.0 <= friction_margin <= MAX_FRICTION_MARGIN)
+    if not ok:
+        raise InvalidInput(f"friction margin must be a number in [0, {MAX_FRICTION_MARGIN}], "
+                           f"got {friction_margin!r}", friction_margin=repr(friction_margin))
+    return float(friction_margin)
+
 
 @dataclass(frozen=True)
 class RefineConfig:
@@ -15,7 +32,7 @@ class RefineConfig:
 
     Friction: `mu` is the true (circular) friction coefficient every returned force obeys.
     The optimisation uses the inscribed polyhedral cone with `num_edges` edges of
-    `mu_opt` (= mu, or mu * tolerance_mu_scale in error-tolerance mode) and normal force
+    `mu_opt` (= mu, or mu x (1 - friction_margin) in error-tolerance mode) and normal force
     f_n in [eta_opt, f_max] [N] (eta_opt = max(eta, tolerance_eta) in that mode).
 
     Residual weighting: the QPs minimise ||force error||² + ||torque error / L||², L =
@@ -43,12 +60,12 @@ class RefineConfig:
     trust_sides: int = 8
     minimize_force: bool = True
     # The paper's error-tolerance mode, on by default: forces planned in the cone of
-    # 0.8 mu (4.8 deg inside the true cone at mu 0.5) and pressing by >= 0.1 N, so a normal
+    # mu x (1 - friction_margin) and pressing by >= 0.1 N, so a normal
     # a few degrees off (a single view's estimate, a contact slid by the polish) or a
     # smaller true mu does not put them outside it (issue #22: claimed successes whose
     # forces sat on the cone boundary failed against the true surface normal).
     error_tolerance: bool = True
-    tolerance_mu_scale: float = 0.8
+    friction_margin: float = DEFAULT_FRICTION_MARGIN
     tolerance_eta: float = 0.1
     qp_eps_abs: float = 1e-10
     qp_max_iter: int = 200
@@ -75,7 +92,9 @@ class RefineConfig:
              "torque_length must be None or > 0 [m]"),
             (0.0 < self.s_min <= self.s0 <= self.s_max and np.isfinite(self.s_max), "need 0 < s_min <= s0 <= s_max [m]"),
             (int(self.max_iterations) == self.max_iterations and self.max_iterations >= 0, "max_iterations must be an integer >= 0"),
-            (0.0 < self.tolerance_mu_scale <= 1.0, "tolerance_mu_scale must be in (0, 1]"),
+            (isinstance(self.friction_margin, (int, float)) and np.isfinite(self.friction_margin)
+             and 0.0 <= self.friction_margin <= MAX_FRICTION_MARGIN,
+             f"friction_margin must be in [0, {MAX_FRICTION_MARGIN}]"),
             (np.isfinite(self.tolerance_eta) and self.tolerance_eta >= 0.0, "tolerance_eta must be >= 0 [N]"),
             (self.qp_eps_abs > 0.0 and self.qp_max_iter > 0, "QP settings must be > 0"),
             (np.isfinite(self.polish_radius) and self.polish_radius >= 0.0
@@ -88,7 +107,7 @@ class RefineConfig:
     @property
     def mu_opt(self) -> float:
         """Friction coefficient of the polyhedral cone the QPs use."""
-        return self.mu * self.tolerance_mu_scale if self.error_tolerance else self.mu
+        return self.mu * (1.0 - self.friction_margin) if self.error_tolerance else self.mu
 
     @property
     def eta_opt(self) -> float:

@@ -28,6 +28,7 @@ from unicontact_perception.object_cloud import ObjectCloud, estimate_inward_norm
 from unicontact_perception.ros_conversions import (OBJECT_FIELDS, fill_point_cloud2,
                                                    fill_segmented_object, regions_from_labels)
 from unicontact_perception.segmentation import Regions
+from unicontact_perception.wrench import cone_margin_deg
 
 NORMAL_FIELDS = ("normal_x", "normal_y", "normal_z")
 # A cloud without normals larger than this is subsampled (seeded) before its normals are
@@ -253,6 +254,10 @@ def result_from_contact_set(msg: Any) -> dict:
     """ContactSet -> the result-object keys it carries (inverse of fill_contact_set)."""
     position, orientation = pose_arrays(msg.base_pose)
     target, achieved = wrench_array(msg.wrench_target), wrench_array(msg.wrench_achieved)
+    mu = float(msg.friction_coefficient)
+    margins = (cone_margin_deg(np.array([xyz(c.force) for c in msg.contacts]),
+                               np.array([xyz(c.normal) for c in msg.contacts]), mu)
+               if len(msg.contacts) else [])
     return {
         "robot": msg.robot,
         "frame": msg.header.frame_id,
@@ -260,14 +265,15 @@ def result_from_contact_set(msg: Any) -> dict:
         "joint_positions": joint_state_dict(msg.joint_state),
         "contacts": [{"position": xyz(c.position).tolist(), "normal": xyz(c.normal).tolist(),
                       "force": xyz(c.force).tolist(), "link": c.link,
-                      "link_point": xyz(c.link_point).tolist(), "region": int(c.region)}
-                     for c in msg.contacts],
+                      "link_point": xyz(c.link_point).tolist(), "region": int(c.region),
+                      "friction_margin_deg": float(margin)}
+                     for c, margin in zip(msg.contacts, margins)],
         "wrench_target": target.tolist(),
         "wrench_achieved": achieved.tolist(),
         "wrench_error": {"force": float(msg.force_error), "torque": float(msg.torque_error)},
         "optimization_distance": float(msg.optimization_distance),
         "com": xyz(msg.center_of_mass).tolist(),
-        "mu": float(msg.friction_coefficient),
+        "mu": mu,
     }
 
 

@@ -43,6 +43,7 @@ from .object_sdf import (EnvironmentSDF, Obstacles, approachable, obstacle_depth
                          robot_reach)
 from .initializers import make_initializer
 from .refine import RefineConfig, RefineResult, RegionSurfaces, refine
+from .refine_config import check_friction_margin
 from .robots import LinkSamples, RobotModel, load_robot
 from .robots.catalog import bundled_specs
 from .robots.samples import SamplingConfig, link_samples
@@ -252,13 +253,17 @@ def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wr
                  surfaces: RegionSurfaces | None = None,
                  config: RefineConfig | None = None,
                  deadline: Deadline | None = None,
-                 max_normal_force: float | None = None) -> RefineResult:
+                 max_normal_force: float | None = None,
+                 friction_margin: float | None = None) -> RefineResult:
     """The pipeline's refinement of one proposal (raises OptimizationFailed like refine).
     max_normal_force [N]: the most a contact may press (the hand's limit), replacing the
-    config's f_max when given."""
+    config's f_max when given; friction_margin: forces planned in the cones of
+    mu x (1 - friction_margin), replacing the config's when given."""
     cfg = replace(config or RefineConfig(), mu=mu)
     if max_normal_force is not None:
         cfg = replace(cfg, f_max=float(max_normal_force))
+    if friction_margin is not None:
+        cfg = replace(cfg, friction_margin=check_friction_margin(friction_margin))
     return refine(cloud.points, cloud.normals, labels, np.asarray(indices, dtype=np.int64),
                   np.asarray(wrench, dtype=float), cloud.com, cfg, surfaces=surfaces,
                   deadline=deadline)

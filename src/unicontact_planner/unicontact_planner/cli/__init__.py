@@ -17,6 +17,7 @@ import sys
 COMMANDS = [
     "robots_cmd",
     "synthesize_cmd",
+    "simcheck_cmd",
     "bench_cmd",
     "dataset_cmd",
     "train_cmd",

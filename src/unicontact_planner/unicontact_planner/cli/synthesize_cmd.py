@@ -1,12 +1,13 @@
 """`unicontact synthesize`: one contact set, or a batch of tasks (interfaces.md §2).
 
 Single:  unicontact synthesize --cloud PATH --wrench FX FY FZ TX TY TZ --robot NAME_OR_URDF
-             --contacts K [--contact-frames F1,F2] [--mu 0.5] [--seed N] [--com X Y Z]
-             [--init network|random] [--json OUT]
+             --contacts K [--contact-frames F1,F2] [--mu 0.5] [--friction-margin 0.2]
+             [--seed N] [--com X Y Z] [--init network|random] [--json OUT]
          or a task instead of --wrench: --task lift --mass 0.5 | --task push --direction X Y Z
              --force F | --task pull --direction ... --force F | --task turn --axis X Y Z
              --point X Y Z --torque T
-Batch:   unicontact synthesize --batch TASKS.jsonl --out RESULTS.jsonl
+Batch:   unicontact synthesize --batch TASKS.jsonl --out RESULTS.jsonl [--friction-margin M]
+             (M: the margin of task lines without a "friction_margin" key)
 Exit status: 0 success; 1 the task failed (result says why); 2 bad input.
 """
 
@@ -30,6 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--contacts", type=int, help="number of contacts K")
     p.add_argument("--contact-frames", help="comma-separated contact links (default: detected)")
     p.add_argument("--mu", type=float, default=0.5, help="friction coefficient (default 0.5)")
+    p.add_argument("--friction-margin", type=float, default=None, metavar="M",
+                   help="plan forces in the cones of mu x (1 - M), 0-0.9 (default 0.2), so "
+                        "they stay inside the true cone under normal and friction errors")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--com", nargs=3, type=float, metavar=("X", "Y", "Z"),
                    help="centre of mass [m] (default: the frame origin)")
@@ -86,6 +90,8 @@ def _task_from_args(args: argparse.Namespace) -> dict:
     wrench = list(args.wrench) if args.wrench else _task_wrench(args, com)
     task = {"cloud": args.cloud, "wrench": wrench, "robot": args.robot, "contacts": args.contacts,
             "mu": args.mu, "seed": args.seed, "com": com, "init": args.init}
+    if args.friction_margin is not None:
+        task["friction_margin"] = args.friction_margin
     if args.contact_frames:
         task["contact_frames"] = [f.strip() for f in args.contact_frames.split(",") if f.strip()]
     return task
@@ -95,8 +101,14 @@ def run(args: argparse.Namespace) -> int:
     from unicontact_perception.errors import InvalidInput, UniContactError
 
     from ..batch import BatchRunner
+    from ..pipeline import DEFAULT_TIME_CAP_S
 
-    runner = BatchRunner() if args.time_budget is None else BatchRunner(args.time_budget)
+    try:
+        runner = BatchRunner(DEFAULT_TIME_CAP_S if args.time_budget is None else args.time_budget,
+                             friction_margin=args.friction_margin)
+    except InvalidInput as exc:
+        print(f"error [{exc.status}]: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if args.batch:
         if not args.out:
             print("error: --batch needs --out RESULTS.jsonl", file=sys.stderr)

@@ -22,6 +22,7 @@ from unicontact_perception.errors import ERROR_CODES, status_of
 from unicontact_perception.limits import check_contacts
 
 from ..refine import RegionSurfaces
+from ..refine_config import DEFAULT_FRICTION_MARGIN, MAX_FRICTION_MARGIN
 from ..ros_conversions import (fill_refined_contacts, request_max_normal_force,
                                request_wrench_and_mu, segmented_object_from_msg64)
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
@@ -29,7 +30,9 @@ from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageSta
                      request_deadline)
 from ..stages import refine_stage
 
-PARAMS = {"diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0)}
+PARAMS = {"diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0),
+          "friction_margin": Param(DEFAULT_FRICTION_MARGIN, "forces planned in the cones of "
+                                   "mu x (1 - margin)", 0.0, MAX_FRICTION_MARGIN)}
 
 
 def _decode(msg):
@@ -59,7 +62,8 @@ class RefinementNode(Node):
             indices = np.asarray(request.point_indices, dtype=np.int64)
             check_contacts(indices.size)  # bounded before work (limits.py)
             refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
-                                   deadline=deadline, max_normal_force=f_max)
+                                   deadline=deadline, max_normal_force=f_max,
+                                   friction_margin=self.p["friction_margin"])
             fill_refined_contacts(response.contacts, refined, regions.labels, w, cloud.com, mu,
                                   cloud.frame)
             response.point_indices = [int(i) for i in refined.contact_indices]

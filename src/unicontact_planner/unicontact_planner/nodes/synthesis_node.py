@@ -42,6 +42,7 @@ from unicontact_perception.deadline import Deadline
 
 from ..object_sdf import SCENE_CLEARANCE
 from ..pipeline import SynthesisConfig
+from ..refine_config import MAX_FRICTION_MARGIN
 from .common import (RELIABLE, STATE_QOS, DiagnosticsPublisher, Param, StageStats,
                      declare_parameters, main as run_node)
 from .request_pool import RequestPool, Ticket
@@ -58,6 +59,9 @@ PARAMS = {
     "time_budget_s": Param(_D.time_budget_s, "default time budget of a request with "
                            "timeout_sec 0, from its arrival [s]", 0.05, 600.0),
     "num_regions": Param(_D.num_regions, "S, contact regions", 1, 62),
+    "friction_margin": Param(_D.friction_margin, "forces planned in the cones of mu x (1 - "
+                             "margin) (in_process; distributed: refinement_node's own)",
+                             0.0, MAX_FRICTION_MARGIN),
     "max_region_sets": Param(_D.max_region_sets, "feasible region sets tried", 1, 10000),
     "proposals_per_set": Param(_D.proposals_per_set, "initializer proposals per region set", 1, 1000),
     "max_points": Param(_D.max_points, "larger clouds are subsampled to this many", 16, 1_000_000),
@@ -92,6 +96,7 @@ class SynthesisNode(Node):
         self.p = declare_parameters(self, PARAMS)
         self.config = SynthesisConfig(init=self.p["init"], time_budget_s=self.p["time_budget_s"],
                                       num_regions=self.p["num_regions"],
+                                      friction_margin=self.p["friction_margin"],
                                       max_region_sets=self.p["max_region_sets"],
                                       proposals_per_set=self.p["proposals_per_set"],
                                       max_points=self.p["max_points"])
