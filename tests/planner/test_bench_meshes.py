@@ -125,3 +125,31 @@ def test_default_set_is_the_original_primitives_bench():
     add_arguments(parser)
     args = parser.parse_args([])
     assert args.object_set == "primitives" and args.time_budget is None and args.limit is None
+
+
+def test_sim_sr_counts_the_claimed_successes_mujoco_holds(tmp_path):
+    """evaluate() drops each claimed success into MuJoCo (the task's mesh): the hand-built
+    good pinch holds, the same pinch with its forces reversed does not, a failed task is
+    not simulated; sim SR = held / tasks, nan without the check (--no-sim)."""
+    import trimesh
+
+    from helpers.pinch import HALF, pinch
+    from unicontact_planner.bench import meshes as bench
+
+    mesh = tmp_path / "box.obj"
+    trimesh.creation.box(extents=2 * np.asarray(HALF)).export(mesh)
+    ids = ["box/lift/panda_hand/full", "box/lift/panda_hand/single", "box/push/panda_hand/full"]
+    tasks = [{"id": i, "cloud": "unused.npy", "wrench": pinch()["wrench_target"],
+              "robot": "panda_hand", "contacts": 2, "seed": 0, "mesh": str(mesh)} for i in ids]
+    meta = {"tasks": {i: {"object": "box", "hand": "panda_hand", "view": i.split("/")[-1],
+                          "K": 2} for i in ids}}
+    sdfs = {"box": lambda p: np.max(np.abs(np.asarray(p)) - np.asarray(HALF), axis=1)}
+    results = {ids[0]: pinch(), ids[1]: pinch(-1.0), ids[2]: _failure_line(ids[2], 10.0)}
+    records = bench.evaluate(tasks, meta, sdfs, results)
+    assert [r["sim_held"] for r in records] == [True, False, None]
+    figures = bench.hand_figures(records)
+    assert figures["sim_SR"] == pytest.approx(1 / 3)
+    assert figures["sim_SR_full"] == pytest.approx(1 / 2) and figures["sim_SR_single"] == 0.0
+    unsimulated = bench.evaluate(tasks, meta, sdfs, results, sim=False)
+    assert [r["sim_held"] for r in unsimulated] == [None] * 3
+    assert np.isnan(bench.hand_figures(unsimulated)["sim_SR"])

@@ -1,8 +1,11 @@
 """`unicontact bench meshes`: shapes the tuning never used, through the batch path an
 outside evaluation calls (interfaces.md §2), every claimed success checked against the
-true mesh (bench/checks.py with the mesh's signed distance). docs/benchmarks.md.
+true mesh (bench/checks.py with the mesh's signed distance) and, unless --no-sim, dropped
+into MuJoCo (simcheck.simulate_claim; "sim SR" = claimed successes MuJoCo holds / tasks,
+beside the verified SR). docs/benchmarks.md.
 
---set primitives (default; the original bench, its tasks byte-for-byte as before):
+--set primitives (default; the original bench; clouds and wrenches as before, task lines
+plus "mesh", the mesh as .obj for the MuJoCo check):
 Open3D's primitive meshes (torus, cone, tetrahedron, octahedron, icosahedron; 6-12 cm; a
 torus has a hole, the polytopes sharp edges and vertices), each turned by a seeded random
 rotation and centred at its volume centroid (the centre of mass of a uniform solid).
@@ -12,16 +15,17 @@ frame, about the centre of mass): lift 0.3 kg, push 3 N horizontally, twist 0.05
 lift 0.2 kg plus 0.02 N m, about seeded random directions. The mesh's signed distance:
 Open3D RaycastingScene, sign the majority of 5 rays (one ray through an edge or vertex of
 a polytope miscounts, which read a point 4.8 mm outside an icosahedron as inside).
-Figures per hand: SR (verified), false successes, SR for N x 6 and N x 3 clouds, status
-counts, total time p50 / p95 [ms].
+Figures per hand: SR (verified), sim SR, false successes, SR for N x 6 and N x 3 clouds,
+status counts, total time p50 / p95 [ms].
 
 --set dev | heldout: third-party meshes (scenarios/meshes.py: robosuite and pybullet_data
 objects, random_urdfs; the fixed DEV / HELDOUT split), each as a full N x 6 cloud and a
 single-view Kinect-like cloud, lift / push / twist / lift_tilt wrenches (bench/mesh_tasks.py).
 Figures per hand: verified SR on full clouds, on single views, and on the single views
 whose visible surface can produce the wrench (a feasible region set exists: the bench's
-own computation, not the result's), false successes, status counts, IK failure classes,
-total time p50 / p95 per task, IK time p50 over solved tasks.
+own computation, not the result's), sim SR on full clouds and on single views, false
+successes, status counts, IK failure classes, total time p50 / p95 per task, IK time p50
+over solved tasks.
 
 Phases: default = write the tasks, run them (batch.BatchRunner, what `synthesize --batch`
 runs), evaluate; --write-tasks DIR only writes DIR/tasks.jsonl (+ clouds/, meshes/,
@@ -75,6 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--time-budget", type=float, default=None,
                         help="per-task wall-clock cap [s] for the batch runner (default: "
                              "BatchRunner's; 0 = no cap)")
+    parser.add_argument("--no-sim", action="store_true",
+                        help="skip the MuJoCo outcome check (the sim SR columns read nan)")
     parser.add_argument("--limit", type=int, default=None,
                         help="dev / heldout: only the first N objects of the set")
 
@@ -125,6 +131,7 @@ def mesh_signed_distance(mesh):
 def make_tasks(out: Path, hands: list[str], seed: int) -> tuple[list[dict], dict]:
     """Batch task dictionaries (interfaces.md §2) and {mesh name: mesh}; writes the clouds."""
     import numpy as np
+    import open3d as o3d
 
     rng = np.random.default_rng(seed)
     tasks, meshes = [], {}
@@ -133,6 +140,7 @@ def make_tasks(out: Path, hands: list[str], seed: int) -> tuple[list[dict], dict
         points, normals = sample_surface(mesh, NUM_POINTS, rng)
         np.save(out / f"{name}_6.npy", np.hstack([points, normals]))
         np.save(out / f"{name}_3.npy", points)
+        o3d.io.write_triangle_mesh(str(out / f"{name}.obj"), mesh)
         h = rng.normal(size=2)
         h /= np.linalg.norm(h)
         axis = rng.normal(size=3)
@@ -146,7 +154,8 @@ def make_tasks(out: Path, hands: list[str], seed: int) -> tuple[list[dict], dict
                     tasks.append({"id": f"{name}/{task_name}/{hand}/{columns}",
                                   "cloud": str(out / f"{name}_{columns}.npy"),
                                   "wrench": [float(x) for x in wrench], "robot": hand,
-                                  "contacts": CONTACTS_PER_HAND.get(hand, 3), "seed": seed})
+                                  "contacts": CONTACTS_PER_HAND.get(hand, 3), "seed": seed,
+                                  "mesh": str(out / f"{name}.obj")})
     return tasks, meshes
 
 
@@ -262,9 +271,13 @@ def ik_failure_class(message: str) -> str | None:
         else None
 
 
-def evaluate(tasks: list[dict], bench: dict, sdfs: dict, results: dict[str, dict]) -> list[dict]:
-    """One record per task: the result's status and timings, the checker's verdict."""
+def evaluate(tasks: list[dict], bench: dict, sdfs: dict, results: dict[str, dict],
+             sim: bool = True) -> list[dict]:
+    """One record per task: the result's status and timings, the checker's verdict and,
+    with `sim`, whether MuJoCo holds a claimed success ("sim_held",
+    simcheck.simulate_claim on the task's "mesh"; None when not claimed or not simulated)."""
     from ..robots import load_robot
+    from ..simcheck import simulate_claim
     from .checks import check_result
 
     records = []
@@ -274,7 +287,8 @@ def evaluate(tasks: list[dict], bench: dict, sdfs: dict, results: dict[str, dict
         if result is None:
             records.append({**meta, "id": task["id"], "status": "MISSING", "claimed": False,
                             "verified": False, "failures": [], "total_ms": math.nan,
-                            "ik_ms": math.nan, "message": "no result line", "ik_failure": None})
+                            "ik_ms": math.nan, "message": "no result line", "ik_failure": None,
+                            "sim_held": None})
             continue
         failures = []
         if result.get("success"):
@@ -282,6 +296,12 @@ def evaluate(tasks: list[dict], bench: dict, sdfs: dict, results: dict[str, dict
             failures = check_result(result, robot.urdf_path, robot.floating_base,
                                     sdfs[meta["object"]], mu=float(task.get("mu", 0.5)),
                                     num_contacts=task["contacts"]).failures
+        held = None
+        if result.get("success") and sim and task.get("mesh"):
+            held = bool(simulate_claim(result, meta["hand"], task["mesh"], task["wrench"],
+                                       float(task.get("mu", 0.5)),
+                                       task.get("com") or [0.0, 0.0, 0.0],
+                                       result_id=task["id"]).held)
         timing = result.get("timing_ms") or {}
         message = result.get("message", "") or ""
         records.append({**meta, "id": task["id"], "status": result.get("status", "?"),
@@ -289,12 +309,19 @@ def evaluate(tasks: list[dict], bench: dict, sdfs: dict, results: dict[str, dict
                         "verified": bool(result.get("success")) and not failures,
                         "failures": failures, "total_ms": float(timing.get("total", math.nan)),
                         "ik_ms": float(timing.get("ik", math.nan)), "message": message[:200],
-                        "ik_failure": ik_failure_class(message)})
+                        "ik_failure": ik_failure_class(message), "sim_held": held})
     return records
 
 
 def _rate(records) -> float:
     return float(sum(r["verified"] for r in records) / len(records)) if records else math.nan
+
+
+def _sim_rate(records) -> float:
+    """Claimed successes MuJoCo holds / tasks (NaN when no claimed success was simulated)."""
+    if not records or all(r.get("sim_held") is None for r in records if r["claimed"]):
+        return math.nan
+    return float(sum(bool(r.get("sim_held")) for r in records) / len(records))
 
 
 def _pct(values, q: float) -> float:
@@ -324,12 +351,14 @@ def primitive_figures(records: list[dict], hands: list[str], seed: int) -> dict:
             "SR_normals_estimated": _rate([r for r in mine if r["view"] == "3"]),
             "total_ms_p50": _pct([r["total_ms"] for r in mine], 50),
             "total_ms_p95": _pct([r["total_ms"] for r in mine], 95),
-            "n": len(mine), "status": _counts(r["status"] for r in mine)}
+            "n": len(mine), "status": _counts(r["status"] for r in mine),
+            "sim_SR": _sim_rate(mine)}
     lines = [f"# Held-out meshes ({', '.join(MESHES)}; seed {seed})", "",
-             "| hand | n | SR | false succ. | SR N x 6 | SR N x 3 | total p50 [ms] "
-             "| total p95 [ms] |", "|---|---|---|---|---|---|---|---|"]
+             "| hand | n | SR | sim SR | false succ. | SR N x 6 | SR N x 3 | total p50 [ms] "
+             "| total p95 [ms] |", "|---|---|---|---|---|---|---|---|---|"]
     for hand, h in per_hand.items():
-        lines.append(f"| {hand} | {h['n']} | {h['SR']:.2f} | {h['false_successes']} | "
+        lines.append(f"| {hand} | {h['n']} | {h['SR']:.2f} | {h['sim_SR']:.2f} | "
+                     f"{h['false_successes']} | "
                      f"{h['SR_normals_given']:.2f} | {h['SR_normals_estimated']:.2f} | "
                      f"{h['total_ms_p50']:.1f} | {h['total_ms_p95']:.1f} |")
     lines += [""] + [f"- {hand}: status {h['status']}" for hand, h in per_hand.items()]
@@ -345,6 +374,8 @@ def hand_figures(mine: list[dict]) -> dict:
     failed_checks = _counts(f.split(":", 1)[0] for r in mine for f in r["failures"])
     return {"n": len(mine), "SR": _rate(mine), "SR_full": _rate(full),
             "SR_single": _rate(single), "SR_single_feasible": _rate(feasible),
+            "sim_SR": _sim_rate(mine), "sim_SR_full": _sim_rate(full),
+            "sim_SR_single": _sim_rate(single),
             "n_full": len(full), "n_single": len(single), "n_single_feasible": len(feasible),
             "n_full_feasible": sum(bool(r.get("feasible_region_set")) for r in full),
             "claimed_SR": (sum(r["claimed"] for r in mine) / len(mine)) if mine else math.nan,
@@ -364,12 +395,14 @@ def mesh_figures(records: list[dict], bench: dict) -> dict:
     objects = [o["name"] for o in bench["objects"]]
     lines = [f"# bench meshes --set {bench['set']} ({len(objects)} objects, "
              f"{len(bench['dropped'])} dropped; seed {bench['seed']}; mu 0.5)", "",
-             "| hand | n | SR full | SR single | SR single feasible (n) | false succ. "
-             "| total p50 [ms] | total p95 [ms] | IK p50 solved [ms] |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| hand | n | SR full | SR single | SR single feasible (n) | sim SR full "
+             "| sim SR single | false succ. | total p50 [ms] | total p95 [ms] "
+             "| IK p50 solved [ms] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for hand, h in [*per_hand.items(), ("all", overall)]:
         lines.append(f"| {hand} | {h['n']} | {h['SR_full']:.2f} | {h['SR_single']:.2f} | "
                      f"{h['SR_single_feasible']:.2f} ({h['n_single_feasible']}) | "
+                     f"{h['sim_SR_full']:.2f} | {h['sim_SR_single']:.2f} | "
                      f"{h['false_successes']} | {h['total_ms_p50']:.0f} | "
                      f"{h['total_ms_p95']:.0f} | {h['ik_ms_p50_solved']:.0f} |")
     lines += ["", "Status counts, IK failure classes (unsolved tasks whose message names an "
@@ -397,8 +430,8 @@ def _ratio(new: float, old: float) -> float:
 
 def compare(tasks: list[dict], bench: dict, sdfs: dict, old_path: Path, new_path: Path) -> dict:
     """SR of each file and new / old ratios of total p50, p95 and IK p50 per solved task."""
-    old = evaluate(tasks, bench, sdfs, read_results(old_path))
-    new = evaluate(tasks, bench, sdfs, read_results(new_path))
+    old = evaluate(tasks, bench, sdfs, read_results(old_path), sim=False)
+    new = evaluate(tasks, bench, sdfs, read_results(new_path), sim=False)
     rows = {}
     for hand in [*bench["hands"], "all"]:
         o, n = ([r for r in recs if hand in ("all", r["hand"])] for recs in (old, new))
@@ -463,7 +496,8 @@ def run(args: argparse.Namespace) -> dict:
     if args.results:
         results = Path(args.results)
         tasks, bench, sdfs = load_tasks(_task_dir(args, results))
-        records = evaluate(tasks, bench, sdfs, read_results(results))
+        records = evaluate(tasks, bench, sdfs, read_results(results),
+                           sim=not getattr(args, "no_sim", False))
         figures = figures_of(records, bench)
         _write(out, figures, records)
         return figures
@@ -480,7 +514,8 @@ def run(args: argparse.Namespace) -> dict:
                 "p95_ms": math.nan, "lines": lines}
     results_path = out / "results.jsonl"
     run_tasks(tasks, results_path, args.time_budget)
-    records = evaluate(tasks, bench, sdfs, read_results(results_path))
+    records = evaluate(tasks, bench, sdfs, read_results(results_path),
+                       sim=not getattr(args, "no_sim", False))
     figures = figures_of(records, bench)
     _write(out, figures, records)
     return figures

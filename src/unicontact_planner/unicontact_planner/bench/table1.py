@@ -10,6 +10,8 @@ Figures per hand (interfaces.md §4):
     SR            verified successes / tasks: the pipeline says success AND the independent
                   checker (bench/checks.py: own FK, wrench sum, cone test, penetration
                   against the true SDF) accepts every check of interfaces.md §2
+    sim_SR        claimed successes MuJoCo holds / tasks (simcheck: the robot pressing by
+                  the planned forces on the bench shape, -wrench for 1 s; --no-sim: nan)
     OT_ms         mean refinement (optimization) time of the verified successes [ms]
     OD            mean optimization distance of the verified successes [m]
     ik_ms_p50     median IK time over all tasks [ms]
@@ -51,6 +53,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--points", type=int, default=2048, help="cloud size (default 2048)")
     parser.add_argument("--time-budget", type=float, default=None,
                         help="per-task pipeline time budget [s] (default: the pipeline's)")
+    parser.add_argument("--no-sim", action="store_true",
+                        help="skip the MuJoCo outcome check (sim SR reads nan)")
     parser.add_argument("--out-dir", default="bench_out/table1",
                         help="Markdown, JSON and PNG go here (default %(default)s)")
 
@@ -61,12 +65,15 @@ def _percentile(values, q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else float("nan")
 
 
-def run_hand(hand: str, tasks, init: str, time_budget: float | None = None) -> dict:
-    """Run every task on one hand; figures as in the module doc, plus per-task records."""
+def run_hand(hand: str, tasks, init: str, time_budget: float | None = None,
+             sim: bool = True) -> dict:
+    """Run every task on one hand; figures as in the module doc, plus per-task records
+    (sim_held: MuJoCo's verdict on a claimed success, None otherwise or without `sim`)."""
     import numpy as np
 
     from ..pipeline import ContactSynthesizer, SynthesisConfig
     from ..robots import load_robot
+    from ..simcheck import simulate_claim
     from .checks import check_result
 
     K = CONTACTS_PER_HAND.get(hand, 3)
@@ -82,14 +89,19 @@ def run_hand(hand: str, tasks, init: str, time_budget: float | None = None) -> d
         result = synth.synthesize(task.cloud, task.wrench, seed=task.seed)
         res = result.to_json()
         failures: list[str] = []
+        held = None
         if result.success:
             report = check_result(res, robot.urdf_path, robot.floating_base,
                                   task.object.signed_distance, mu=config.mu,
                                   com=task.cloud.com, num_contacts=K)
             failures = report.failures
+            if sim:
+                held = simulate_claim(res, hand, task.object.shape, task.wrench, config.mu,
+                                      task.cloud.com).held
         records.append(dict(object=task.object.name, kind=task.object.kind, task=task.task_name,
                             partial=task.partial, status=result.status, claimed=result.success,
                             verified=result.success and not failures, failures=failures,
+                            sim_held=held,
                             timing_ms=res["timing_ms"], od=res["optimization_distance"],
                             message=result.message[:200]))
     ok = [r for r in records if r["verified"]]
@@ -107,6 +119,8 @@ def run_hand(hand: str, tasks, init: str, time_budget: float | None = None) -> d
     totals = [r["timing_ms"]["total"] for r in records]
     return {
         "SR": rate(records),
+        "sim_SR": (float(np.mean([bool(r["sim_held"]) for r in records]))
+                   if sim and records else float("nan")),
         "OT_ms": float(np.mean([r["timing_ms"]["optimization"] for r in ok])) if ok else float("nan"),
         "OD": float(np.mean([r["od"] for r in ok])) if ok else float("nan"),
         "ik_ms_p50": _percentile([r["timing_ms"]["ik"] for r in records], 50),
@@ -128,11 +142,12 @@ def _markdown(figures: dict) -> list[str]:
     hands = figures["hands"]
     lines = [f"# Table 1 (init = {figures['init']}, {figures['num_tasks']} tasks per hand, "
              f"seed {figures['seed']}, partial fraction {figures['partial_fraction']})", "",
-             "| hand | K | n | SR | claimed SR | false succ. | OT [ms] | OD [m] | IK p50 [ms] "
-             "| total p50 [ms] | total p95 [ms] | SR uniform | SR partial |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| hand | K | n | SR | sim SR | claimed SR | false succ. | OT [ms] | OD [m] "
+             "| IK p50 [ms] | total p50 [ms] | total p95 [ms] | SR uniform | SR partial |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, h in hands.items():
-        lines.append(f"| {name} | {h['K']} | {h['n']} | {h['SR']:.2f} | {h['claimed_SR']:.2f} | "
+        lines.append(f"| {name} | {h['K']} | {h['n']} | {h['SR']:.2f} | {h['sim_SR']:.2f} | "
+                     f"{h['claimed_SR']:.2f} | "
                      f"{h['false_successes']} | {h['OT_ms']:.1f} | {h['OD']:.4f} | "
                      f"{h['ik_ms_p50']:.1f} | {h['total_ms_p50']:.1f} | {h['total_ms_p95']:.1f} | "
                      f"{h['SR_uniform']:.2f} | {h['SR_partial']:.2f} |")
@@ -194,7 +209,8 @@ def run(args: argparse.Namespace) -> dict:
     seed = int(getattr(args, "seed", 0) or 0)
     tasks = bench_tasks(args.num_tasks, seed=seed, partial_fraction=args.partial_fraction,
                         num_points=args.points)
-    per_hand = {hand: run_hand(hand, tasks, args.init, args.time_budget) for hand in hands}
+    sim = not getattr(args, "no_sim", False)
+    per_hand = {hand: run_hand(hand, tasks, args.init, args.time_budget, sim) for hand in hands}
     totals = [r["timing_ms"]["total"] for h in per_hand.values() for r in h["records"]]
     figures = {"init": args.init, "seed": seed, "num_tasks": args.num_tasks,
                "partial_fraction": args.partial_fraction, "hands": per_hand,
