@@ -44,6 +44,7 @@ def test_a_good_pinch_holds_and_a_reversed_or_overloaded_one_does_not():
     assert held.held, held
     assert held.displacement_m < 1e-3 and held.rotation_deg < 1.0
     assert held.max_penetration_m < 1e-3
+    assert 0.0 <= held.start_penetration_m <= held.max_penetration_m   # fingers start on the faces
     reversed_ = simulate(pinch(-1.0), "panda_hand", BOX, pinch()["wrench_target"], 0.5, np.zeros(3))
     assert not reversed_.held and reversed_.displacement_m > 0.01, reversed_
     overloaded = simulate(pinch(), "panda_hand", BOX, [0.0, 0.0, 3 * LIFT, 0.0, 0.0, 0.0], 0.5,

@@ -105,7 +105,11 @@ class Geom:
 
 @dataclass(frozen=True)
 class SimOutcome:
-    """held, the worst object motion [m, deg] and robot penetration [m] over the run."""
+    """held, the worst object motion [m, deg] and robot penetration [m] over the run, and
+    the penetration MuJoCo reads at the returned configuration before any squeeze
+    (start_penetration_m: its convex hulls of the robot's meshes and the object's convex
+    parts can read deeper than the true shapes; the squeeze's own sinking is the
+    difference)."""
 
     id: object
     held: bool
@@ -114,6 +118,7 @@ class SimOutcome:
     max_penetration_m: float
     message: str = ""
     frames: int = 0
+    start_penetration_m: float = float("nan")
 
     def to_json(self) -> dict:
         """The §6 entry; a non-finite figure (a diverged run) is null, so the file stays
@@ -122,6 +127,7 @@ class SimOutcome:
                 "displacement_m": _finite_or_none(self.displacement_m),
                 "rotation_deg": _finite_or_none(self.rotation_deg),
                 "max_penetration_m": _finite_or_none(self.max_penetration_m),
+                "start_penetration_m": _finite_or_none(self.start_penetration_m),
                 "message": self.message}
 
 
@@ -464,6 +470,7 @@ def simulate(result: dict, robot: str, geoms: list[Geom], wrench, mu: float, com
     model.actuator_biasprm[:, 2] = -config.damping_time * kp
     q0 = np.array([data.qpos[model.jnt_qposadr[model.actuator_trnid[a, 0]]] for a in range(model.nu)])
     R0 = data.xmat[obj].reshape(3, 3).copy()
+    start_pen = _penetration(model, data, obj)
     com_local = R0.T @ (com - data.xpos[obj])   # the task's com, carried by the object
     renderer = _Renderer(model, render_dir, config) if render_dir is not None else None
     steps = int(round((config.ramp_s + config.hold_s) / config.timestep))
@@ -510,7 +517,8 @@ def simulate(result: dict, robot: str, geoms: list[Geom], wrench, mu: float, com
         if worst_pen > config.max_penetration:
             reasons.append(f"robot {worst_pen * 1e3:.2f} mm inside the object")
         message = "; ".join(reasons)
-    return SimOutcome(result_id, bool(held), worst_disp, worst_rot, worst_pen, message, frames)
+    return SimOutcome(result_id, bool(held), worst_disp, worst_rot, worst_pen, message, frames,
+                      start_pen)
 
 
 def _ignore_warning(message: str) -> None:
@@ -614,7 +622,9 @@ def check_results(results: list[dict], tasks: dict, config: SimConfig = SimConfi
         if log is not None:
             log(f"{rid}: {'held' if outcome.held else 'NOT held'} (moved "
                 f"{outcome.displacement_m * 1e3:.2f} mm, turned {outcome.rotation_deg:.2f} deg, "
-                f"penetration {outcome.max_penetration_m * 1e3:.2f} mm){' ' + outcome.message if outcome.message else ''}")
+                f"penetration {outcome.max_penetration_m * 1e3:.2f} mm, "
+                f"{outcome.start_penetration_m * 1e3:.2f} mm at the start)"
+                f"{' ' + outcome.message if outcome.message else ''}")
     n = len(outcomes)
     return {"sim_SR": float(np.mean([o.held for o in outcomes])) if n else float("nan"), "n": n,
             "results": [o.to_json() for o in outcomes], "skipped": skipped}

@@ -8,7 +8,8 @@ frame, metres; relative paths from the tasks file's folder). Each claimed succes
 simulated (unicontact_planner.simcheck): held = the object moves < 1 cm and turns
 < 10 deg under -wrench for 1 s, and no robot link is deeper than 2 mm in it.
 Prints one line per success and sim SR; --json writes {"sim_SR", "n", "results":
-[{"id", "held", "displacement_m", "rotation_deg", "max_penetration_m"}], "skipped"}
+[{"id", "held", "displacement_m", "rotation_deg", "max_penetration_m",
+"start_penetration_m", "message"}], "skipped"}
 (strict JSON: sim_SR null when n = 0, a diverged run's figures null);
 --render DIR writes a PNG sequence per result (offscreen GL: MUJOCO_GL=egl by default,
 osmesa where set; without one the images are skipped with a message).
