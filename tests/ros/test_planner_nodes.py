@@ -261,29 +261,22 @@ def test_diagnostics_count_the_requests(client, answers):
     assert seen[name]["linear_joint_age_s"] == "inf"  # no /joint_states in this graph
 
 
-def test_bad_params_file_exits_with_a_clear_message(tmp_path):
+@pytest.mark.parametrize("synthesis_params, refinement_params, expected", [
+    ("mode: sideways", "diagnostics_period_s: -1.0", ("sideways", "diagnostics_period_s")),
+    # friction_margin: 0-0.9 as on the CLI (interfaces.md §6); synthesis_node's is used in
+    # in_process mode, refinement_node's in distributed mode
+    ("friction_margin: 0.95", "friction_margin: -0.1", ("friction_margin", "friction_margin")),
+])
+def test_bad_params_file_exits_with_a_clear_message(tmp_path, synthesis_params,
+                                                    refinement_params, expected):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("/**/synthesis_node:\n  ros__parameters:\n    mode: sideways\n"
-                   "/**/refinement_node:\n  ros__parameters:\n    diagnostics_period_s: -1.0\n")
+    bad.write_text(f"/**/synthesis_node:\n  ros__parameters:\n    {synthesis_params}\n"
+                   f"/**/refinement_node:\n  ros__parameters:\n    {refinement_params}\n")
     with NodeGraph(log_dir=tmp_path) as g:
         synth = g.add(P, "synthesis_node", params_files=[bad])
         refine_node = g.add(P, "refinement_node", params_files=[bad])
         assert synth.wait(timeout=60) == 2 and refine_node.wait(timeout=60) == 2
-    assert "mode" in synth.log_text() and "sideways" in synth.log_text()
-    assert "diagnostics_period_s" in refine_node.log_text()
-
-
-def test_friction_margin_parameter_outside_0_to_0_9_is_refused(tmp_path):
-    """friction_margin is a parameter of synthesis_node (in_process) and refinement_node
-    (distributed mode), 0-0.9 as on the CLI (interfaces.md §6)."""
-    bad = tmp_path / "bad_margin.yaml"
-    bad.write_text("/**/synthesis_node:\n  ros__parameters:\n    friction_margin: 0.95\n"
-                   "/**/refinement_node:\n  ros__parameters:\n    friction_margin: -0.1\n")
-    with NodeGraph(log_dir=tmp_path) as g:
-        synth = g.add(P, "synthesis_node", params_files=[bad])
-        refine_node = g.add(P, "refinement_node", params_files=[bad])
-        assert synth.wait(timeout=60) == 2 and refine_node.wait(timeout=60) == 2
-    assert "friction_margin" in synth.log_text() and "friction_margin" in refine_node.log_text()
+    assert expected[0] in synth.log_text() and expected[1] in refine_node.log_text()
 
 
 # ----- issue #23: absurd requests, load, deadlines, faults ------------------------------
