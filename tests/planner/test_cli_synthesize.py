@@ -125,3 +125,26 @@ def test_batch_runs_every_line_and_bad_tasks_become_failures(sphere_npy, tmp_pat
     assert [r["status"] for r in results[1:]] == ["UNKNOWN_ROBOT"] + ["INVALID_INPUT"] * 4
     assert "friction margin" in results[3]["message"] and "friction margin" in results[4]["message"]
     assert all(not r["success"] and r["message"] for r in results[1:])
+
+
+def test_batch_margin_is_the_default_of_lines_without_the_key(sphere_npy):
+    """BatchRunner(friction_margin=M) (synthesize --batch --friction-margin M) hands M to
+    the pipeline for a line without the key and the line's own value otherwise."""
+    from unicontact_planner.batch import BatchRunner
+    from unicontact_planner.pipeline import SynthesisResult
+
+    seen = []
+
+    class Recorder:
+        def synthesize(self, cloud, wrench, **kwargs):
+            seen.append(kwargs["friction_margin"])
+            return SynthesisResult(False, "INFEASIBLE_WRENCH", "recorded", robot="allegro")
+
+    line = {"cloud": str(sphere_npy), "wrench": [0, 0, 1, 0, 0, 0], "robot": "allegro",
+            "contacts": 3}
+    for default, task, expected in ((0.5, line, 0.5), (0.5, {**line, "friction_margin": 0.1}, 0.1),
+                                    (None, line, None)):
+        runner = BatchRunner(friction_margin=default)
+        runner.synthesizer = lambda robot, frames: Recorder()
+        assert runner.run_task(task)["status"] == "INFEASIBLE_WRENCH"
+        assert seen[-1] == expected
