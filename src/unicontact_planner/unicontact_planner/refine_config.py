@@ -14,13 +14,17 @@ DEFAULT_FRICTION_MARGIN = 0.2
 MAX_FRICTION_MARGIN = 0.9
 
 
+def is_friction_margin(value) -> bool:
+    """A number (not a bool) in [0, MAX_FRICTION_MARGIN]."""
+    return (isinstance(value, (int, float, np.integer, np.floating))
+            and not isinstance(value, bool)
+            and bool(np.isfinite(value)) and 0.0 <= value <= MAX_FRICTION_MARGIN)
+
+
 def check_friction_margin(friction_margin) -> float:
     """friction_margin as a float; InvalidInput (naming the range) unless it is a number in
     [0, MAX_FRICTION_MARGIN]."""
-    ok = (isinstance(friction_margin, (int, float, np.integer, np.floating))
-          and not isinstance(friction_margin, bool)
-          and np.isfinite(friction_margin) and 0.0 <= friction_margin <= MAX_FRICTION_MARGIN)
-    if not ok:
+    if not is_friction_margin(friction_margin):
         raise InvalidInput(f"friction margin must be a number in [0, {MAX_FRICTION_MARGIN}], "
                            f"got {friction_margin!r}", friction_margin=repr(friction_margin))
     return float(friction_margin)
@@ -92,8 +96,7 @@ class RefineConfig:
              "torque_length must be None or > 0 [m]"),
             (0.0 < self.s_min <= self.s0 <= self.s_max and np.isfinite(self.s_max), "need 0 < s_min <= s0 <= s_max [m]"),
             (int(self.max_iterations) == self.max_iterations and self.max_iterations >= 0, "max_iterations must be an integer >= 0"),
-            (isinstance(self.friction_margin, (int, float)) and np.isfinite(self.friction_margin)
-             and 0.0 <= self.friction_margin <= MAX_FRICTION_MARGIN,
+            (is_friction_margin(self.friction_margin),
              f"friction_margin must be in [0, {MAX_FRICTION_MARGIN}]"),
             (np.isfinite(self.tolerance_eta) and self.tolerance_eta >= 0.0, "tolerance_eta must be >= 0 [N]"),
             (self.qp_eps_abs > 0.0 and self.qp_max_iter > 0, "QP settings must be > 0"),

@@ -663,25 +663,3 @@ def simulate_claim(result: dict, robot: str, source, wrench, mu: float, com,
     except (InvalidInput, UnknownRobot, ValueError) as exc:
         return SimOutcome(result_id, False, float("nan"), float("nan"), float("nan"),
                           f"not simulated: {type(exc).__name__}: {exc}")
-
-
-def bench_sim(results: list[dict], tasks: list[dict], group=lambda task: task["robot"],
-              config: SimConfig = SimConfig()) -> dict[str, dict]:
-    """Per group of tasks (group(task) -> name; default the robot): "sim_SR" = claimed
-    successes that MuJoCo holds / tasks (beside the geometric SR), "sim_held" and
-    "sim_n" (claimed successes simulated). results[i] is the result JSON of tasks[i],
-    each task with "mesh", "wrench", "robot" and optionally "mu", "com"."""
-    out: dict[str, dict] = {}
-    for task, result in zip(tasks, results):
-        entry = out.setdefault(group(task), {"tasks": 0, "sim_held": 0, "sim_n": 0})
-        entry["tasks"] += 1
-        if not result.get("success"):
-            continue
-        outcome = simulate_claim(result, str(task["robot"]), task["mesh"], task["wrench"],
-                                 float(task.get("mu", 0.5)), task.get("com") or [0.0, 0.0, 0.0],
-                                 config, task.get("id"))
-        entry["sim_n"] += 1
-        entry["sim_held"] += bool(outcome.held)
-    for entry in out.values():
-        entry["sim_SR"] = entry["sim_held"] / entry["tasks"] if entry["tasks"] else float("nan")
-    return out
