@@ -11,9 +11,9 @@ from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.segmentation import SegmentationConfig, segment
 from unicontact_perception.shapes import box_cloud
 from unicontact_perception.wrench import tangent_basis
-from unicontact_planner.initializers import make_initializer
-from unicontact_planner.learning.initializer import NetworkInitializer
-from unicontact_planner.refine_config import RefineConfig, characteristic_length
+from unicontact_planner.proposals.initializers import make_initializer
+from unicontact_planner.proposals.network import NetworkInitializer
+from unicontact_planner.refine.config import RefineConfig, characteristic_length
 from unicontact_planner.stages import feasible_region_sets
 from unicontact_planner.robots import load_robot
 

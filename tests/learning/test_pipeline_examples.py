@@ -11,7 +11,7 @@ import torch
 
 from unicontact_perception.errors import InvalidInput
 from unicontact_perception.wrench import net_wrench
-from unicontact_planner.bench.checks import FORCE_TOL, TORQUE_TOL
+from unicontact_planner.scenarios.checks import FORCE_TOL, TORQUE_TOL
 from unicontact_planner.learning.dataset import DatasetConfig, generate, load_dataset
 from unicontact_planner.learning.pipeline_examples import stored_cloud
 from unicontact_planner.learning.train import Batches, TrainConfig, draw_batch, split_by_source
@@ -112,7 +112,7 @@ def test_training_keeps_a_task_wrench_and_mixes_the_sources(mixed_set):
 def test_training_on_both_sources_validates_each_and_resumes(mixed_set, tmp_path):
     """A few steps on the mixed set: the checkpoint's history reports both sources'
     validation figures, and --resume continues from the saved step."""
-    from unicontact_planner.learning.initializer import WEIGHTS
+    from unicontact_planner.proposals.network import WEIGHTS
     from unicontact_planner.learning.train import split_examples, train
 
     _, _, d, data_dir = mixed_set

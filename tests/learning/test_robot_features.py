@@ -5,7 +5,7 @@ robot clouds (the unseen m_allegro, unseen configurations) better than the mean-
 import numpy as np
 import torch
 
-from unicontact_planner.learning.initializer import WEIGHTS, load_weights
+from unicontact_planner.proposals.network import WEIGHTS, load_weights
 from unicontact_planner.learning.robot_features import (chamfer, evaluate_ae, feature_clouds,
                                                         medoid_baseline, random_clouds)
 from unicontact_planner.robots import load_robot

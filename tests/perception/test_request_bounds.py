@@ -242,7 +242,7 @@ def _stage_deadline(stage, seen=None):
 
 
 def test_each_stage_raises_timeout_naming_itself(sphere, regions):
-    from unicontact_planner.initializers import make_initializer
+    from unicontact_planner.proposals.initializers import make_initializer
     from unicontact_planner.stages import feasible_region_sets, iter_proposals, refine_stage
 
     past = Deadline(time.monotonic() - 1.0, 1.0)

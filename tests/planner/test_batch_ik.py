@@ -1,4 +1,4 @@
-"""The batched contact IK (batch_ik.py, stages.IKStage) checked against independent geometry:
+"""The batched contact IK (ik/batch.py, stages.IKStage) checked against independent geometry:
 pinocchio forward kinematics for the reach, exact signed distances of the objects for the
 penetration, coal for self-collision, the URDF limits."""
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from unicontact_planner.batch_ik import fit_spheres
+from unicontact_planner.ik.batch import fit_spheres
 from unicontact_planner.bench.ik import reachable_sphere_case
-from unicontact_planner.ik import PotentialField, default_collisions, solve_contact_ik
+from unicontact_planner.ik.solver import PotentialField, default_collisions, solve_contact_ik
 from unicontact_planner.robots import load_robot
 from unicontact_planner.stages import PIPELINE_IK, IKStage, VERIFY_PENETRATION
 
@@ -65,7 +65,7 @@ def test_same_input_gives_the_same_rows_and_a_deadline_only_stops_early():
     # the batch itself: the same seeds give the same rows; a deadline only cuts it short
     import time
 
-    from unicontact_planner.batch_seeds import floating_seeds
+    from unicontact_planner.ik.batch_seeds import floating_seeds
     from unicontact_planner.stages import GridPenetration
 
     env = stage.environment(field)
@@ -90,7 +90,7 @@ def test_every_row_stays_within_the_joint_limits():
     case = reachable_sphere_case(robot, 3, np.random.default_rng(7))
     field = PotentialField(case.cloud_points, case.cloud_normals)
     env = stage.environment(field)
-    from unicontact_planner.batch_seeds import floating_seeds
+    from unicontact_planner.ik.batch_seeds import floating_seeds
     seeds = floating_seeds(robot, stage._templates, case.contacts, case.normals, field, 32,
                            np.random.default_rng(0))
     rows = stage._batch.solve(case.contacts, case.normals, env, seeds)
@@ -155,8 +155,8 @@ def test_a_hand_reaching_into_a_concave_object_is_solved_where_the_paper_ik_fail
 def test_adaptation_moves_a_contact_to_its_regions_point_nearest_the_clear_row():
     from helpers.clouds import sphere_cloud
 
-    from unicontact_planner.ik import IKResult
-    from unicontact_planner.refine import RegionSurfaces
+    from unicontact_planner.ik.solver import IKResult
+    from unicontact_planner.refine.trust_region import RegionSurfaces
     from unicontact_planner.stages import ADAPT_SNAP, adapted_contacts
 
     robot = load_robot("panda_hand")
@@ -197,7 +197,7 @@ def test_adaptation_moves_a_contact_to_its_regions_point_nearest_the_clear_row()
 
 
 def test_batched_rigid_fit_equals_the_fit_one_set_at_a_time():
-    from unicontact_planner.ik_seeds import kabsch, kabsch_batch
+    from unicontact_planner.ik.seeds import kabsch, kabsch_batch
 
     rng = np.random.default_rng(0)
     src, src_dirs = rng.normal(size=(20, 3, 3)), rng.normal(size=(20, 3, 3))

@@ -1,4 +1,4 @@
-"""Batched torch kinematics (batch_kinematics.py) against pinocchio and finite differences."""
+"""Batched torch kinematics (ik/batch_kinematics.py) against pinocchio and finite differences."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 import torch
 
-from unicontact_planner.batch_kinematics import BatchKinematics
+from unicontact_planner.ik.batch_kinematics import BatchKinematics
 from unicontact_planner.robots import load_robot
 
 ROBOTS = ("allegro", "panda_hand", "kinova_kg3", "movo_right", "m_allegro")
@@ -105,7 +105,7 @@ def test_direction_jacobians_match_finite_differences(name):
 def test_rotation_exp_matches_scipy_row_by_row():
     from scipy.spatial.transform import Rotation
 
-    from unicontact_planner.batch_kinematics import rotation_exp
+    from unicontact_planner.ik.batch_kinematics import rotation_exp
 
     rng = np.random.default_rng(3)
     w = rng.normal(size=(50, 3)) * rng.uniform(0, 3, size=(50, 1))

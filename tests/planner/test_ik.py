@@ -1,4 +1,4 @@
-"""Issue 6: collision-free two-stage IK (paper §3.4), unicontact_planner.ik.
+"""Issue 6: collision-free two-stage IK (paper §3.4), unicontact_planner.ik.solver.
 
 Independent references: finite differences of forward kinematics, analytic signed distances
 of spheres and boxes (never the KD-tree potential the solver uses), forward kinematics of
@@ -14,8 +14,8 @@ from helpers.ik_results import contact_positions, counted_mask
 
 from unicontact_perception.errors import InvalidInput, NoIKSolution
 from unicontact_planner.bench.ik import reachable_sphere_case
-from unicontact_planner.ik import IKConfig, PotentialField, solve_contact_ik
-from unicontact_planner.ik_kinematics import PointKinematics
+from unicontact_planner.ik.solver import IKConfig, PotentialField, solve_contact_ik
+from unicontact_planner.ik.kinematics import PointKinematics
 from unicontact_planner.robots import load_robot
 
 HANDS = ["allegro", "panda_hand", "kinova_kg3", "m_allegro"]
@@ -124,9 +124,9 @@ def test_stage_two_pushes_the_palm_out_with_fingertips_locked():
     """Start from a case's own configuration with an extra ball pressed 5 mm into the palm
     from outside: stage two alone must clear it while the fingertips stay on their contacts
     (in most cases: a locked configuration can be a genuine local minimum)."""
-    from unicontact_planner.ik_kinematics import tangent_bounds
-    from unicontact_planner.ik_stage_one import ContactTask
-    from unicontact_planner.ik_stage_two import counted_samples, stage_two
+    from unicontact_planner.ik.kinematics import tangent_bounds
+    from unicontact_planner.ik.stage_one import ContactTask
+    from unicontact_planner.ik.stage_two import counted_samples, stage_two
 
     robot = load_robot("allegro")
     config = IKConfig()

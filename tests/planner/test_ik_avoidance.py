@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from helpers.clouds import sphere_cloud
 
-from unicontact_planner.ik import IKConfig, PotentialField, solve_contact_ik
-from unicontact_planner.ik_kinematics import PointKinematics
-from unicontact_planner.ik_seeds import rolled
-from unicontact_planner.ik_stage_one import _avoidance_rows
-from unicontact_planner.ik_stage_two import SampleSet, _null_space_step
+from unicontact_planner.ik.solver import IKConfig, PotentialField, solve_contact_ik
+from unicontact_planner.ik.kinematics import PointKinematics
+from unicontact_planner.ik.seeds import rolled
+from unicontact_planner.ik.stage_one import _avoidance_rows
+from unicontact_planner.ik.stage_two import SampleSet, _null_space_step
 from unicontact_planner.robots import load_robot
 
 
@@ -150,7 +150,7 @@ def _overlapping_tip_spheres(robot, rng):
 def test_self_contacts_match_the_analytic_sphere_overlap_and_its_rate():
     import pinocchio as pin
 
-    from unicontact_planner.ik_stage_two import _self_rows
+    from unicontact_planner.ik.stage_two import _self_rows
 
     robot = load_robot("allegro")
     q, a, b = _overlapping_tip_spheres(robot, np.random.default_rng(7))

@@ -14,7 +14,7 @@ import pytest
 from helpers.clouds import sphere_cloud
 from helpers.ik_results import contact_positions, counted_mask
 
-from unicontact_planner.ik import solve_contact_ik
+from unicontact_planner.ik.solver import solve_contact_ik
 from unicontact_planner.robots import load_robot
 from unicontact_planner.stages import PIPELINE_IK
 

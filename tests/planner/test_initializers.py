@@ -1,4 +1,4 @@
-"""Hand shape templates and the robot-aware heuristic initializer (initializers.py)."""
+"""Hand shape templates and the robot-aware heuristic initializer (proposals/initializers.py)."""
 
 import numpy as np
 import pytest
@@ -7,8 +7,8 @@ from scipy.spatial.transform import Rotation
 from helpers.clouds import object_cloud
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.segmentation import SegmentationConfig, segment
-from unicontact_planner.hand_templates import (hand_templates, matcher, pair_features, place)
-from unicontact_planner.initializers import make_initializer
+from unicontact_planner.proposals.hand_templates import (hand_templates, matcher, pair_features, place)
+from unicontact_planner.proposals.initializers import make_initializer
 from unicontact_planner.robots import load_robot
 from unicontact_planner.robots.surfaces import voxel_thinning_indices
 
@@ -110,9 +110,9 @@ def test_rigid_hand_gets_no_proposal_its_template_cannot_clear(kg3):
     """The KG-3 (nv - 3K = 0 joints to spare) is never proposed contacts whose placed
     template lies deeper than max_rigid_depth; without the limit, some such tuples rank
     among the proposals on the same input (so the limit is what removes them)."""
-    from unicontact_planner.initializers import HeuristicInitializer
-    from unicontact_planner.potential_field import PotentialField
-    from unicontact_planner.bench.objects import make_object
+    from unicontact_planner.proposals.initializers import HeuristicInitializer
+    from unicontact_planner.ik.potential_field import PotentialField
+    from unicontact_planner.scenarios.objects import make_object
     cloud = make_object("union", 5).uniform_cloud(2048, seed=0)   # a non-convex union
     regions = segment(cloud, SegmentationConfig(num_regions=8, seed=0))
     field = PotentialField(cloud.points, cloud.normals)
@@ -136,7 +136,7 @@ def test_parallel_jaw_pair_is_matched_on_distance_alone(kg3):
     KG-3's do not; so a Panda pair is matched on its distance alone (tilting a normal
     changes nothing, and the cost is the own distance-only formula), a KG-3 triple on all
     its features (tilting a normal costs)."""
-    from unicontact_planner.hand_templates import DISTANCE_SCALE, rigid_frame_pairs
+    from unicontact_planner.proposals.hand_templates import DISTANCE_SCALE, rigid_frame_pairs
 
     def angle_range(templates, f, g):
         cos = np.sum(templates.pad_normals[:, f] * templates.pad_normals[:, g], axis=1)

@@ -1,4 +1,4 @@
-"""The batched IK's signed distance grid (object_sdf.py) against exact SDFs of primitives."""
+"""The batched IK's signed distance grid (ik/object_sdf.py) against exact SDFs of primitives."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import pytest
 import torch
 from helpers.clouds import box_cloud, sphere_cloud
 
-from unicontact_planner.bench.objects import make_object
-from unicontact_planner.object_sdf import (EnvironmentSDF, Obstacles, object_sdf,
+from unicontact_planner.scenarios.objects import make_object
+from unicontact_planner.ik.object_sdf import (EnvironmentSDF, Obstacles, object_sdf,
                                            obstacle_depth)
-from unicontact_planner.potential_field import PotentialField
+from unicontact_planner.ik.potential_field import PotentialField
 
 RADIUS, CENTRE = 0.035, np.array([0.01, -0.02, 0.03])
 
@@ -155,7 +155,7 @@ def test_support_disc_reads_its_exact_signed_distance_and_gradient():
 def test_scene_field_over_an_arms_reach_is_bounded_and_reads_the_point_distances():
     from scipy.spatial import cKDTree
 
-    from unicontact_planner.object_sdf import MAX_SCENE_CELLS_PER_AXIS, scene_sdf
+    from unicontact_planner.ik.object_sdf import MAX_SCENE_CELLS_PER_AXIS, scene_sdf
 
     rng = np.random.default_rng(5)
     clutter = rng.uniform([0.2, -0.3, 0.0], [0.5, 0.3, 0.3], (1500, 3))
@@ -182,7 +182,7 @@ def test_table_box_from_the_outline_reads_its_signed_distance_grown_by_the_clear
     the table's edge is free (where a fixed arm's shoulder is)."""
     from scipy.spatial import cKDTree
 
-    from unicontact_planner.object_sdf import SUPPORT_BOX_THICKNESS, scene_obstacles
+    from unicontact_planner.ik.object_sdf import SUPPORT_BOX_THICKNESS, scene_obstacles
 
     yaw = 0.3
     c, s = np.cos(yaw), np.sin(yaw)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from unicontact_planner.bench.ik import reachable_sphere_case
-from unicontact_planner.ik import PotentialField
+from unicontact_planner.ik.solver import PotentialField
 from unicontact_planner.robots import load_robot
 from unicontact_planner.stages import (NOISE_MARGIN, NOISY_FLOOR, VERIFY_PENETRATION,
                                        IKStage, penetration_limit)

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from helpers.physical_checks import check_result
-from unicontact_planner.bench.checks import read_urdf_joints
+from unicontact_planner.scenarios.checks import read_urdf_joints
 from unicontact_planner.bench.ik import reachable_sphere_case
-from unicontact_planner.bench.objects import bench_tasks
-from unicontact_planner.bench.table1 import CONTACTS_PER_HAND
+from unicontact_planner.scenarios.objects import bench_tasks
+from unicontact_planner.scenarios.hands import CONTACTS_PER_HAND
 from unicontact_planner.pipeline import ContactSynthesizer, SynthesisConfig
 from unicontact_planner.robots import load_robot
 

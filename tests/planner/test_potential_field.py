@@ -1,4 +1,4 @@
-"""The object potential field (potential_field.py) against the true signed distance of
+"""The object potential field (ik/potential_field.py) against the true signed distance of
 bench boxes: on a closed cloud, Hoppe's validity test keeps points beyond an edge from
 reading as inside, and loses none of the truly inside points; a single view keeps the
 plain, conservative reading."""
@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from unicontact_planner.bench.objects import make_object
-from unicontact_planner.potential_field import PotentialField, is_closed_cloud
+from unicontact_planner.scenarios.objects import make_object
+from unicontact_planner.ik.potential_field import PotentialField, is_closed_cloud
 
 
 def _queries(obj, cloud, count=40000, seed=0):

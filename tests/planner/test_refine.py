@@ -11,9 +11,9 @@ from unicontact_perception.errors import InvalidInput
 from unicontact_perception.wrench import (cone_violation, friction_cone_edges, net_wrench,
                                           tangent_basis)
 from unicontact_planner.bench import refine as bench
-from unicontact_planner.refine import (RefineConfig, RegionSurfaces, refine,
+from unicontact_planner.refine.trust_region import (RefineConfig, RegionSurfaces, refine,
                                        solve_contact_forces)
-from unicontact_planner.refine_config import characteristic_length
+from unicontact_planner.refine.config import characteristic_length
 
 BOX = (0.10, 0.06, 0.04)
 
@@ -275,7 +275,7 @@ def test_friction_margin_bounds_every_force_angle(margin):
 
 @pytest.mark.parametrize("bad", [-0.1, 0.95, float("nan"), "0.2", True])
 def test_friction_margin_outside_0_to_0_9_is_invalid_input(bad):
-    from unicontact_planner.refine_config import check_friction_margin
+    from unicontact_planner.refine.config import check_friction_margin
 
     with pytest.raises(InvalidInput, match="friction margin"):
         check_friction_margin(bad)
@@ -396,7 +396,7 @@ def two_plates(half: float = 0.02, spacing: float = 0.004):
 def test_tangent_hull_is_where_the_cloud_is():
     """A plate corner's hull admits the moves into the plate and none off it (checked in
     world coordinates against the plate's extent); an interior point keeps any 2 mm move."""
-    from unicontact_planner.refine import _inside_hull
+    from unicontact_planner.refine.trust_region import _inside_hull
 
     p, n, labels = two_plates()
     surfaces = RegionSurfaces(p, n, labels)
@@ -482,7 +482,7 @@ def test_polish_does_not_slide_across_a_crease():
     force judged against the flap's normal. The contacts stop at the crease; every
     returned normal is the true normal at the returned position, within the polish
     tolerance, and every force lies inside the true cone there (an independent test)."""
-    from unicontact_planner.refine import polish_normal_tolerance
+    from unicontact_planner.refine.trust_region import polish_normal_tolerance
 
     half, f = 0.02, 10.0
     p, n, labels, true_normal = creased_plates(half)
@@ -585,7 +585,7 @@ def test_normal_uncertainty_flags_blurred_box_edges_and_spares_a_noisy_sphere():
 def test_per_contact_cones_bound_each_force():
     """ContactForceSolver(cone_mu=...): each force inside its own cone (circular test),
     the wrench still met where feasible; cone_mu = mu_opt everywhere is the default."""
-    from unicontact_planner.force_qp import ContactForceSolver
+    from unicontact_planner.refine.force_qp import ContactForceSolver
 
     config = RefineConfig()
     n = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 0, 1.0]])

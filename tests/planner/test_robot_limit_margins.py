@@ -172,8 +172,8 @@ def test_movo_ik_result_is_inside_the_margins_and_checker_keeps_urdf_limits():
     from unicontact_control.arms import arm_spec
     from unicontact_control.plan import PlanParams
     from unicontact_control.safety import check_limits
-    from unicontact_planner.bench.checks import _RobotGeometry, read_urdf_joints
-    from unicontact_planner.ik import IKConfig, solve_contact_ik
+    from unicontact_planner.scenarios.checks import _RobotGeometry, read_urdf_joints
+    from unicontact_planner.ik.solver import IKConfig, solve_contact_ik
 
     robot = load_robot("movo_right")
     xml = xml_joints(robot.urdf_path)

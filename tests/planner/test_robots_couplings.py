@@ -18,7 +18,7 @@ import pytest
 from scipy.optimize import linprog
 
 from unicontact_perception.errors import RobotModelError
-from unicontact_planner.bench.checks import _RobotGeometry, check_result
+from unicontact_planner.scenarios.checks import _RobotGeometry, check_result
 from unicontact_planner.bench.hands import third_party_description
 from unicontact_planner.robots import load_robot
 from unicontact_planner.scenarios.third_party import AssetUnavailable

@@ -21,7 +21,7 @@ from helpers.mesh_gripper import gripper_parts, palm_mesh, write_mesh_gripper
 
 from unicontact_perception.errors import InvalidInput, RobotModelError
 from unicontact_planner.batch import BatchRunner
-from unicontact_planner.bench.checks import check_result
+from unicontact_planner.scenarios.checks import check_result
 from unicontact_planner.robots import load_robot
 from unicontact_planner.robots.convex import ConvexConfig, convex_pieces, hull_concavity
 from unicontact_planner.robots.model import SELF_COLLISION_TOLERANCE

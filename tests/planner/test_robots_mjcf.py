@@ -15,7 +15,7 @@ import pytest
 
 from unicontact_perception.errors import RobotModelError
 from unicontact_planner.batch import BatchRunner
-from unicontact_planner.bench.checks import check_result
+from unicontact_planner.scenarios.checks import check_result
 from unicontact_planner.bench.hands import (ROBOSUITE_EXTRA, ROBOSUITE_GRIPPERS,
                                             third_party_description)
 from unicontact_planner.robots import load_robot

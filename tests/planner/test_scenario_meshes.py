@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from unicontact_planner.bench.mesh_tasks import full_cloud, render_mesh_view, single_view_cloud
-from unicontact_planner.bench.objects import camera_position, kinect_axial_sigma
+from unicontact_planner.scenarios.objects import camera_position, kinect_axial_sigma
 from unicontact_planner.scenarios import meshes as M
 
 

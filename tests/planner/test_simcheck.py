@@ -157,7 +157,7 @@ def test_non_convex_meshes_are_decomposed_once_and_cached(tmp_path, monkeypatch)
 
 def test_bench_shapes_become_exact_primitives():
     from unicontact_perception.shapes import Box, Cylinder, Sphere
-    from unicontact_planner.bench.objects_shapes import Placed, Union
+    from unicontact_planner.scenarios.shapes import Placed, Union
 
     R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])   # 90 deg about z
     union = Union([Placed(Box([0.04, 0.02, 0.02]), np.eye(3), np.zeros(3)),

@@ -3,7 +3,7 @@ arm driver), outputs recorded, then checked independently and against the golden
 stored next to the bag (tests/fixtures/bags/<name>.golden.json).
 
 Independent references: the true object of the scene (from the golden file: the generator
-placed it), the physical checker (unicontact_planner.bench.checks, own FK / wrench sum /
+placed it), the physical checker (unicontact_planner.scenarios.checks, own FK / wrench sum /
 true SDF), MOVO's joint and velocity limits typed in from movo_facts.md §2.1/§2.2.
 Set UNICONTACT_UPDATE_GOLDEN=1 to rewrite the golden files from a run (then review them).
 """

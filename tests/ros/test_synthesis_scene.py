@@ -30,7 +30,7 @@ from unicontact_perception.scene import camera_pose_in_base  # noqa: E402
 from unicontact_perception.segmentation import SegmentationConfig, segment  # noqa: E402
 from unicontact_planner.nodes.synthesis_request import (JointStateCache, parse_request,  # noqa: E402
                                                         solve_task)
-from unicontact_planner.object_sdf import (obstacle_depth, scene_obstacles,  # noqa: E402
+from unicontact_planner.ik.object_sdf import (obstacle_depth, scene_obstacles,  # noqa: E402
                                            transform_scene)
 from unicontact_planner.stages import feasible_region_sets, refine_stage  # noqa: E402
 
@@ -157,7 +157,7 @@ def test_contacts_only_where_a_fingertip_approaches_clear_of_the_table():
     """A ball resting on the table: the approach to a contact runs out along -n (inward
     normal n), so the underside (n up) would approach through the table top; a point is a
     contact candidate iff its approach segment stays above the raised plane (by hand)."""
-    from unicontact_planner.object_sdf import approachable
+    from unicontact_planner.ik.object_sdf import approachable
     from unicontact_planner.stages import contact_cloud
 
     ball = object_cloud("sphere", 800, rng=2, radius=0.03, center=(0.7, -0.2, 0.75))

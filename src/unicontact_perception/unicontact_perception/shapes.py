@@ -13,7 +13,7 @@ correction (~0.1 mm near the surface, <= the sample spacing ~1 mm far away).
 The cloud factories (sphere_cloud, box_cloud, cylinder_cloud, superquadric_cloud; SHAPES
 by name) sample a primitive centred at `center` [m] and return (points [N, 3] m, inward
 unit normals [N, 3]). Deterministic given `rng` (a numpy Generator or seed). Hulls and
-unions for the benchmark set are in unicontact_planner.bench.objects_shapes.
+unions for the benchmark set are in unicontact_planner.scenarios.shapes.
 """
 
 from __future__ import annotations

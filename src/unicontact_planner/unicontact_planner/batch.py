@@ -18,7 +18,7 @@ import numpy as np
 from unicontact_perception.errors import InvalidInput, UniContactError
 from unicontact_perception.object_cloud import load_object_cloud
 
-from .refine_config import check_friction_margin
+from .refine.config import check_friction_margin
 from .pipeline import DEFAULT_TIME_CAP_S, ContactSynthesizer, SynthesisConfig, failure_result
 
 REQUIRED_KEYS = ("cloud", "wrench", "robot", "contacts")

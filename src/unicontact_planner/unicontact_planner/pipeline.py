@@ -29,12 +29,12 @@ from unicontact_perception.region_sets import RegionSetConfig
 from unicontact_perception.segmentation import SegmentationConfig, segment
 from unicontact_perception.wrench import cone_margin_deg
 
-from .ik import IKConfig, PotentialField
-from .initializers import make_initializer
-from .refine import RefineConfig, RegionSurfaces
-from .refine_config import DEFAULT_FRICTION_MARGIN, check_friction_margin
+from .ik.solver import IKConfig, PotentialField
+from .proposals.initializers import make_initializer
+from .refine.trust_region import RefineConfig, RegionSurfaces
+from .refine.config import DEFAULT_FRICTION_MARGIN, check_friction_margin
 from .robots import RobotModel, load_robot
-from .object_sdf import Obstacles
+from .ik.object_sdf import Obstacles
 from .stages import (ADAPT_REFINE, PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage,
                      adapted_contacts, bounded_cloud, contact_cloud, feasible_region_sets,
                      further_failure, iter_proposals, no_proposal_failure, penetration_limit,
@@ -60,7 +60,7 @@ class SynthesisConfig:
     mu: float = 0.5                  # friction coefficient every returned force obeys
     friction_margin: float = DEFAULT_FRICTION_MARGIN  # forces planned in mu x (1 - margin)
     num_regions: int = 16            # S
-    init: str = "heuristic"          # initializer name (initializers.py)
+    init: str = "heuristic"          # initializer name (proposals/initializers.py)
     seed: int = 0
     max_region_sets: int = 64        # feasible sets tried, best margin first
     proposals_per_set: int = 3       # initializer proposals per region set

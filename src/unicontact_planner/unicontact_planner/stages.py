@@ -34,16 +34,16 @@ from unicontact_perception.object_cloud import ObjectCloud, smoothing
 from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
 from unicontact_perception.segmentation import Regions
 
-from .hand_templates import best_templates, hand_templates
-from .batch_ik import BatchCandidate, BatchContactIK, BatchIKConfig
-from .batch_seeds import fixed_seeds, floating_seeds
-from .ik import (IKConfig, IKResult, PotentialField, default_collisions, push_out,
+from .proposals.hand_templates import best_templates, hand_templates
+from .ik.batch import BatchCandidate, BatchContactIK, BatchIKConfig
+from .ik.batch_seeds import fixed_seeds, floating_seeds
+from .ik.solver import (IKConfig, IKResult, PotentialField, default_collisions, push_out,
                  solve_contact_ik)
-from .object_sdf import (EnvironmentSDF, Obstacles, approachable, obstacle_depth, object_sdf,
+from .ik.object_sdf import (EnvironmentSDF, Obstacles, approachable, obstacle_depth, object_sdf,
                          robot_reach)
-from .initializers import make_initializer
-from .refine import RefineConfig, RefineResult, RegionSurfaces, refine
-from .refine_config import check_friction_margin
+from .proposals.initializers import make_initializer
+from .refine.trust_region import RefineConfig, RefineResult, RegionSurfaces, refine
+from .refine.config import check_friction_margin
 from .robots import LinkSamples, RobotModel, load_robot
 from .robots.catalog import bundled_specs
 from .robots.samples import SamplingConfig, link_samples
@@ -69,7 +69,7 @@ PIPELINE_IK = IKConfig(contact_exclusion_radius=0.003, penetration_tolerance=1.0
                        self_collision_rows=True,
                        max_attempts=4)
 
-# The batched search (batch_ik.py): floating hands optimise 64 rows (the hand's own pose
+# The batched search (ik/batch.py): floating hands optimise 64 rows (the hand's own pose
 # is free), fixed-base arms 96 (random arm starts converge less often); VERIFY_CANDIDATES
 # of the best rows are checked exactly.
 BATCH_IK = BatchIKConfig()
@@ -385,7 +385,7 @@ class IKStage:
 
     def _paper_ik(self, positions, normals, field, rng, seed_q, joint_seeds, limit,
                   obstacles, deadline):
-        """(rank, IKResult, failure message or '') of the paper's two-stage IK (ik.py),
+        """(rank, IKResult, failure message or '') of the paper's two-stage IK (ik/solver.py),
         seeded with `joint_seeds` (hand templates) and the measured state, checked exactly
         as a batch row is (with the polish)."""
         config = self.config

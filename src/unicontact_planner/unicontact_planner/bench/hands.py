@@ -34,7 +34,7 @@ import json
 import re
 from pathlib import Path
 
-from .table1 import DEFAULT_HANDS
+from ..scenarios.hands import DEFAULT_HANDS
 
 ROBOSUITE_GRIPPERS = {
     "robotiq_2f85": "robotiq_gripper_85.xml",
@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> dict:
 
     from ..batch import BatchRunner
     from ..robots import load_robot
-    from .checks import check_result
+    from ..scenarios.checks import check_result
     from .meshes import MESHES, make_tasks, mesh_signed_distance
 
     third = [h.strip() for h in args.third_party.split(",") if h.strip()]

@@ -74,7 +74,7 @@ def reachable_sphere_case(robot, num_contacts: int, rng, num_points: int = 2048,
     """Random reachable contacts on a sphere-union object touched only at the pads."""
     import numpy as np
 
-    from unicontact_planner.ik import default_collisions
+    from unicontact_planner.ik.solver import default_collisions
 
     surfaces = robot.contact_surfaces
     samples = robot.link_samples
@@ -140,7 +140,7 @@ def _percentiles(values) -> dict:
 def run(args: argparse.Namespace) -> dict:
     import numpy as np
 
-    from unicontact_planner.ik import IKConfig, solve_contact_ik
+    from unicontact_planner.ik.solver import IKConfig, solve_contact_ik
     from unicontact_planner.robots import load_robot
 
     config = IKConfig()

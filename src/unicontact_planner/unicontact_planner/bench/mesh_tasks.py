@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .table1 import CONTACTS_PER_HAND
+from ..scenarios.hands import CONTACTS_PER_HAND
 
 WRENCHES = ("lift", "push", "twist", "lift_tilt")
 VIEWS = ("full", "single")
@@ -69,7 +69,7 @@ def render_mesh_view(obj, camera: np.ndarray):
     contract, by ray casting instead of sphere tracing)."""
     import open3d as o3d
 
-    from .objects import KINECT_FX, camera_rays
+    from ..scenarios.objects import KINECT_FX, camera_rays
 
     radius = 1.05 * float(np.linalg.norm(obj.vertices, axis=1).max())
     dirs, d_cam = camera_rays(np.asarray(camera, float), radius, KINECT_FX)
@@ -88,7 +88,7 @@ def single_view_cloud(obj, n: int, rng: np.random.Generator, noise: bool = True
     """([m, 6] single-view cloud with estimated inward normals, camera position [3] m)."""
     from unicontact_perception.object_cloud import estimate_inward_normals
 
-    from .objects import camera_position, kinect_returns
+    from ..scenarios.objects import camera_position, kinect_returns
 
     camera = camera_position(rng, distance_range=CAMERA_DISTANCE)
     points = kinect_returns(*render_mesh_view(obj, camera), rng, n, noise, obj.name)
@@ -138,7 +138,7 @@ class Feasibility:
             num = max(num // 2, K, MIN_REGIONS)
 
     def conic_hull(self, path: str, wrench, mu: float = MU) -> bool:
-        from .objects import conic_hull_feasible
+        from ..scenarios.objects import conic_hull_feasible
 
         cloud = self._cloud(path)
         return conic_hull_feasible(cloud.points, cloud.normals, np.asarray(wrench, float), mu)

@@ -48,7 +48,7 @@ import sys
 import time
 from pathlib import Path
 
-from .table1 import CONTACTS_PER_HAND, DEFAULT_HANDS
+from ..scenarios.hands import CONTACTS_PER_HAND, DEFAULT_HANDS
 
 MESHES = ("torus", "cone", "tetrahedron", "octahedron", "icosahedron")
 NUM_POINTS = 2048
@@ -278,7 +278,7 @@ def evaluate(tasks: list[dict], bench: dict, sdfs: dict, results: dict[str, dict
     simcheck.simulate_claim on the task's "mesh"; None when not claimed or not simulated)."""
     from ..robots import load_robot
     from ..simcheck import simulate_claim
-    from .checks import check_result
+    from ..scenarios.checks import check_result
 
     records = []
     for task in tasks:

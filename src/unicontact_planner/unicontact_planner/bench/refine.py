@@ -124,7 +124,7 @@ def make_cases(seed: int, num_cases: int, num_points: int, num_regions: int, f_m
                near: float = 0.002, far: float = 0.008):
     """The fixed list of (name, points, normals, labels, proposal, truth, wrench, com)."""
     import numpy as np
-    from unicontact_planner.refine_config import RefineConfig, characteristic_length
+    from unicontact_planner.refine.config import RefineConfig, characteristic_length
     rng = np.random.default_rng(seed)
     clouds = {"sphere": fibonacci_sphere(num_points, 0.05),
               "ellipsoid": ellipsoid_cloud(num_points, (0.06, 0.04, 0.03)),
@@ -152,7 +152,7 @@ def make_cases(seed: int, num_cases: int, num_points: int, num_regions: int, f_m
 
 def run(args: argparse.Namespace) -> dict:
     import numpy as np
-    from unicontact_planner.refine import RefineConfig, refine
+    from unicontact_planner.refine.trust_region import RefineConfig, refine
     cases = make_cases(args.seed, args.cases, args.points, args.regions, args.f_max,
                        1e-3 * args.perturb_mm[0], 1e-3 * args.perturb_mm[1])
     config = RefineConfig(f_max=args.f_max)

@@ -30,8 +30,8 @@ import argparse
 import json
 from pathlib import Path
 
-DEFAULT_HANDS = ("panda_hand", "kinova_kg3", "allegro", "m_allegro")
-CONTACTS_PER_HAND = {"panda_hand": 2, "kinova_kg3": 3, "allegro": 3, "m_allegro": 3}
+from ..scenarios.hands import CONTACTS_PER_HAND, DEFAULT_HANDS
+
 # Paper Table 1 (UniContact "Ours" row, then UniGrasp): SR, OT [s], OD (units not stated).
 PAPER = {"panda_hand": {"ours": (0.87, 0.034, 0.046), "unigrasp": (0.87, 0.089, 0.100)},
          "kinova_kg3": {"ours": (0.87, 0.044, 0.053), "unigrasp": (0.75, 0.080, 0.122)},
@@ -74,7 +74,7 @@ def run_hand(hand: str, tasks, init: str, time_budget: float | None = None,
     from ..pipeline import ContactSynthesizer, SynthesisConfig
     from ..robots import load_robot
     from ..simcheck import simulate_claim
-    from .checks import check_result
+    from ..scenarios.checks import check_result
 
     K = CONTACTS_PER_HAND.get(hand, 3)
     robot = load_robot(hand)
@@ -199,7 +199,7 @@ def _plot(figures: dict, path: Path) -> None:
 def run(args: argparse.Namespace) -> dict:
     from unicontact_perception.errors import InvalidInput
 
-    from .objects import bench_tasks
+    from ..scenarios.objects import bench_tasks
 
     hands = [h.strip() for h in args.hands.split(",") if h.strip()]
     if not hands:

@@ -19,15 +19,15 @@ import platform
 from pathlib import Path
 
 BENCHES = {
-    "regions": "unicontact_perception.bench_regions",
-    "segmentation_node": "unicontact_perception.bench_segmentation_node",
-    "scene": "unicontact_perception.scene_bench",
+    "regions": "unicontact_perception.bench.regions",
+    "segmentation_node": "unicontact_bringup.bench_segmentation_node",
+    "scene": "unicontact_perception.bench.scene",
     "refine": "unicontact_planner.bench.refine",
     "ik": "unicontact_planner.bench.ik",
     "table1": "unicontact_planner.bench.table1",
     "meshes": "unicontact_planner.bench.meshes",
     "hands": "unicontact_planner.bench.hands",
-    "ros": "unicontact_planner.bench.ros_roundtrip",
+    "ros": "unicontact_bringup.bench_ros_roundtrip",
     "faults": "unicontact_bringup.fault_bench",
     "env": "unicontact_bringup.env_bench",
 }

@@ -33,7 +33,7 @@ def run(args) -> int:
 
     from ..learning.dataset import DatasetConfig, generate, load_dataset
     from ..learning.evaluate import held_out_metrics, inference_timing
-    from ..learning.initializer import WEIGHTS, load_weights
+    from ..proposals.network import WEIGHTS, load_weights
     from ..learning.robot_features import robot_tokens
     from ..learning.train import split_by_source, split_examples
     from ..robots import load_robot

@@ -56,7 +56,7 @@ def run(args) -> int:
     stats = {}
     if args.from_scratch:
         from ..learning.dataset import DatasetConfig, generate
-        from ..learning.initializer import WEIGHTS
+        from ..proposals.network import WEIGHTS
 
         stats["dataset"] = generate(args.data, args.num_examples, args.workers, DatasetConfig(),
                                     60.0 * args.dataset_minutes)

@@ -52,7 +52,7 @@ def predict(net, tokens, points, normals, labels, region_set, wrench, max_points
 def held_out_metrics(models: dict, data: dict, examples: np.ndarray, tokens: dict,
                      mu: float = 0.5, seed: int = 0) -> dict:
     """models: name -> UniContactNet (or "random"). Returns name -> figures."""
-    from ..bench.objects import conic_hull_feasible
+    from ..scenarios.objects import conic_hull_feasible
 
     rng = np.random.default_rng(seed)
     out = {}
@@ -82,9 +82,9 @@ def inference_timing(robot_name: str = "allegro", num_tasks: int = 6, weights=No
     from unicontact_perception.region_sets import RegionSetConfig, decide_region_sets
     from unicontact_perception.segmentation import SegmentationConfig, segment
 
-    from ..bench.objects import bench_tasks
+    from ..scenarios.objects import bench_tasks
     from ..robots import load_robot
-    from .initializer import NetworkInitializer
+    from ..proposals.network import NetworkInitializer
 
     init = NetworkInitializer(load_robot(robot_name), weights=weights)
     times = []

@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 
 from unicontact_perception.wrench import friction_cone_edges, net_wrench, tangent_basis
 
-from ..potential_field import PotentialField
+from ..ik.potential_field import PotentialField
 
 
 @dataclass(frozen=True)

@@ -153,7 +153,7 @@ class UniContactNet(nn.Module):
         point's features relative to chosen point idx [B] (rows where valid): distance
         (network units, at most FAR), cosine of the two inward normals, offset along the
         chosen point's normal (within +-FAR), 1. These are the rigid-motion invariants a
-        hand template is matched on (hand_templates.py). Slots past PAIR_SLOTS are dropped."""
+        hand template is matched on (proposals/hand_templates.py). Slots past PAIR_SLOTS are dropped."""
         B, N, _ = xyz.shape
         if pairs is None:
             pairs = xyz.new_zeros(B, N, PAIR_SLOTS * PAIR_FEATURES)

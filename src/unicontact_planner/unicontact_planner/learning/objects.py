@@ -16,8 +16,8 @@ from scipy.spatial.transform import Rotation
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.shapes import Box, Cylinder
 
-from ..bench.objects import KINDS as BENCH_KINDS, make_object
-from ..bench.objects_shapes import Placed, Union
+from ..scenarios.objects import KINDS as BENCH_KINDS, make_object
+from ..scenarios.shapes import Placed, Union
 
 KINDS = (*BENCH_KINDS, "handle", "door")
 SEED_OFFSET = 1_000_000_007  # training seeds never collide with the bench's (seed*100003+i)

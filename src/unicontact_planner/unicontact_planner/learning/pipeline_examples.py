@@ -58,7 +58,7 @@ def solved_example(robot, synth, task, K: int, config: DatasetConfig,
     from unicontact_perception.segmentation import SegmentationConfig, segment
     from unicontact_perception.object_cloud import ObjectCloud
 
-    from ..bench.checks import check_result
+    from ..scenarios.checks import check_result
 
     result = synth.synthesize(task.cloud, task.wrench, seed=task.seed)
     if not result.success:
@@ -91,7 +91,7 @@ _SYNTHESIZERS: dict[str, tuple] = {}   # per worker process: built once (~1 s ea
 
 def _synthesizer(hand: str):
     """(robot, K, ContactSynthesizer with the heuristic initializer) for a training hand."""
-    from ..bench.table1 import CONTACTS_PER_HAND
+    from ..scenarios.hands import CONTACTS_PER_HAND
     from ..pipeline import ContactSynthesizer, SynthesisConfig
     from ..robots import load_robot
 
@@ -106,7 +106,7 @@ def _synthesizer(hand: str):
 def generate_pipeline_shard(out_dir: str, shard: int, config: DatasetConfig) -> int:
     """Write one shard of `objects_per_shard` tasks (skipped if it exists); its count of
     verified examples."""
-    from ..bench.objects import (KINDS, TASK_NAMES, BenchTask, make_object, task_wrench,
+    from ..scenarios.objects import (KINDS, TASK_NAMES, BenchTask, make_object, task_wrench,
                                  viewable_partial_cloud)
 
     check_hands(config.hands)

@@ -29,8 +29,8 @@ from unicontact_msgs.srv import SolveContactIK
 from unicontact_perception.errors import ERROR_CODES, InvalidInput, status_of
 from unicontact_perception.limits import check_contacts
 
-from ..ik import PotentialField
-from ..object_sdf import SCENE_CLEARANCE, scene_obstacles
+from ..ik.solver import PotentialField
+from ..ik.object_sdf import SCENE_CLEARANCE, scene_obstacles
 from ..robots import load_robot
 from ..ros_conversions import (contact_arrays, joint_state_dict, scene_from_msg,
                                segmented_object_from_msg64, set_joint_state, set_pose, set_xyz)

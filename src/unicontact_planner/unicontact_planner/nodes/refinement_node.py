@@ -21,8 +21,8 @@ from unicontact_msgs.srv import RefineContacts
 from unicontact_perception.errors import ERROR_CODES, status_of
 from unicontact_perception.limits import check_contacts
 
-from ..refine import RegionSurfaces
-from ..refine_config import DEFAULT_FRICTION_MARGIN, MAX_FRICTION_MARGIN
+from ..refine.trust_region import RegionSurfaces
+from ..refine.config import DEFAULT_FRICTION_MARGIN, MAX_FRICTION_MARGIN
 from ..ros_conversions import (fill_refined_contacts, request_max_normal_force,
                                request_wrench_and_mu, segmented_object_from_msg64)
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,

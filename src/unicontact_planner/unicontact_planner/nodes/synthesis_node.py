@@ -40,9 +40,9 @@ from unicontact_msgs.srv import SynthesizeContacts
 
 from unicontact_perception.deadline import Deadline
 
-from ..object_sdf import SCENE_CLEARANCE
+from ..ik.object_sdf import SCENE_CLEARANCE
 from ..pipeline import SynthesisConfig
-from ..refine_config import MAX_FRICTION_MARGIN
+from ..refine.config import MAX_FRICTION_MARGIN
 from .common import (RELIABLE, STATE_QOS, DiagnosticsPublisher, Param, StageStats,
                      declare_parameters, main as run_node)
 from .request_pool import RequestPool, Ticket

@@ -38,7 +38,7 @@ from unicontact_perception.errors import (ERROR_CODES, InvalidInput, RobotStateS
 from unicontact_perception.limits import check_cloud_size, check_contacts
 from unicontact_perception.scene import BASE_FRAME, IR_FRAMES, RGB_FRAMES, camera_pose_in_base
 
-from ..object_sdf import scene_obstacles, transform_scene
+from ..ik.object_sdf import scene_obstacles, transform_scene
 from ..pipeline import STAGES, failure_result
 from ..robots.catalog import bundled_specs
 from ..ros_conversions import (fill_contact_set, request_max_normal_force, request_object_cloud,

@@ -26,8 +26,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
-from .ik_kinematics import PointKinematics
-from .robots.surfaces import unit_or_none
+from .kinematics import PointKinematics
+from ..robots.surfaces import unit_or_none
 
 # movo_facts.md §1.6, right arm order (pan, lift, arm_half, elbow, ws1, ws2, w3) [rad];
 # the left arm uses the sign-flipped values.

@@ -1,6 +1,6 @@
 """IK stage two (paper §3.4): fingertips locked, the rest pushed out of the object.
 
-Potential of a link sample l: P(l) = n . (l - p) (potential_field.py). The truncated loss is
+Potential of a link sample l: P(l) = n . (l - p) (ik/potential_field.py). The truncated loss is
 taken over the samples that are inside or within `clearance + activation_band` of the
 surface, L_p = sum P(l). The fingertip points are held like ball joints: the update lives in
 the null space of the fingertip Jacobian J_t [3K,nv], N = I - J_t^+ J_t, plus the min-norm
@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ik_config import IKConfig
-from .ik_kinematics import PointKinematics, TangentBounds
-from .ik_stage_one import ContactTask, contact_errors
+from .config import IKConfig
+from .kinematics import PointKinematics, TangentBounds
+from .stage_one import ContactTask, contact_errors
 from .potential_field import PotentialField
 
 

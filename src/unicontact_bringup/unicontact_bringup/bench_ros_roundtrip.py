@@ -59,8 +59,8 @@ def run(args) -> dict:
 
     from unicontact_bringup.graph import NodeGraph, config_file
 
-    from ..pipeline import ContactSynthesizer, SynthesisConfig
-    from ..ros_conversions import fill_synthesis_request
+    from unicontact_planner.pipeline import ContactSynthesizer, SynthesisConfig
+    from unicontact_planner.ros_conversions import fill_synthesis_request
 
     yaml = [config_file("planner.yaml")]
     preload = {"preload_robots": args.robot}

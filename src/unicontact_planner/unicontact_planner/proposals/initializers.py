@@ -4,7 +4,7 @@ An initializer maps (cloud, regions, region set, wrench) to proposals: arrays [K
 point indices, the i-th inside the i-th region of the set. They are chosen by name:
     "random"    uniform within each region (the paper's non-learned baseline, seeded)
     "heuristic" robot-aware, non-learned (the default): many uniform tuples, ranked by how
-                well one of the hand's shape templates matches them (hand_templates.py)
+                well one of the hand's shape templates matches them (proposals/hand_templates.py)
                 and by the wrench residual of the best forces at them (force_qp); region
                 sets no template can match give no proposals
     "network"   UniContactNet (unicontact_planner.learning), when trained weights exist:
@@ -22,9 +22,9 @@ from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.segmentation import Regions
 
 from .hand_templates import hand_templates, matcher, place, placed_penetration
-from .potential_field import PotentialField
-from .refine import RegionSurfaces
-from .refine_config import RefineConfig
+from ..ik.potential_field import PotentialField
+from ..refine.trust_region import RegionSurfaces
+from ..refine.config import RefineConfig
 from .residual_ranking import wrench_residual
 
 INITIALIZERS = ("heuristic", "random", "network")
@@ -169,7 +169,7 @@ def make_initializer(name: str, robot=None) -> Initializer:
         return HeuristicInitializer(robot)
     if name == "network":
         try:
-            from .learning.initializer import NetworkInitializer
+            from .network import NetworkInitializer
         except ImportError as exc:
             raise InvalidInput("the network initializer is not available in this build "
                                f"({exc}); use --init heuristic", init=name) from exc

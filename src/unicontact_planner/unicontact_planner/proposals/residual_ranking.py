@@ -10,8 +10,8 @@ import numpy as np
 from unicontact_perception.errors import OptimizationFailed
 from unicontact_perception.object_cloud import ObjectCloud
 
-from .force_qp import solve_contact_forces
-from .refine_config import RefineConfig
+from ..refine.force_qp import solve_contact_forces
+from ..refine.config import RefineConfig
 
 
 def _best_forces(points: np.ndarray, normals: np.ndarray, wrench: np.ndarray,

@@ -1,6 +1,6 @@
 """Batched forward kinematics and Jacobians in torch, built from a robot's pinocchio model.
 
-The batched IK search (batch_ik.py) moves B configurations at once; pinocchio evaluates one
+The batched IK search (ik/batch.py) moves B configurations at once; pinocchio evaluates one
 configuration per call, so this module re-expresses the same kinematic tree as tensor
 operations (CPU here, CUDA when present: every tensor follows `device`).
 

@@ -28,7 +28,7 @@ from proxsuite import proxqp
 from unicontact_perception.errors import InvalidInput, OptimizationFailed
 from unicontact_perception.wrench import friction_cone_facets, tangent_basis, wrench_basis
 
-from .refine_config import RefineConfig, characteristic_length
+from .config import RefineConfig, characteristic_length
 
 _INF = 1e20
 _SOLVED = (proxqp.QPSolverOutput.PROXQP_SOLVED,)

@@ -7,16 +7,16 @@ Frames: everything in the model's world frame, i.e. the object frame for a float
 (the returned base pose is the palm/root link pose in it) and the robot's root link frame
 (MOVO: base_link) for a fixed-base arm. Lengths [m].
 
-Per candidate (assignment, seed; ik_seeds.py, best first; with config.rank_by_penetration
+Per candidate (assignment, seed; ik/seeds.py, best first; with config.rank_by_penetration
 a floating hand's ranking also counts how deep the placed hand sits in the object):
-  stage one (ik_stage_one.py): the contact point of each assigned link (first the pad
+  stage one (ik/stage_one.py): the contact point of each assigned link (first the pad
      centre, ContactSurface.tip_index) to its target, joint limits as QP bounds (with
      config.avoidance_weight, on a floating hand with joints to spare, soft rows also keep the other link
      samples out of the object while reaching); then, for up to `realign_rounds`, the
      contact point moves to the link's surface sample whose outward normal best matches
      the inward contact normal (tangent contact) and stage one re-converges;
-  stage two (ik_stage_two.py): fingertips locked, null-space descent of the object
-     potential P(l) = n.(l - p) (potential_field.py) until every link sample is outside
+  stage two (ik/stage_two.py): fingertips locked, null-space descent of the object
+     potential P(l) = n.(l - p) (ik/potential_field.py) until every link sample is outside
      (with config.self_collision_rows, overlapping robot bodies are separated too);
   final self-collision check with coal (robot.self_collisions).
 The first candidate passing all three is returned; otherwise the failure that got furthest
@@ -33,13 +33,13 @@ import numpy as np
 
 from unicontact_perception.errors import InvalidInput, NoIKSolution
 
-from .ik_config import IKConfig
-from .ik_kinematics import BoxedLeastSquares, PointKinematics, tangent_bounds
-from .ik_seeds import (Candidate, fixed_candidates, floating_candidates,
+from .config import IKConfig
+from .kinematics import BoxedLeastSquares, PointKinematics, tangent_bounds
+from .seeds import (Candidate, fixed_candidates, floating_candidates,
                        hungarian_assignment, named_poses)
-from .ik_stage_one import (ContactTask, StageOneResult, blocked_by_limits,
+from .stage_one import (ContactTask, StageOneResult, blocked_by_limits,
                            realign_contact_points, stage_one)
-from .ik_stage_two import SampleSet, counted_samples, stage_two, thinned
+from .stage_two import SampleSet, counted_samples, stage_two, thinned
 from .potential_field import PotentialField
 
 __all__ = ["IKConfig", "IKResult", "solve_contact_ik", "solve_contact_ik_or_raise", "push_out",

@@ -9,7 +9,7 @@ the smallest hand, the Panda gripper with its 8 cm stroke, can span the object):
     union                     a non-convex union of 2-3 overlapping primitives (SDF = min)
 Centre of mass = the volume centroid of a uniform solid: exact for the symmetric shapes
 and the hull (tetrahedra), Monte-Carlo (200k points, fixed seed; ~0.1 mm) for unions.
-Signed-distance accuracy: see objects_shapes.py.
+Signed-distance accuracy: see scenarios/shapes.py.
 
 Clouds (ObjectCloud, com = the true centre of mass = origin):
     uniform   area-uniform surface samples with exact inward normals (default 2048)
@@ -43,7 +43,7 @@ from unicontact_perception.object_cloud import ObjectCloud, estimate_inward_norm
 from unicontact_perception.shapes import Box, Cylinder, Sphere, Superquadric
 
 from .. import tasks
-from .objects_shapes import ConvexHull, Placed, Union
+from .shapes import ConvexHull, Placed, Union
 
 KINDS = ("sphere", "box", "cylinder", "superquadric", "convex", "union")
 TASK_NAMES = ("lift", "push", "twist", "combined")

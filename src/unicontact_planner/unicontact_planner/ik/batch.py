@@ -1,6 +1,6 @@
 """Batched collision-free contact IK: B seeds optimised together (redesign of §3.4's use).
 
-The paper's IK (ik.py: stage one reaches, stage two pushes out in the null space) runs one
+The paper's IK (ik/solver.py: stage one reaches, stage two pushes out in the null space) runs one
 seed at a time; a hard case needs many seeds, and each costs a few hundred milliseconds.
 Here every seed (assignment of contacts to contact links + starting configuration) is one
 row of a batch, and all rows take the same damped Gauss-Newton steps on

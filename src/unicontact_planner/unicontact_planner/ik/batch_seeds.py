@@ -1,4 +1,4 @@
-"""Seed rows of the batched contact IK (batch_ik.py): assignments and starting configurations.
+"""Seed rows of the batched contact IK (ik/batch.py): assignments and starting configurations.
 
 Floating hands: the ranked palm fits of ik_seeds.floating_candidates (rigid fits of the best
 matching hand templates and of the mid configuration onto the contacts for every
@@ -19,10 +19,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .batch_ik import Seeds
-from .hand_templates import best_templates
-from .ik_kinematics import PointKinematics
-from .ik_seeds import floating_candidates, named_poses
+from .batch import Seeds
+from ..proposals.hand_templates import best_templates
+from .kinematics import PointKinematics
+from .seeds import floating_candidates, named_poses
 
 TEMPLATE_SEEDS = 3        # best-matching hand templates whose fits seed the batch
 PERTURB_ANGLE = 0.35      # [rad] rms of the random turn of filled-in rows
@@ -137,7 +137,7 @@ def hand_pose_fits(tips: np.ndarray, pads: np.ndarray, contacts: np.ndarray,
     """[(misfit [m], assignment, R [3, 3], t [3])] of the hand root poses that put the
     fingertip points `tips` [F, 3] (root frame) with pad normals `pads` [F, 3] onto the
     contacts, every assignment, rolled about the free axis when K <= 2; best first."""
-    from .ik_seeds import PAD_SCALE, _assignments, kabsch, rolled
+    from .seeds import PAD_SCALE, _assignments, kabsch, rolled
 
     K, F = len(contacts), len(tips)
     cost = np.linalg.norm(contacts[:, None] - tips[None], axis=2)

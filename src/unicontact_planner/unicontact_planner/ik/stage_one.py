@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ik_config import IKConfig
-from .ik_kinematics import BoxedLeastSquares, PointKinematics, TangentBounds
+from .config import IKConfig
+from .kinematics import BoxedLeastSquares, PointKinematics, TangentBounds
 
 
 @dataclass(frozen=True)

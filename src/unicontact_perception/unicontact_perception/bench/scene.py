@@ -29,9 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict:
     import numpy as np
 
-    from . import kinect_model as km
-    from .cloud_io import build_cloud
-    from .scene import SceneConfig, camera_pose_in_base, extract_object
+    from .. import kinect_model as km
+    from ..cloud_io import build_cloud
+    from ..scene import SceneConfig, camera_pose_in_base, extract_object
 
     T = camera_pose_in_base(FRAME, tilt=TILT)
     scene = km.tabletop_scene(km.SceneItem("box", BOX, (0.80, -0.10)))

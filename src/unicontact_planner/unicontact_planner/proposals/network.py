@@ -1,4 +1,4 @@
-"""NetworkInitializer: UniContactNet proposals for the pipeline (initializers.py "network").
+"""NetworkInitializer: UniContactNet proposals for the pipeline (proposals/initializers.py "network").
 
     init = NetworkInitializer(robot)        # robot: RobotModel (or None, see below)
     init.propose(cloud, regions, region_set, wrench, num_proposals, rng)
@@ -26,11 +26,11 @@ import torch
 
 from unicontact_perception.errors import InvalidInput
 
-from ..residual_ranking import rank_by_residual
-from .model import UniContactNet
-from .robot_features import SCALE, PointCloudAE, robot_tokens
+from .residual_ranking import rank_by_residual
+from ..learning.model import UniContactNet
+from ..learning.robot_features import SCALE, PointCloudAE, robot_tokens
 
-WEIGHTS = Path(__file__).resolve().parent / "weights" / "unicontact_net.pt"
+WEIGHTS = Path(__file__).resolve().parents[1] / "learning" / "weights" / "unicontact_net.pt"
 _LOADED: dict[str, tuple] = {}
 
 

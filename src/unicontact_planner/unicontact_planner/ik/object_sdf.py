@@ -1,6 +1,6 @@
 """Signed distance of the object (and the scene around it) on a grid, for the batched IK.
 
-Built once per cloud: the potential field's reading P(x) (potential_field.py: the distance
+Built once per cloud: the potential field's reading P(x) (ik/potential_field.py: the distance
 behind the tangent plane of the nearest cloud point, with Hoppe's validity test on closed
 clouds) is evaluated on a regular grid over the cloud's box grown by `margin`, and stored as
 d = -P (positive outside, negative inside) with its central-difference gradient. Lookups are

@@ -5,7 +5,7 @@ every contact frame, the pad centre (ContactSurface.tip_index) and its outward p
 in the root frame. Sampled once per robot (seeded, self-collision free) and cached.
 
 Two users:
-  - HeuristicInitializer (initializers.py) scores candidate contact tuples by how well some
+  - HeuristicInitializer (proposals/initializers.py) scores candidate contact tuples by how well some
     template matches them, so proposals are ones the hand can reach (a random tuple on a
     6 cm box is often wider than the hand or needs fingertips facing away from each other);
   - the pipeline hands the best-matching templates' joint values to the IK as seeds.
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ik_kinematics import PointKinematics
+from ..ik.kinematics import PointKinematics
 
 DISTANCE_SCALE = 0.01   # [m] of pair-distance mismatch that costs 1
 DOT_SCALE = 0.35        # normal-normal and normal-chord cosine mismatch that costs 1
@@ -152,7 +152,7 @@ def place(templates: HandTemplates, template: int, amap: np.ndarray, points: np.
           normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotation R [3,3] and translation t [3] [m] putting the template's assigned pads on
     the contacts (rigid fit of pad centres and normals, ik_seeds.kabsch)."""
-    from .ik_seeds import PAD_SCALE, kabsch
+    from ..ik.seeds import PAD_SCALE, kabsch
 
     R, t, _ = kabsch(templates.pads[template, amap], points, np.ones(len(points)),
                      templates.pad_normals[template, amap], normals, PAD_SCALE)
@@ -194,7 +194,7 @@ def hand_templates(robot, count: int = MAX_TEMPLATES, seed: int = 0) -> HandTemp
     entry = _CACHE.get(id(robot))
     if entry is not None and entry[0] is robot:
         return entry[1]
-    from .ik import default_collisions  # late: ik imports this module's users
+    from ..ik.solver import default_collisions  # late: ik imports this module's users
 
     rng = np.random.default_rng(seed)
     surfaces = [robot.contact_surfaces[f] for f in robot.contact_frames]

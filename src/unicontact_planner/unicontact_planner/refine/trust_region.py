@@ -63,7 +63,7 @@ from unicontact_perception.wrench import (inscribed_polygon_halfspaces, skew, ta
 
 from .force_qp import (_INF, ContactForceSolver, ForceSolution, WrenchResidual, _DenseQP,
                        solve_contact_forces)
-from .refine_config import RefineConfig, characteristic_length
+from .config import RefineConfig, characteristic_length
 
 __all__ = ["RefineConfig", "RefineResult", "RegionSurfaces", "WrenchResidual", "ForceSolution",
            "refine", "solve_contact_forces"]

@@ -59,10 +59,10 @@ def run(args: argparse.Namespace) -> dict:
     from unicontact_msgs.msg import SegmentedObject
     from unicontact_msgs.srv import SegmentObject
 
-    from . import kinect_model as km
-    from .cloud_io import build_cloud
-    from .ros_conversions import fill_point_cloud2
-    from .scene import camera_pose_in_base
+    from unicontact_perception import kinect_model as km
+    from unicontact_perception.cloud_io import build_cloud
+    from unicontact_perception.ros_conversions import fill_point_cloud2
+    from unicontact_perception.scene import camera_pose_in_base
 
     exe = Path(get_package_prefix("unicontact_perception")) / "lib/unicontact_perception" \
         / "segmentation_node"

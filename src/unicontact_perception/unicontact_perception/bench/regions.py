@@ -38,7 +38,7 @@ def _percentiles(samples_ms: list[float]) -> tuple[float, float]:
 
 
 def _time_decide(cloud, regions, wrench, config, repeats: int) -> tuple[list[float], object]:
-    from .region_sets import decide_region_sets
+    from ..region_sets import decide_region_sets
 
     decide_region_sets(cloud, regions, wrench, config)  # warm-up (imports, caches)
     times, result = [], None
@@ -52,10 +52,10 @@ def _time_decide(cloud, regions, wrench, config, repeats: int) -> tuple[list[flo
 def run(args: argparse.Namespace) -> dict:
     import numpy as np
 
-    from .object_cloud import ObjectCloud
-    from .region_sets import RegionSetConfig
-    from .segmentation import SegmentationConfig, segment
-    from .shapes import SHAPES
+    from ..object_cloud import ObjectCloud
+    from ..region_sets import RegionSetConfig
+    from ..segmentation import SegmentationConfig, segment
+    from ..shapes import SHAPES
 
     seed = int(getattr(args, "seed", 0))
     clouds = {}

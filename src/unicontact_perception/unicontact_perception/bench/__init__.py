@@ -1,0 +1,1 @@
+"""Perception benches (segmentation and scene); each is a `unicontact bench` subcommand."""
