@@ -37,6 +37,7 @@ from unicontact_perception.segmentation import Regions
 from .proposals.hand_templates import best_templates, hand_templates
 from .ik.batch import BatchCandidate, BatchContactIK, BatchIKConfig
 from .ik.batch_seeds import fixed_seeds, floating_seeds
+from .ik.config import PIPELINE_IK
 from .ik.solver import (IKConfig, IKResult, PotentialField, default_collisions, push_out,
                  solve_contact_ik)
 from .ik.object_sdf import (EnvironmentSDF, Obstacles, approachable, obstacle_depth, object_sdf,
@@ -53,21 +54,11 @@ from .robots.samples import SamplingConfig, link_samples
 VERIFY_SAMPLING = SamplingConfig(link_density=1.0 / 2.5e-6, min_per_body=60, max_per_body=3000)
 VERIFY_PENETRATION = 1.2e-3
 # ... less this many times the cloud's depth noise (object_cloud.smoothing): the smoothed
-# surface is itself off the object (a 1.20 mm reading was 2.02 mm deep in the true shape on
-# a Kinect-like cloud of 0.58 mm noise; the interfaces.md limit is 2 mm). 0.75 refuses that
-# case; 1.5 cost 4-5 of 16 single-view bench tasks on the Allegros, 0.75 cost 0-1.
+# surface is itself off the object (docs/tuning.md).
 NOISE_MARGIN = 0.75
-NOISY_FLOOR = 0.8e-3   # [m] the limit never drops below this (a 3 cm ball's curvature
-# inflates its noise estimate; 0.8 mm still refuses the case above)
+NOISY_FLOOR = 0.8e-3   # [m] the limit never drops below this (noise estimates inflated by
+# a small object's curvature)
 
-# A result must pass the physical checks of interfaces.md §2 (penetration <= 2 mm), which
-# count the fingertip's own geometry: only the immediate neighbourhood of each contact
-# point is excused. A proposal whose IK fails is not worth many restarts: the next
-# proposal is usually cheaper than the 5th-best seed of this one.
-PIPELINE_IK = IKConfig(contact_exclusion_radius=0.003, penetration_tolerance=1.0e-3,
-                       avoidance_weight=1.0, rank_by_penetration=True,
-                       self_collision_rows=True,
-                       max_attempts=4)
 
 # The batched search (ik/batch.py): floating hands optimise 64 rows (the hand's own pose
 # is free), fixed-base arms 96 (random arm starts converge less often); VERIFY_CANDIDATES

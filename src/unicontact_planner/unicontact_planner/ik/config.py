@@ -84,3 +84,15 @@ class IKConfig:
             raise InvalidInput("IKConfig.avoidance_stride and roll_angles must be >= 1")
         if self.max_attempts < 1 or self.stage_one_max_iterations < 1:
             raise InvalidInput("IKConfig.max_attempts and iteration caps must be >= 1")
+
+
+# The IK the pipeline runs (stages.IKStage): the paper's IK with six departures, each for a
+# check the pipeline's results must pass (why and what was measured: docs/tuning.md).
+PIPELINE_IK = IKConfig(
+    contact_exclusion_radius=0.003,  # interfaces.md §2 counts the fingertip's own geometry
+    penetration_tolerance=1.0e-3,    # the dense acceptance check is the real limit
+    avoidance_weight=1.0,            # floating hands with joints to spare avoid while reaching
+    rank_by_penetration=True,        # ... and their candidates rank by the placed hand's depth
+    self_collision_rows=True,        # stage two also separates overlapping robot bodies
+    max_attempts=4,                  # the next proposal beats the 5th-best seed of this one
+)

@@ -30,9 +30,8 @@ from scipy.spatial import cKDTree
 from unicontact_perception.errors import InvalidInput
 
 
-# Hoppe's validity radius: this many times a sample's distance to its 8th neighbour (on
-# the bench's closed clouds, 1.5 cut the points > 2 mm outside read as > 1.2 mm inside from
-# 0.12 % to 0.024 % of a box around the object, and left truly-inside points as they were).
+# Hoppe's validity radius: this many times a sample's distance to its 8th neighbour
+# (docs/tuning.md).
 LATERAL_FACTOR = 1.5
 SPACING_NEIGHBOURS = 8
 CLOSED_MEAN_NORMAL = 0.2   # |mean unit normal| below this: a closed cloud

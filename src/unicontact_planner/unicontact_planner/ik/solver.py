@@ -46,9 +46,9 @@ __all__ = ["IKConfig", "IKResult", "solve_contact_ik", "solve_contact_ik_or_rais
            "PotentialField", "FAILURE_REASONS"]
 
 FAILURE_REASONS = ("unreachable", "joint_limits", "collision", "self_collision")
-# push_out counts only the dense samples within this of the object at its start [m]:
-# 4-8 % of them on an Allegro (a push-out took 25-130 ms instead of 190-420 ms); it moves
-# links by millimetres, and the caller re-checks the whole dense surface at its result.
+# push_out counts only the dense samples within this of the object at its start [m]: it
+# moves links by millimetres, and the caller re-checks the whole dense surface at its
+# result (docs/tuning.md).
 PUSH_OUT_BAND = 0.01
 
 
@@ -191,6 +191,46 @@ def _candidates(robot, kin, contacts, normals, field, config, seed_q, rng, fixed
     return out, tip_frames, tip_points, tip_normals
 
 
+@dataclass(frozen=True)
+class _Attempt:
+    """One candidate's outcome. Attempts compare by (rank, quality), higher is better:
+    rank 0 unreachable, 2 collision, 3 self-collision, 4 success; quality orders within a
+    rank (minus the worst reach error, the deepest violation, or the colliding pairs)."""
+
+    rank: int
+    quality: float
+    reason: str | None           # FAILURE_REASONS entry, None on success
+    q: np.ndarray                # [nq] where the attempt ended
+    stage_one_q: np.ndarray      # [nq] where stage one ended
+    reach_error: np.ndarray      # [K] [m]
+    max_penetration: float       # [m]; nan where stage two did not run
+    iterations: tuple[int, int]  # (stage one, stage two)
+    task: ContactTask
+    assignment: list[int]        # contact i -> index into robot.contact_frames
+    self_collisions: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def key(self) -> tuple[int, float]:
+        return self.rank, self.quality
+
+
+@dataclass(frozen=True)
+class _Search:
+    """What every candidate of one solve_contact_ik call shares."""
+
+    robot: object
+    kin: PointKinematics
+    solver: BoxedLeastSquares
+    bounds: object
+    field: PotentialField
+    config: IKConfig
+    tips: tuple[np.ndarray, np.ndarray, np.ndarray]  # frame ids, points, normals [K_robot]
+    contacts: np.ndarray         # [K, 3] targets [m]
+    normals: np.ndarray          # [K, 3] inward unit
+    avoiding: bool               # stage one keeps link samples out of the object
+    ignored: frozenset           # self-collision pairs ignored (default collisions)
+
+
 def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
                      object_normals=None, config: IKConfig | None = None, seed_q=None,
                      rng: np.random.Generator | None = None, *,
@@ -220,77 +260,91 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
         raise InvalidInput(f"seed_q must have shape ({robot.model.nq},)",
                            shape=np.asarray(seed_q).shape)
     kin = PointKinematics(robot.model)
-    solver = BoxedLeastSquares(robot.model.nv)
-    bounds = tangent_bounds(robot.model, robot.lower, robot.upper, config.joint_step,
-                            config.base_translation_step, config.base_rotation_step)
     cands, tip_frames, tip_points, tip_normals = _candidates(
         robot, kin, contacts, normals, field, config, seed_q, rng, fixed_assignment,
         joint_seeds)
-    ignored = default_collisions(robot) if config.check_self_collision else frozenset()
-
-    frames = list(robot.contact_frames)
-    # Avoidance while reaching needs joints to spare once the contacts are held; it was
-    # measured on floating hands only (a fixed-base arm's many seeds already vary its pose).
-    avoiding = (config.avoidance_weight > 0 and robot.floating_base
-                and robot.model.nv - 3 * len(contacts) >= config.avoidance_min_redundancy)
-    best = None  # (rank, -quality, fields...)
+    search = _Search(
+        robot=robot, kin=kin, solver=BoxedLeastSquares(robot.model.nv),
+        bounds=tangent_bounds(robot.model, robot.lower, robot.upper, config.joint_step,
+                              config.base_translation_step, config.base_rotation_step),
+        field=field, config=config, tips=(tip_frames, tip_points, tip_normals),
+        contacts=contacts, normals=normals,
+        # Avoidance while reaching needs joints to spare once the contacts are held; it was
+        # measured on floating hands only (a fixed-base arm's many seeds vary its pose).
+        avoiding=(config.avoidance_weight > 0 and robot.floating_base
+                  and robot.model.nv - 3 * len(contacts) >= config.avoidance_min_redundancy),
+        ignored=default_collisions(robot) if config.check_self_collision else frozenset())
+    best: _Attempt | None = None
     attempts = 0
     for cand in cands[:config.max_attempts]:
         if attempts and time.perf_counter() - start > config.time_budget_s:
             break
         attempts += 1
-        sigma = list(cand.assignment)
-        task = ContactTask(frame_ids=tip_frames[sigma], link_points=tip_points[sigma],
-                           link_normals=tip_normals[sigma], targets=contacts,
-                           target_normals=normals)
-        avoid = ((field, thinned(counted_samples(robot.link_samples, task, config),
-                                 config.avoidance_stride))
-                 if avoiding else None)
-        one = stage_one(robot, kin, solver, bounds, task, cand.q, config, avoid=avoid)
-        for _ in range(config.realign_rounds if one.reached else 0):
-            moved = realign_contact_points(kin, task, one.q,
-                                           [robot.contact_surfaces[frames[j]] for j in sigma])
-            if moved is None:
-                break
-            again = stage_one(robot, kin, solver, bounds, moved, one.q, config,
-                              avoid=avoid if config.avoid_while_realigning else None)
-            if not again.reached:
-                break
-            task, one = moved, StageOneResult(again.q, again.reach_error,
-                                              one.iterations + again.iterations, True)
-        if not one.reached:
-            outcome = (0, -float(one.reach_error.max()), "unreachable", one.q, one.q,
-                       one.reach_error, np.nan, (one.iterations, 0), task, sigma, ())
-        else:
-            samples = counted_samples(robot.link_samples, task, config)
-            two = stage_two(robot, kin, bounds, field, task, samples, one.q, config)
-            reached = bool(two.reach_error.max() < config.reach_tolerance)
-            pairs: tuple = ()
-            if reached and two.clear and config.check_self_collision:
-                pairs = tuple(p for p in robot.self_collisions(two.q) if p not in ignored)
-            if not reached or not two.clear:
-                outcome = (2, -two.max_violation, "collision", two.q, one.q, two.reach_error,
-                           two.max_penetration, (one.iterations, two.iterations), task, sigma,
-                           ())
-            elif pairs:
-                outcome = (3, -len(pairs), "self_collision", two.q, one.q, two.reach_error,
-                           two.max_penetration, (one.iterations, two.iterations), task, sigma,
-                           pairs)
-            else:
-                outcome = (4, 0.0, None, two.q, one.q, two.reach_error, two.max_penetration,
-                           (one.iterations, two.iterations), task, sigma, ())
-        if best is None or outcome[:2] > best[:2]:
+        outcome = _attempt(search, cand)
+        if best is None or outcome.key > best.key:
             best = outcome
-        if outcome[2] is None:
+        if outcome.reason is None:
             break
-    rank, _, reason, q, q_one, reach, pen, iters, task, sigma, pairs = best
-    if reason == "unreachable" and blocked_by_limits(robot, kin, solver, bounds, task, q,
-                                                     config):
+    return _result(search, best, attempts, start)
+
+
+def _attempt(s: _Search, cand: Candidate) -> _Attempt:
+    """Stage one (with realignment rounds), then stage two and the self-collision check,
+    from one candidate (assignment, seed)."""
+    robot, config = s.robot, s.config
+    frames = list(robot.contact_frames)
+    sigma = list(cand.assignment)
+    tip_frames, tip_points, tip_normals = s.tips
+    task = ContactTask(frame_ids=tip_frames[sigma], link_points=tip_points[sigma],
+                       link_normals=tip_normals[sigma], targets=s.contacts,
+                       target_normals=s.normals)
+    avoid = ((s.field, thinned(counted_samples(robot.link_samples, task, config),
+                               config.avoidance_stride))
+             if s.avoiding else None)
+    one = stage_one(robot, s.kin, s.solver, s.bounds, task, cand.q, config, avoid=avoid)
+    for _ in range(config.realign_rounds if one.reached else 0):
+        moved = realign_contact_points(s.kin, task, one.q,
+                                       [robot.contact_surfaces[frames[j]] for j in sigma])
+        if moved is None:
+            break
+        again = stage_one(robot, s.kin, s.solver, s.bounds, moved, one.q, config,
+                          avoid=avoid if config.avoid_while_realigning else None)
+        if not again.reached:
+            break
+        task, one = moved, StageOneResult(again.q, again.reach_error,
+                                          one.iterations + again.iterations, True)
+    if not one.reached:
+        return _Attempt(0, -float(one.reach_error.max()), "unreachable", one.q, one.q,
+                        one.reach_error, np.nan, (one.iterations, 0), task, sigma)
+    samples = counted_samples(robot.link_samples, task, config)
+    two = stage_two(robot, s.kin, s.bounds, s.field, task, samples, one.q, config)
+    reached = bool(two.reach_error.max() < config.reach_tolerance)
+    common = dict(q=two.q, stage_one_q=one.q, reach_error=two.reach_error,
+                  max_penetration=two.max_penetration,
+                  iterations=(one.iterations, two.iterations), task=task, assignment=sigma)
+    if not reached or not two.clear:
+        return _Attempt(2, -two.max_violation, "collision", **common)
+    pairs: tuple = ()
+    if config.check_self_collision:
+        pairs = tuple(p for p in robot.self_collisions(two.q) if p not in s.ignored)
+    if pairs:
+        return _Attempt(3, -len(pairs), "self_collision", self_collisions=pairs, **common)
+    return _Attempt(4, 0.0, None, **common)
+
+
+def _result(s: _Search, best: _Attempt, attempts: int, start: float) -> IKResult:
+    """The IKResult of the best attempt (its failure named: joint limits where they are
+    what blocks the reach; penetration computed where stage two did not run)."""
+    robot, config = s.robot, s.config
+    reason, q, reach, pen = best.reason, best.q, best.reach_error, best.max_penetration
+    if reason == "unreachable" and blocked_by_limits(robot, s.kin, s.solver, s.bounds,
+                                                     best.task, q, config):
         reason = "joint_limits"
     if np.isnan(pen):
-        kin.update(q)
-        samples = counted_samples(robot.link_samples, task, config)
-        pen = field.penetration(kin.positions(samples.frame_ids, samples.points))
+        s.kin.update(q)
+        samples = counted_samples(robot.link_samples, best.task, config)
+        pen = s.field.penetration(s.kin.positions(samples.frame_ids, samples.points))
+    pairs = best.self_collisions
     messages = {
         None: "ok",
         "unreachable": f"contacts not reached: worst error {reach.max() * 1e3:.2f} mm",
@@ -306,10 +360,11 @@ def solve_contact_ik(robot, contact_points, contact_normals, object_points=None,
         success=reason is None, q=q, base_position=np.asarray(position, dtype=float),
         base_orientation_xyzw=np.asarray(orientation, dtype=float),
         joint_positions=robot.joint_positions(q),
-        assignment=tuple(frames[j] for j in sigma), link_points=task.link_points.copy(),
-        reach_error=reach, max_penetration=float(pen), iterations=iters,
+        assignment=tuple(frames[j] for j in best.assignment),
+        link_points=best.task.link_points.copy(),
+        reach_error=reach, max_penetration=float(pen), iterations=best.iterations,
         time_ms=(time.perf_counter() - start) * 1e3, failure_reason=reason,
-        attempts=attempts, self_collisions=tuple(pairs), stage_one_q=q_one,
+        attempts=attempts, self_collisions=tuple(pairs), stage_one_q=best.stage_one_q,
         message=messages[reason])
 
 

@@ -30,10 +30,8 @@ from .residual_ranking import wrench_residual
 INITIALIZERS = ("heuristic", "random", "network")
 # Floating hands with fewer joints than this to spare once the K contacts are held
 # (nv - 3K: the Panda gripper 1, the KG-3 0, the Allegros >= 10) get no proposal whose
-# placed template lies deeper than max_rigid_depth in the object: on the bench, contacts
-# whose template sat >= 1 cm deep reached a valid IK 1 time in 129 (Panda) and 2 in 40
-# (KG-3), against 10-15 % within 2 mm; an Allegro's stage two pushes its links out
-# instead (4 in 22). Dropping them kept SR and cut the p50 time by 15-17 %.
+# placed template lies deeper than max_rigid_depth in the object: such templates rarely
+# reach a valid IK, and dropping them keeps SR at less cost (docs/tuning.md).
 MIN_SPARE_JOINTS = 3
 
 

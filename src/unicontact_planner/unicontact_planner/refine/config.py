@@ -77,10 +77,7 @@ class RefineConfig:
     # a contact between two cloud points: two contacts, for one, have no force null space),
     # contacts may slide continuously in the tangent plane of their point, by at most this
     # far from it [m] (0 disables), never past the sampled surface's edge (refine/trust_region.py step
-    # 6). Off the cloud by ~ r^2 / (2 radius of curvature). On the bench's 2048-point
-    # clouds (~5 mm spacing), 2.5 mm instead of 1.5 mm cut the network initializer's
-    # refinement calls on the Panda by 20 % (docs/learning.md); 4 mm let a finger 2.0 mm
-    # into one object.
+    # 6). Off the cloud by ~ r^2 / (2 radius of curvature); docs/tuning.md.
     polish_radius: float = 2.5e-3
     polish_iterations: int = 25
 
