@@ -136,3 +136,59 @@ class Diagnostics:
 
     def close(self) -> None:
         self._node.destroy_subscription(self._sub)
+
+
+# ----- names (interfaces.md §3) ---------------------------------------------------------
+_ARM_COMMANDS = {f"/movo/{side}_{kind}_controller/joint_trajectory"
+                 for side in ("right", "left") for kind in ("arm", "gripper")}
+_SYNTHESIS = {"publishers": {"/diagnostics"}, "subscriptions": {"/joint_states"},
+              "services": {"/unicontact/synthesize_contacts"}}
+# Each node's names in the root namespace (interfaces.md §3; segment_object and the stage
+# services are the nodes' own), by kind as in unicontact_bringup.graph.endpoint_names.
+INTERFACE_NAMES = {
+    "segmentation_node": {
+        "publishers": {"/unicontact/object", "/unicontact/markers", "/diagnostics"},
+        "subscriptions": {"/movo_camera/point_cloud/points", "/joint_states"},
+        "services": {"/unicontact/segment_object"}},
+    "synthesis_node": {**_SYNTHESIS, "clients": {
+        "/unicontact/propose_contacts", "/unicontact/refine_contacts",
+        "/unicontact/solve_contact_ik"}},                 # mode distributed
+    "synthesis_node (in_process)": _SYNTHESIS,
+    "inference_node": {"publishers": {"/diagnostics"},
+                       "services": {"/unicontact/propose_contacts"}},
+    "refinement_node": {"publishers": {"/diagnostics"},
+                        "services": {"/unicontact/refine_contacts"}},
+    "ik_node": {"publishers": {"/diagnostics"}, "services": {"/unicontact/solve_contact_ik"}},
+    "joint_command_node": {
+        "publishers": _ARM_COMMANDS | {"/diagnostics"},
+        "subscriptions": {"/joint_states", "/unicontact/object"},
+        "services": {"/unicontact/stop"}, "actions": {"/unicontact/execute_contacts"}},
+    "sim_arm_driver": {
+        "publishers": {"/joint_states", "/movo/head/joint_states",
+                       "/movo/linear_actuator/joint_states"} |
+                      {f"/movo/{side}_{kind}/joint_states"
+                       for side in ("right", "left") for kind in ("arm", "gripper")},
+        "subscriptions": _ARM_COMMANDS},
+}
+
+
+def expected_names(node: str, namespace: str = "") -> dict[str, set[str]]:
+    """INTERFACE_NAMES[node] for a node started in `namespace`: every name below it but
+    /diagnostics, which stays absolute (what aggregators read)."""
+    from unicontact_bringup.graph import ENDPOINT_KINDS
+
+    prefix = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    names = INTERFACE_NAMES[node]
+    return {kind: {n if n == "/diagnostics" else prefix + n for n in names.get(kind, ())}
+            for kind in ENDPOINT_KINDS}
+
+
+def check_node_names(graph, node: str, namespace: str = "", timeout: float = 60.0) -> None:
+    """The node `node` (an INTERFACE_NAMES key; its ROS name is the first word) started in
+    `namespace` has exactly expected_names(node, namespace): waits until it is discovered
+    with all of them, then compares."""
+    want = expected_names(node, namespace)
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    got = graph.node_endpoints(f"{ns}/{node.split()[0]}", timeout=timeout, expected=want)
+    assert got == want, {k: (sorted(got[k] - want[k]), sorted(want[k] - got[k]))
+                         for k in want if got[k] != want[k]}

@@ -46,6 +46,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
+from helpers.ros_graph import check_node_names  # noqa: E402
 from unicontact_bringup.graph import NodeGraph, config_file  # noqa: E402
 from unicontact_msgs.action import ExecuteContacts  # noqa: E402
 from unicontact_msgs.msg import Contact, ErrorCode  # noqa: E402
@@ -56,7 +57,8 @@ REPO = Path(__file__).resolve().parents[2]
 URDF = REPO / "src/unicontact_planner/unicontact_planner/robots/data/movo.urdf"
 CONFIG = config_file("control.yaml")
 CFG = yaml.safe_load(CONFIG.read_text())
-JCN, SIM = CFG["joint_command_node"]["ros__parameters"], CFG["sim_arm_driver"]["ros__parameters"]
+JCN, SIM = (CFG[f"/**/{name}"]["ros__parameters"] for name in ("joint_command_node",
+                                                               "sim_arm_driver"))
 ARM = ["shoulder_pan_joint", "shoulder_lift_joint", "arm_half_joint", "elbow_joint",
        "wrist_spherical_1_joint", "wrist_spherical_2_joint", "wrist_3_joint"]
 FINGERS = ["gripper_finger1_joint", "gripper_finger2_joint", "gripper_finger3_joint"]
@@ -262,7 +264,7 @@ TEST_SCENE_MAX_AGE = 6.0  # [s] (shipped 60 s): test_a_stale_scene_refuses_goals
 
 
 def test_shipped_state_timeout_is_the_specified_one():
-    assert JCN["state_timeout_sec"] == 0.5   # issue 9: stale /joint_states > 0.5 s
+    assert JCN["joint_state_max_age_s"] == 0.5   # issue 9: stale /joint_states > 0.5 s
 
 
 @pytest.fixture(scope="module")
@@ -271,9 +273,9 @@ def graph(tmp_path_factory):
         # The shipped watchdog (0.5 s, test_shipped_state_timeout_is_the_specified_one)
         # can trip when a 2-core CI machine starves the sim driver; here it is 1.5 s.
         override = tmp_path_factory.mktemp("control_params") / "override.yaml"
-        override.write_text(yaml.safe_dump({"joint_command_node": {"ros__parameters": {
-            "state_timeout_sec": TEST_STATE_TIMEOUT,
-            "scene_max_age_sec": TEST_SCENE_MAX_AGE}}}))
+        override.write_text(yaml.safe_dump({"/**/joint_command_node": {"ros__parameters": {
+            "joint_state_max_age_s": TEST_STATE_TIMEOUT,
+            "scene_max_age_s": TEST_SCENE_MAX_AGE}}}))
         g.add("unicontact_control", "sim_arm_driver", params_files=[CONFIG])
         g.add("unicontact_control", "joint_command_node", params_files=[CONFIG, override])
         g.wait_for_services(["/unicontact/stop", "/sim_arm_driver/set_publishing",
@@ -282,6 +284,11 @@ def graph(tmp_path_factory):
         g.check_alive()                      # nothing died during the tests
         codes = g.stop(timeout=10.0)
         assert codes == {"sim_arm_driver": 0, "joint_command_node": 0}, codes  # clean SIGINT
+
+
+def test_names_in_the_root_namespace_are_those_of_interfaces_md(graph):
+    for node in ("joint_command_node", "sim_arm_driver"):
+        check_node_names(graph, node)
 
 
 @pytest.fixture(scope="module")
@@ -587,7 +594,7 @@ def test_arm_that_cannot_follow_aborts_with_tracking_error(client, sets):
 
 
 BAD_PARAMS = [
-    ("joint_command_node", {"state_timeout_sec": -1.0}),
+    ("joint_command_node", {"joint_state_max_age_s": -1.0}),
     ("joint_command_node", {"arm_path_tolerance": 0.0}),     # 0 would mean "unchecked"
     ("sim_arm_driver", {"initial_positions.right_arm": [0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0]}),
     ("sim_arm_driver", {"rate_hz": "fast"}),
@@ -602,7 +609,7 @@ def test_bad_params_files_fail_at_start_up(graph, tmp_path):
         for i, (node, override) in enumerate(BAD_PARAMS):
             g = stack.enter_context(NodeGraph(log_dir=tmp_path / str(i)))
             params = yaml.safe_load(CONFIG.read_text())
-            section = params[node]["ros__parameters"]
+            section = params[f"/**/{node}"]["ros__parameters"]
             for key, value in override.items():
                 head, _, tail = key.partition(".")
                 if tail:

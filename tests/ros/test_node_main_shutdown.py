@@ -1,4 +1,4 @@
-"""The node main()s (one spin loop: unicontact_perception.nodes.spin) end cleanly when
+"""The node main()s (one entry: unicontact_perception.nodes.toolkit.run_node) end cleanly when
 Ctrl-C shuts the context down under a spinning executor (rclpy raises RCLError "context
 is not valid" from the wait set then; rclpy#398, seen once in the demo), and still raise
 an RCLError that is not that race."""
@@ -13,12 +13,12 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
-from unicontact_perception.nodes.spin import GIL_SWITCH_INTERVAL_S
+from unicontact_perception.nodes.toolkit import GIL_SWITCH_INTERVAL_S
 
 
 @pytest.fixture(autouse=True)
 def _keep_switch_interval():
-    """main() sets the process's GIL switch interval for its executor (nodes/spin.py);
+    """main() sets the process's GIL switch interval for its executor (nodes/toolkit.py);
     here that process is pytest's, whose later ROS clients must not inherit it."""
     before = sys.getswitchinterval()
     yield
@@ -31,15 +31,18 @@ class _Probe(Node):
 
 
 def _entry(which: str, monkeypatch):
+    """One node main() of each package, with its node class replaced by the probe."""
     if which == "planner":
-        from unicontact_planner.nodes.common import main
-        return lambda: main(_Probe, args=[])
-    if which == "control":
-        from unicontact_control.nodes.run import run_node
-        return lambda: run_node(_Probe, "probe", args=[], threads=2)
-    import unicontact_perception.nodes.segmentation_node as seg
-    monkeypatch.setattr(seg, "SegmentationNode", _Probe)
-    return lambda: seg.main(args=[])
+        import unicontact_planner.nodes.refinement_node as module
+        cls = "RefinementNode"
+    elif which == "control":
+        import unicontact_control.nodes.joint_command_node as module
+        cls = "JointCommandNode"
+    else:
+        import unicontact_perception.nodes.segmentation_node as module
+        cls = "SegmentationNode"
+    monkeypatch.setattr(module, cls, _Probe)
+    return lambda: module.main(args=[])
 
 
 @pytest.mark.parametrize("which", ["planner", "control", "perception"])
@@ -52,7 +55,7 @@ def test_spin_error_after_shutdown_is_a_clean_exit(which, monkeypatch):
     sys.setswitchinterval(5e-3)
     assert _entry(which, monkeypatch)() == 0
     assert not rclpy.ok()
-    # every node's executor spins at the short GIL switch interval (nodes/spin.py)
+    # every node's executor spins at the short GIL switch interval (nodes/toolkit.py)
     assert sys.getswitchinterval() == pytest.approx(GIL_SWITCH_INTERVAL_S)
 
 

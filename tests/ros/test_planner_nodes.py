@@ -28,8 +28,8 @@ import pytest
 pytest.importorskip("rclpy")
 
 from helpers.physical_checks import check_result  # noqa: E402
-from helpers.ros_graph import (PLANNER_YAML, Diagnostics, RosClient, start_graph,  # noqa: E402
-                               synthesis_request)
+from helpers.ros_graph import (PLANNER_YAML, Diagnostics, RosClient,  # noqa: E402
+                               check_node_names, start_graph, synthesis_request)
 from unicontact_msgs.msg import SegmentedObject  # noqa: E402
 from unicontact_msgs.srv import (ProposeContacts, RefineContacts, SolveContactIK,  # noqa: E402
                                  SynthesizeContacts)
@@ -43,11 +43,14 @@ from unicontact_planner.ros_conversions import (fill_segmented_object64,  # noqa
                                                 result_from_contact_set)
 
 P = "unicontact_planner"
-DISTRIBUTED, IN_PROCESS = "/unicontact/synthesize_contacts", "/in_process/synthesize_contacts"
+# The in_process and busy synthesis nodes run in namespaces of those names: their relative
+# names resolve there, next to the distributed graph's in the root namespace.
+DISTRIBUTED = "/unicontact/synthesize_contacts"
+IN_PROCESS = "/in_process/unicontact/synthesize_contacts"
 PROPOSE, REFINE, IK = ("/unicontact/propose_contacts", "/unicontact/refine_contacts",
                        "/unicontact/solve_contact_ik")
 RADIUS, HAND, LIFT = 0.04, "kinova_kg3", [0.0, 0.0, 0.2 * 9.80665, 0.0, 0.0, 0.0]
-BUSY_SRV = "/busy/synthesize_contacts"
+BUSY_SRV = "/busy/unicontact/synthesize_contacts"
 READY_S = 900.0  # [s] most to wait for preloaded models (minutes on 2 loaded cores)
 
 
@@ -60,15 +63,13 @@ def graph(tmp_path_factory):
                                    params={"ik_timeout_s": 170.0, "diagnostics_period_s": 0.1})),
         (P, "synthesis_node", dict(params_files=[PLANNER_YAML], namespace="in_process",
                                    params={"mode": "in_process", "workers": 2,
-                                           "queue_size": 12, **preload},
-                                   remaps={DISTRIBUTED: IN_PROCESS})),
+                                           "queue_size": 12, **preload})),
         # one worker, one queue slot, stage services that never appear: requests wait
         (P, "synthesis_node", dict(params_files=[PLANNER_YAML], namespace="busy",
                                    params={"workers": 1, "queue_size": 1,
                                            "propose_service": "/busy/no_such_service",
                                            "service_wait_s": 8.0,
-                                           "diagnostics_period_s": 0.1},
-                                   remaps={DISTRIBUTED: BUSY_SRV})),
+                                           "diagnostics_period_s": 0.1})),
         (P, "inference_node", dict(params_files=[PLANNER_YAML], params=preload)),
         (P, "refinement_node", dict(params_files=[PLANNER_YAML])),
         (P, "ik_node", dict(params_files=[PLANNER_YAML], params=preload)),
@@ -128,6 +129,16 @@ def answers(client, sphere, ready):
 
 
 @pytest.mark.parametrize("service", [DISTRIBUTED, IN_PROCESS])
+def test_names_in_the_root_namespace_are_those_of_interfaces_md(graph):
+    for node in ("synthesis_node", "inference_node", "refinement_node", "ik_node"):
+        check_node_names(graph, node)
+
+
+def test_a_node_in_a_namespace_has_its_names_under_it(graph):
+    """The in_process synthesis node, started in /in_process without remaps."""
+    check_node_names(graph, "synthesis_node (in_process)", "in_process")
+
+
 def test_answer_passes_the_independent_physical_checks(answers, service):
     response = answers[service]
     assert response.error_code == C["SUCCESS"], response.error_message

@@ -30,6 +30,7 @@ from unicontact_msgs.srv import SegmentObject  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from helpers.clouds import QHD_INTRINSICS, kinect_tabletop_scene  # noqa: E402
+from helpers.ros_graph import check_node_names  # noqa: E402
 from unicontact_bringup.graph import NodeGraph, config_file, find_executable  # noqa: E402
 from unicontact_perception.cloud_io import build_cloud, xyz_to_cloud  # noqa: E402
 from unicontact_perception.ros_conversions import (fill_point_cloud2,  # noqa: E402
@@ -104,6 +105,7 @@ def graph(tmp_path_factory):
         # best effort on the node's side: a single sample can be lost while discovery
         # completes, so publish until its diagnostics say it holds the head joints.
         assert g.head_in_use(timeout=20.0), "the node never used the published head tilt"
+        g.nodes = nodes
         yield g
         assert node.alive, node.log_text(tail=3000)
         g.node.destroy_node()
@@ -280,6 +282,10 @@ def test_best_effort_input_and_camera_pose_parameter(tmp_path):
         rclpy.try_shutdown()
         codes = nodes.stop()
     assert codes[seg.name] == 0, seg.log_text(tail=2000)
+
+
+def test_names_in_the_root_namespace_are_those_of_interfaces_md(graph):
+    check_node_names(graph.nodes, "segmentation_node")
 
 
 def test_no_frame_yet_is_sensor_stale(graph):

@@ -27,7 +27,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E
 from unicontact_bringup.graph import NodeGraph, config_file  # noqa: E402
 
 CONFIG = config_file("control.yaml")
-SIM = yaml.safe_load(CONFIG.read_text())["sim_arm_driver"]["ros__parameters"]
+SIM = yaml.safe_load(CONFIG.read_text())["/**/sim_arm_driver"]["ros__parameters"]
 ARM = ["shoulder_pan_joint", "shoulder_lift_joint", "arm_half_joint", "elbow_joint",
        "wrist_spherical_1_joint", "wrist_spherical_2_joint", "wrist_3_joint"]
 DRIVER_VEL = np.array([0.6109] * 4 + [0.7854] * 3)       # movo_facts.md §2.1 [rad/s]

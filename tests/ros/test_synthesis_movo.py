@@ -35,7 +35,8 @@ from unicontact_planner.robots import load_robot  # noqa: E402
 from unicontact_planner.ros_conversions import result_from_contact_set  # noqa: E402
 
 P, ARM = "unicontact_planner", "movo_right"
-SERVICE, IN_PROCESS = "/unicontact/synthesize_contacts", "/in_process/synthesize_contacts"
+# the in-process node runs in the namespace in_process (its names resolve there)
+SERVICE, IN_PROCESS = "/unicontact/synthesize_contacts", "/in_process/unicontact/synthesize_contacts"
 CAMERA = "kinect2_rgb_optical_frame"
 CENTRE, SIZE = np.array([0.75, -0.2, 0.78]), np.array([0.06, 0.06, 0.06])  # base_link [m]
 LIFT = np.array([0.0, 0.0, 0.2 * 9.80665, 0.0, 0.0, 0.0])  # base_link: up
@@ -59,7 +60,8 @@ def graph(tmp_path_factory):
                                            "joint_state_max_age_s": 1.0})),
         (P, "synthesis_node", dict(params_files=[PLANNER_YAML], namespace="in_process",
                                    params={"mode": "in_process", "joint_state_max_age_s": 1.0,
-                                           **preload}, remaps={SERVICE: IN_PROCESS})),
+                                           **preload},
+                                   remaps={"joint_states": "/joint_states"})),  # the robot's
         (P, "inference_node", dict(params_files=[PLANNER_YAML], params=preload)),
         (P, "refinement_node", dict(params_files=[PLANNER_YAML])),
         (P, "ik_node", dict(params_files=[PLANNER_YAML], params=preload)),

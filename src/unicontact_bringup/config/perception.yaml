@@ -2,11 +2,13 @@
 # Loaded by perception.launch.py on the robot and by tests/ros/test_segmentation_node.py.
 # Every parameter is read-only and range-checked at start-up (a bad value exits non-zero).
 # Floats must be written with a decimal point (0.0, not 0): parameters are typed.
-segmentation_node:
+# Keys are /**/NAME so a node started in a namespace (-r __ns:=/x) gets them too; topic
+# names are relative (resolved in the node's namespace: /joint_states in the root).
+/**/segmentation_node:
   ros__parameters:
     # --- input -----------------------------------------------------------------------
-    cloud_topic: /movo_camera/point_cloud/points   # older MOVO images: /kinect2/qhd/points
-    joint_states_topic: /joint_states
+    cloud_topic: movo_camera/point_cloud/points    # older MOVO images: kinect2/qhd/points
+    joint_states_topic: joint_states
     # best_effort = SensorDataQoS (matches any publisher). reliable: only for a reliable
     # publisher (a bag replay, most ROS 2 camera drivers); Fast DDS over UDP often loses a
     # best-effort 8 MB QHD cloud whole (one lost fragment drops the sample).
@@ -18,7 +20,7 @@ segmentation_node:
     # of linear_joint, pan_joint, tilt_joint; these defaults for joints never received.
     # Or set camera_pose: [16 numbers, row-major 4x4 optical frame in base_link].
     use_joint_states: true
-    joint_state_timeout_s: 1.0  # diagnostics warn when the head joint values are older [s]
+    joint_state_max_age_s: 1.0  # diagnostics warn when the head joint values are older [s]
     torso: 0.0                  # [m]
     pan: 0.0                    # [rad]
     tilt: 0.0                   # [rad], + looks up

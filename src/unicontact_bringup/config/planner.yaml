@@ -19,9 +19,9 @@
     torso_quantum_m: 0.001       # MOVO: cached arm models per torso value, rounded [m]
     head_quantum_rad: 0.05       # MOVO: ... and per head pan / tilt, rounded [rad]
     diagnostics_period_s: 1.0
-    propose_service: /unicontact/propose_contacts
-    refine_service: /unicontact/refine_contacts
-    ik_service: /unicontact/solve_contact_ik
+    propose_service: unicontact/propose_contacts   # relative: in this node's namespace
+    refine_service: unicontact/refine_contacts
+    ik_service: unicontact/solve_contact_ik
     service_wait_s: 5.0          # a stage service absent this long -> SERVICE_UNAVAILABLE [s]
     propose_timeout_s: 10.0      # per-call timeouts -> TIMED_OUT [s]; every call also ends
     refine_timeout_s: 10.0       # at the request's deadline (timeout_sec, from its arrival)

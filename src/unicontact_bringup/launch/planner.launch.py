@@ -1,7 +1,8 @@
 """Start the planner nodes with config/planner.yaml (robot use; tests start the
 executables with unicontact_bringup.graph). `mode:=in_process` runs only synthesis_node
 with the pipeline inside it; the default `distributed` also starts inference_node,
-refinement_node and ik_node, which synthesis_node calls."""
+refinement_node and ik_node, which synthesis_node calls. `namespace:=/robot2` puts every
+node and its (relative) service names under /robot2."""
 
 from pathlib import Path
 
@@ -16,14 +17,18 @@ from launch_ros.actions import Node
 def generate_launch_description() -> LaunchDescription:
     params = str(Path(get_package_share_directory("unicontact_bringup")) / "config" / "planner.yaml")
     mode = LaunchConfiguration("mode")
+    namespace = LaunchConfiguration("namespace")
     distributed = LaunchConfigurationEquals("mode", "distributed")
-    stages = [Node(package="unicontact_planner", executable=name, name=name, output="screen",
-                   parameters=[params], condition=distributed)
+    stages = [Node(package="unicontact_planner", executable=name, name=name,
+                   namespace=namespace, output="screen", parameters=[params],
+                   condition=distributed)
               for name in ("inference_node", "refinement_node", "ik_node")]
     return LaunchDescription([
+        DeclareLaunchArgument("namespace", default_value="",
+                              description="namespace of the nodes (empty: the root one)"),
         DeclareLaunchArgument("mode", default_value="distributed",
                               choices=["distributed", "in_process"]),
         Node(package="unicontact_planner", executable="synthesis_node", name="synthesis_node",
-             output="screen", parameters=[params, {"mode": mode}]),
+             namespace=namespace, output="screen", parameters=[params, {"mode": mode}]),
         *stages,
     ])

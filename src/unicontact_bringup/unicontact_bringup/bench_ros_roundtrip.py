@@ -24,7 +24,10 @@ import time
 import numpy as np
 
 ROBOT, K, LIFT = "kinova_kg3", 3, (0.0, 0.0, 0.2 * 9.80665, 0.0, 0.0, 0.0)
-IN_PROCESS, DISTRIBUTED = "/bench/in_process/synthesize_contacts", "/unicontact/synthesize_contacts"
+# The in-process node runs in the namespace bench/in_process: its relative service name
+# resolves there, next to the distributed one in the root namespace.
+IN_PROCESS = "/bench/in_process/unicontact/synthesize_contacts"
+DISTRIBUTED = "/unicontact/synthesize_contacts"
 
 
 def add_arguments(parser) -> None:
@@ -70,8 +73,7 @@ def run(args) -> dict:
     context = rclpy.Context()
     try:
         graph.add("unicontact_planner", "synthesis_node", namespace="bench/in_process",
-                  params_files=yaml, params={"mode": "in_process", **preload},
-                  remaps={DISTRIBUTED: IN_PROCESS})
+                  params_files=yaml, params={"mode": "in_process", **preload})
         if args.mode == "both":
             services["distributed"] = DISTRIBUTED
             graph.add("unicontact_planner", "synthesis_node", params_files=yaml,

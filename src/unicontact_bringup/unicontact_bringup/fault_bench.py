@@ -81,7 +81,8 @@ def run(args) -> dict:
 
     control = config_file("control.yaml")
     cfg = yaml.safe_load(control.read_text())
-    jcn, sim = (cfg[k]["ros__parameters"] for k in ("joint_command_node", "sim_arm_driver"))
+    jcn, sim = (cfg[f"/**/{k}"]["ros__parameters"] for k in ("joint_command_node",
+                                                               "sim_arm_driver"))
     started = time.monotonic()
     with NodeGraph(log_dir=tempfile.mkdtemp(prefix="bench_faults_")) as graph:
         graph.add("unicontact_control", "sim_arm_driver", params_files=[control])
@@ -190,8 +191,8 @@ class _Bench:
                     upper.append(float(limit.get("upper")) - margin)
                     velocity.append(float(limit.get("velocity")))
         self.limits = AuditLimits(tuple(names), np.array(lower), np.array(upper),
-                                  np.array(velocity), jcn["state_timeout_sec"],
-                                  jcn["start_tolerance"], jcn["start_delay_sec"])
+                                  np.array(velocity), jcn["joint_state_max_age_s"],
+                                  jcn["start_tolerance"], jcn["start_delay_s"])
         self.home = {s: np.array(sim["initial_positions"][f"{s}_arm"] +
                                  sim["initial_positions"][f"{s}_gripper"]) for s in SIDES}
         self.robots = {s: load_robot(f"movo_{s}") for s in SIDES}

@@ -7,9 +7,11 @@ available here; on the robot use the thin files in launch/).
         graph.add("unicontact_planner", "synthesis_node",
                   params_files=[config_file("planner.yaml")],
                   params={"mode": "in_process"},              # -p overrides (after the files)
-                  remaps={"/unicontact/synthesize_contacts": "/test/synth"},
+                  remaps={"joint_states": "/joint_states"},   # -r old:=new
                   namespace="in_process")                     # -r __ns:=/in_process
-        graph.wait_for_services(["/test/synth"], timeout=60.0)  # raises GraphError
+        # node names are relative: the namespace moves them (no remaps needed)
+        graph.wait_for_services(["/in_process/unicontact/synthesize_contacts"],
+                                timeout=60.0)                 # raises GraphError
         ...
         print(graph["in_process_synthesis_node"].log_text())   # key: [ns_]name
 
@@ -22,6 +24,8 @@ available here; on the robot use the thin files in launch/).
 - `wait_for_services(names, timeout)` / `wait_for_topics(names, timeout)` poll the ROS
   graph from a private rclpy context (so the caller's rclpy.init state is untouched);
   they raise GraphError early, with the log tail, if a node process exits meanwhile.
+- `node_endpoints(fqn, timeout, expected)`: the topic / service / action names one node
+  has (`endpoint_names`), once they include `expected` (the same way).
 - `stop(timeout)`: SIGINT to every node, then SIGTERM, then SIGKILL, each after `timeout`
   seconds; returns {name: returncode}. Also run at interpreter exit.
 - `restart(name)`: start a node again with the command it was started with (after it
@@ -40,7 +44,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping
 
-__all__ = ["NodeGraph", "ManagedNode", "GraphError", "find_executable", "config_file"]
+__all__ = ["NodeGraph", "ManagedNode", "GraphError", "find_executable", "config_file",
+           "endpoint_names", "ENDPOINT_KINDS"]
+
+ENDPOINT_KINDS = ("publishers", "subscriptions", "services", "clients", "actions")
+# Every node's infrastructure, not the node's interface
+_INFRASTRUCTURE = {"/rosout", "/parameter_events"}
 
 
 class GraphError(RuntimeError):
@@ -80,6 +89,33 @@ def config_file(name: str) -> Path:
     if not path.is_file():
         raise GraphError(f"params file {name} not found in unicontact_bringup/config")
     return path
+
+
+def endpoint_names(probe, node_fqn: str) -> dict[str, set[str]]:
+    """{kind: names} of node `node_fqn` as `probe` (an rclpy node) sees it, kinds as in
+    ENDPOINT_KINDS: an action's services and topics (<name>/_action/...) are the one name
+    under "actions"; the node's private names (<fqn>/..., e.g. its parameter services) and
+    /rosout, /parameter_events are left out. Raises rclpy's NodeNameNonExistentError
+    (an RCLError) before the node is discovered."""
+    namespace, _, name = node_fqn.rpartition("/")
+    namespace = namespace or "/"
+    listed = {
+        "publishers": probe.get_publisher_names_and_types_by_node(name, namespace),
+        "subscriptions": probe.get_subscriber_names_and_types_by_node(name, namespace),
+        "services": probe.get_service_names_and_types_by_node(name, namespace),
+        "clients": probe.get_client_names_and_types_by_node(name, namespace),
+    }
+    out: dict[str, set[str]] = {kind: set() for kind in ENDPOINT_KINDS}
+    for kind, pairs in listed.items():
+        for topic, _types in pairs:
+            if topic in _INFRASTRUCTURE or topic.startswith(node_fqn + "/"):
+                continue
+            if "/_action/" in topic:
+                if kind in ("services", "publishers"):  # the server side of an action
+                    out["actions"].add(topic.split("/_action/")[0])
+                continue
+            out[kind].add(topic)
+    return out
 
 
 def _param_text(value) -> str:
@@ -202,11 +238,12 @@ class NodeGraph:
                 raise GraphError(f"node '{node.name}' exited with {node.returncode}; log "
                                  f"{node.log_path}:\n{node.log_text(tail=3000)}")
 
-    def _wait_for(self, names: Iterable[str], timeout: float, kind: str) -> None:
+    def _poll(self, look, timeout: float, what: str):
+        """look(probe) -> (result, missing) on a private rclpy context until nothing is
+        missing; GraphError when a node exits or after `timeout` [s]."""
         import rclpy
         from rclpy.context import Context
 
-        wanted = set(names)
         context = Context()
         rclpy.init(context=context)
         try:
@@ -215,19 +252,27 @@ class NodeGraph:
             deadline = time.monotonic() + timeout
             while True:
                 self.check_alive()
-                listed = (probe.get_service_names_and_types() if kind == "services"
-                          else probe.get_topic_names_and_types())
-                missing = wanted - {n for n, _ in listed}
+                result, missing = look(probe)
                 if not missing:
-                    return
+                    return result
                 if time.monotonic() > deadline:
                     logs = "\n".join(f"--- {n.name}:\n{n.log_text(tail=1500)}"
                                      for n in self.nodes.values())
-                    raise GraphError(f"{kind} {sorted(missing)} did not appear within "
+                    raise GraphError(f"{what} {missing} did not appear within "
                                      f"{timeout} s\n{logs}")
-                time.sleep(0.1)
+                time.sleep(0.1)  # rclpy has no graph-change wait for Python (it polls too)
         finally:
             rclpy.try_shutdown(context=context)
+
+    def _wait_for(self, names: Iterable[str], timeout: float, kind: str) -> None:
+        wanted = set(names)
+
+        def look(probe):
+            listed = (probe.get_service_names_and_types() if kind == "services"
+                      else probe.get_topic_names_and_types())
+            return None, sorted(wanted - {n for n, _ in listed})
+
+        self._poll(look, timeout, kind)
 
     def wait_for_services(self, names: Iterable[str], timeout: float = 30.0) -> None:
         """Block until every service name is advertised (GraphError on timeout/exit)."""
@@ -236,6 +281,23 @@ class NodeGraph:
     def wait_for_topics(self, names: Iterable[str], timeout: float = 30.0) -> None:
         """Block until every topic name has a publisher or subscriber."""
         self._wait_for(names, timeout, "topics")
+
+    def node_endpoints(self, node_fqn: str, timeout: float = 30.0,
+                       expected: Mapping[str, Iterable[str]] | None = None
+                       ) -> dict[str, set[str]]:
+        """endpoint_names(node_fqn) once the node is discovered with every name of
+        `expected` ({kind: names}); GraphError on timeout or a node's exit."""
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        def look(probe):
+            try:
+                names = endpoint_names(probe, node_fqn)
+            except _rclpy.NodeNameNonExistentError:
+                return None, [node_fqn]
+            return names, sorted(f"{kind} {n}" for kind, want in (expected or {}).items()
+                                 for n in set(want) - names[kind])
+
+        return self._poll(look, timeout, f"endpoints of {node_fqn}:")
 
     def stop(self, timeout: float = 5.0) -> dict[str, int | None]:
         """SIGINT, then SIGTERM, then SIGKILL (each after `timeout` s); {name: returncode}."""

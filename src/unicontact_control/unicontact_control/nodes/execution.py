@@ -35,32 +35,32 @@ SQUEEZED = ("squeeze", "hold", "retreat")
 
 @dataclass(frozen=True)
 class ExecutionConfig:
-    state_timeout_sec: float
+    joint_state_max_age_s: float
     start_tolerance: float
-    start_settle_timeout_sec: float
-    start_check_window_sec: float
+    start_settle_timeout_s: float
+    start_check_window_s: float
     arm_limit_margin: float
     gripper_limit_margin: float
     arm_path_tolerance: float
     gripper_path_tolerance: float
     goal_tolerance: float
-    goal_time_tolerance_sec: float
+    goal_time_tolerance_s: float
     monitor_rate_hz: float
-    point_period_sec: float
-    start_delay_sec: float
+    point_period_s: float
+    start_delay_s: float
     default_speed_scale: float
-    default_hold_time_sec: float
-    max_hold_time_sec: float
+    default_hold_time_s: float
+    max_hold_time_s: float
     approach_distance: float
     retreat_distance: float
     scene_clearance: float
-    scene_max_age_sec: float
+    scene_max_age_s: float
     arm_stiffness: float
     finger_stiffness: float
     max_squeeze_offset: float
-    preempt_timeout_sec: float
+    preempt_timeout_s: float
     transit_max_checks: float = 30000
-    transit_time_limit_sec: float = 120.0
+    transit_time_limit_s: float = 120.0
     transit_clearance: float = 0.003
 
 
@@ -115,7 +115,7 @@ def _check_interrupt(ctx: GoalContext) -> None:
 def _fresh(node, ctx: GoalContext, cfg: ExecutionConfig):
     """Newest measured [10] (arm + fingers) and its measurement time [s]; stale/NaN raise."""
     m = node.measured(ctx.side)
-    check_fresh(None if m is None else m[2], cfg.state_timeout_sec)
+    check_fresh(None if m is None else m[2], cfg.joint_state_max_age_s)
     q = check_finite("measured joint state", np.concatenate([m[0], m[1]]))
     return q, m[4]
 
@@ -127,28 +127,28 @@ def _wait_for_rest(node, ctx, cfg, deadline: float) -> np.ndarray:
     q0, t0 = _fresh(node, ctx, cfg)
     while True:
         _check_interrupt(ctx)
-        time.sleep(cfg.start_check_window_sec)
+        time.sleep(cfg.start_check_window_s)
         q1, t1 = _fresh(node, ctx, cfg)
-        if t1 - t0 < 0.5 * cfg.start_check_window_sec:
+        if t1 - t0 < 0.5 * cfg.start_check_window_s:
             continue  # no new sample yet (slow publisher): the staleness check guards this
-        drift = float(np.abs(q1 - q0).max()) * cfg.start_check_window_sec / (t1 - t0)
+        drift = float(np.abs(q1 - q0).max()) * cfg.start_check_window_s / (t1 - t0)
         if drift <= cfg.start_tolerance:
             return q1
         if time.monotonic() > deadline:
             raise StartStateMismatch(
                 f"the {ctx.side} arm is moving ({drift:.4f} rad per "
-                f"{cfg.start_check_window_sec} s > start tolerance {cfg.start_tolerance} rad) "
-                f"and did not settle within {cfg.start_settle_timeout_sec} s", drift=drift)
+                f"{cfg.start_check_window_s} s > start tolerance {cfg.start_tolerance} rad) "
+                f"and did not settle within {cfg.start_settle_timeout_s} s", drift=drift)
         q0, t0 = q1, t1
 
 
 def _goal_settings(goal, cfg: ExecutionConfig) -> tuple[float, float]:
     speed = float(goal.speed_scale) or cfg.default_speed_scale
-    hold = float(goal.hold_time_sec) or cfg.default_hold_time_sec
+    hold = float(goal.hold_time_sec) or cfg.default_hold_time_s
     if not (np.isfinite(speed) and 0.0 < speed <= 1.0):
         raise InvalidInput(f"speed_scale must be in (0, 1], got {goal.speed_scale}")
-    if not (np.isfinite(hold) and 0.0 <= hold <= cfg.max_hold_time_sec):
-        raise InvalidInput(f"hold_time_sec must be in [0, {cfg.max_hold_time_sec}], got "
+    if not (np.isfinite(hold) and 0.0 <= hold <= cfg.max_hold_time_s):
+        raise InvalidInput(f"hold_time_sec must be in [0, {cfg.max_hold_time_s}], got "
                            f"{goal.hold_time_sec}")
     return speed, hold
 
@@ -190,7 +190,7 @@ def _plan(start, full, speed, hold, spec, cfg, via=()):
                                   ("squeeze", full["squeeze"], 0.0),
                                   ("hold", full["squeeze"], hold),
                                   ("retreat", full["retreat"], 0.0)], vel, acc, speed)
-    samples = sample_trajectory(traj, cfg.point_period_sec)
+    samples = sample_trajectory(traj, cfg.point_period_s)
     # A start already inside the margin band may move out of it, never deeper in.
     check_limits("trajectory", names, samples[1], np.minimum(lo, start),
                  np.maximum(hi, start), 0.0)
@@ -234,7 +234,7 @@ def _plan_clear_of_scene(checker, start, full, speed, hold, spec, cfg):
                                              cfg.transit_clearance),
             start, full["approach"], np.minimum(lo, start), np.maximum(hi, start),
             TransitConfig(max_checks=int(cfg.transit_max_checks),
-                          time_limit_sec=cfg.transit_time_limit_sec))
+                          time_limit_sec=cfg.transit_time_limit_s))
     except SceneCollision as exc:
         raise SceneCollision(f"{straight}; {exc}", **straight.details) from exc
     traj, samples = _plan(start, full, speed, hold, spec, cfg, via=path[1:-1])
@@ -245,11 +245,11 @@ def _plan_clear_of_scene(checker, start, full, speed, hold, spec, cfg):
 def _plan_and_publish(node, ctx, goal, spec, cfg):
     """Rest check -> plan -> start check -> publish. A start check that fails while the
     arm is still settling (e.g. onto the hold of a pre-empted goal) is retried until
-    start_settle_timeout_sec, then refused. Returns (trajectory, t0, squeeze band)."""
+    start_settle_timeout_s, then refused. Returns (trajectory, t0, squeeze band)."""
     speed, hold = _goal_settings(goal, cfg)
     checker = node.scene_checker(ctx.side)  # the scene at goal time (None: unchecked)
     full = _targets(ctx, goal, spec, cfg, checker, node.get_logger().info)
-    deadline = time.monotonic() + cfg.start_settle_timeout_sec
+    deadline = time.monotonic() + cfg.start_settle_timeout_s
     while True:
         start = _wait_for_rest(node, ctx, cfg, deadline)
         traj, samples = _plan_clear_of_scene(checker, start, full, speed, hold, spec, cfg)
@@ -267,7 +267,7 @@ def _publish(node, ctx, spec, cfg, samples, start) -> float:
     q_now, _ = _fresh(node, ctx, cfg)
     check_start(names, start, q_now, cfg.start_tolerance)
     times, q, qd, qdd = samples
-    t0 = node.now() + cfg.start_delay_sec
+    t0 = node.now() + cfg.start_delay_s
     sec = int(t0)
     stamp = Time(sec=sec, nanosec=int(round((t0 - sec) * 1e9)) % 1_000_000_000)
     msgs = {spec.arm.command_topic: trajectory_msg(spec.arm.joint_names, times, q[:, :7],
@@ -303,10 +303,10 @@ def _monitor(node, ctx, spec, cfg, traj, t0, band, feedback_cls) -> None:
             final = float(np.abs(q - end).max())
             if final <= cfg.goal_tolerance:
                 return
-            if t > traj.duration + cfg.goal_time_tolerance_sec:
+            if t > traj.duration + cfg.goal_time_tolerance_s:
                 raise TrackingError(f"final error {final:.4f} rad > goal tolerance "
                                     f"{cfg.goal_tolerance} rad after "
-                                    f"{cfg.goal_time_tolerance_sec} s", error=final)
+                                    f"{cfg.goal_time_tolerance_s} s", error=final)
         time.sleep(period)
 
 
@@ -319,8 +319,8 @@ def run_goal(node, handle, result, feedback_cls):
         if side not in SIDES:
             raise InvalidInput(f"unknown arm '{goal.arm}' (expected 'right' or 'left')")
         old = node.register(ctx)
-        if old is not None and not old.done.wait(cfg.preempt_timeout_sec):
-            raise Timeout(f"the pre-empted {side} goal did not end in {cfg.preempt_timeout_sec} s")
+        if old is not None and not old.done.wait(cfg.preempt_timeout_s):
+            raise Timeout(f"the pre-empted {side} goal did not end in {cfg.preempt_timeout_s} s")
         spec = node.specs[side]
         traj, t0, band = _plan_and_publish(node, ctx, goal, spec, cfg)
         published, ctx.traj, ctx.t0 = True, traj, t0

@@ -1,12 +1,13 @@
 """sim_arm_driver: a stand-in for MOVO's arm and gripper controllers (tests, demo).
 
 Subscribes (reliable) to the four JointTrajectory command topics
-`/movo/{right,left}_{arm,gripper}_controller/joint_trajectory`, integrates each group at
+`movo/{right,left}_{arm,gripper}_controller/joint_trajectory`, integrates each group at
 `rate_hz` (100 Hz) within the Kinova driver velocity limits and the URDF position limits
-(`unicontact_control.sim`), and publishes `/joint_states` (every MOVO joint; torso and head
+(`unicontact_control.sim`), and publishes `joint_states` (every MOVO joint; torso and head
 at their fixed parameter values) plus the per-group topics of movo_facts.md §1.2
-(`/movo/<side>_arm/joint_states`, `/movo/<side>_gripper/joint_states`,
-`/movo/head/joint_states`, `/movo/linear_actuator/joint_states`).
+(`movo/<side>_arm/joint_states`, `movo/<side>_gripper/joint_states`,
+`movo/head/joint_states`, `movo/linear_actuator/joint_states`). Names are relative: in the
+root namespace these are /movo/..., /joint_states (interfaces.md §3).
 Fault injection for tests: service `~/set_publishing` (std_srvs/SetBool) pauses or resumes
 all joint-state output (the simulation keeps running); parameter `velocity_scale` may be
 lowered at run time (an arm that cannot follow: tracking errors).
@@ -20,7 +21,6 @@ import threading
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
@@ -28,12 +28,12 @@ from trajectory_msgs.msg import JointTrajectory
 from unicontact_control.arms import all_groups
 from unicontact_control.sim import make_trajectory, step
 from unicontact_perception.errors import InvalidInput
+from unicontact_perception.nodes.toolkit import (COMMAND_QOS, RELIABLE, Param, UniContactNode,
+                                                 relative, run_node)
 
-from .params import declare_float, declare_floats
-from .run import run_node
-
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# Joint-state publishers are reliable (as joint_state_broadcaster's): they match reliable
+# and best-effort subscribers (toolkit.JOINT_STATE_QOS) alike.
+STATE_QOS = RELIABLE
 DEFAULT_ARM = [-1.5, -0.2, -0.15, -2.0, 2.0, -1.2354, -1.1]   # MoveIt "homed", right arm
 
 
@@ -41,49 +41,53 @@ def _now(node: Node) -> float:
     return node.get_clock().now().nanoseconds * 1e-9
 
 
-class SimArmDriver(Node):
+def _params() -> tuple[Param, ...]:
+    def number(name: str, default: float, lo: float, hi: float, doc: str, **kw) -> Param:
+        return Param(name, default, doc, lo, hi, dynamic_typing=True, **kw)
+
+    groups = [number("rate_hz", 100.0, 10.0, 1000.0, "integration and publishing rate [Hz]"),
+              number("velocity_scale", 1.0, 0.01, 1.0, "fraction of the driver velocity "
+                     "limits the sim can reach (settable at run time: a slow arm for "
+                     "tracking tests)", read_only=False)]
+    for g in all_groups():
+        default = (DEFAULT_ARM if g.side == "right" else [-v for v in DEFAULT_ARM]) \
+            if g.kind == "arm" else [0.0] * 3
+        groups.append(number(f"initial_positions.{g.side}_{g.kind}", default, list(g.lower),
+                             list(g.upper), f"start positions of {g.joint_names} [rad]",
+                             length=len(g.joint_names)))
+    return (*groups,
+            number("linear_joint", 0.0, 0.0, 0.472, "fixed torso height [m]"),
+            number("pan_joint", 0.0, -1.5708, 1.5708, "fixed head pan [rad]"),
+            number("tilt_joint", 0.0, -1.5708, 1.5708, "fixed head tilt [rad]"))
+
+
+class SimArmDriver(UniContactNode):
     def __init__(self) -> None:
-        super().__init__("sim_arm_driver")
-        self.rate_hz = declare_float(self, "rate_hz", 100.0, 10.0, 1000.0,
-                                     "integration and publishing rate [Hz]")
-        scale = declare_float(self, "velocity_scale", 1.0, 0.01, 1.0,
-                              "fraction of the driver velocity limits the sim can reach "
-                              "(settable at run time: a slow arm for tracking tests)",
-                              read_only=False)
+        super().__init__("sim_arm_driver", _params())
+        self.rate_hz = self.p["rate_hz"]
+        scale = self.p["velocity_scale"]
         self.groups = all_groups()
         self.q, self.qd, self.vmax, self.active = {}, {}, {}, {}
         for g in self.groups:
-            default = (DEFAULT_ARM if g.side == "right" else [-v for v in DEFAULT_ARM]) \
-                if g.kind == "arm" else [0.0] * 3
-            init = declare_floats(self, f"initial_positions.{g.side}_{g.kind}", default,
-                                  len(g.joint_names), list(g.lower), list(g.upper),
-                                  f"start positions of {g.joint_names} [rad]")
+            init = self.p[f"initial_positions.{g.side}_{g.kind}"]
             key = (g.side, g.kind)
             self.q[key] = np.array(init)
             self.qd[key] = np.zeros(len(init))
             self.vmax[key] = g.velocity * scale
             self.active[key] = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.body = {
-            "linear_joint": declare_float(self, "linear_joint", 0.0, 0.0, 0.472,
-                                          "fixed torso height [m]"),
-            "pan_joint": declare_float(self, "pan_joint", 0.0, -1.5708, 1.5708,
-                                       "fixed head pan [rad]"),
-            "tilt_joint": declare_float(self, "tilt_joint", 0.0, -1.5708, 1.5708,
-                                        "fixed head tilt [rad]"),
-        }
+        self.body = {name: self.p[name] for name in ("linear_joint", "pan_joint", "tilt_joint")}
         self.body["mid_body_joint"] = 0.5 * self.body["linear_joint"]  # URDF mimic x0.5
         self._lock = threading.Lock()
         self._publishing = True
         for g in self.groups:
-            self.create_subscription(JointTrajectory, g.command_topic,
+            self.create_subscription(JointTrajectory, relative(g.command_topic),
                                      lambda msg, g=g: self._on_command(g, msg), COMMAND_QOS)
-        self.pub_all = self.create_publisher(JointState, "/joint_states", STATE_QOS)
-        self.pub_group = {(g.side, g.kind): self.create_publisher(JointState, g.state_topic,
-                                                                  STATE_QOS)
-                          for g in self.groups}
-        self.pub_head = self.create_publisher(JointState, "/movo/head/joint_states", STATE_QOS)
-        self.pub_torso = self.create_publisher(JointState, "/movo/linear_actuator/joint_states",
+        self.pub_all = self.create_publisher(JointState, "joint_states", STATE_QOS)
+        self.pub_group = {(g.side, g.kind): self.create_publisher(
+            JointState, relative(g.state_topic), STATE_QOS) for g in self.groups}
+        self.pub_head = self.create_publisher(JointState, "movo/head/joint_states", STATE_QOS)
+        self.pub_torso = self.create_publisher(JointState, "movo/linear_actuator/joint_states",
                                                STATE_QOS)
         self.create_service(SetBool, "~/set_publishing", self._on_set_publishing)
         self._last_tick = _now(self)
@@ -168,7 +172,7 @@ class SimArmDriver(Node):
 
 
 def main(args=None) -> int:
-    return run_node(SimArmDriver, "sim_arm_driver", args)
+    return run_node(SimArmDriver, args)
 
 
 if __name__ == "__main__":

@@ -1,11 +1,12 @@
 """segmentation_node: Kinect cloud -> target object -> contact regions (paper §3.1).
 
-Topics / services (interfaces.md §3; all remappable):
-  in   <cloud_topic> (default /movo_camera/point_cloud/points) sensor_msgs/PointCloud2,
-       SensorDataQoS depth 1; /joint_states (pan_joint, tilt_joint, linear_joint)
-  out  /unicontact/object SegmentedObject, /unicontact/markers MarkerArray (reliable,
+Topics / services (interfaces.md §3; all remappable; relative names, so in the root
+namespace these, under a namespace the same names below it; /diagnostics absolute):
+  in   <cloud_topic> (default movo_camera/point_cloud/points) sensor_msgs/PointCloud2,
+       SensorDataQoS depth 1; joint_states (pan_joint, tilt_joint, linear_joint)
+  out  unicontact/object SegmentedObject, unicontact/markers MarkerArray (reliable,
        transient-local depth 1), /diagnostics
-  srv  /unicontact/segment_object SegmentObject (given cloud, or the newest frame)
+  srv  unicontact/segment_object SegmentObject (given cloud, or the newest frame)
 The cloud subscription is SensorDataQoS (best effort, depth 1); cloud_reliability:
 reliable subscribes reliable depth 1 for reliable publishers (a best-effort 8 MB QHD sample
 is often lost whole over UDP loopback with Fast DDS defaults: one lost fragment drops it).
@@ -16,7 +17,7 @@ Camera pose: the `camera_pose` parameter (4x4 row-major) if set; else the URDF h
 (scene.camera_pose_in_base) with the last /joint_states value of each head joint ever
 received (the head holds its pose when not commanded), or the torso / pan / tilt
 parameters for joints never heard of; diagnostics warn when that value is older than
-joint_state_timeout_s. A request for the newest frame when it is older than stale_timeout_s
+joint_state_max_age_s. A request for the newest frame when it is older than stale_timeout_s
 (arrival age, steady clock: bag stamps come from another clock) is SENSOR_STALE; the
 continuous worker processes every newest frame once (it waited only while busy).
 """
@@ -29,13 +30,9 @@ import time
 from collections import deque
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.exceptions import ParameterException
-from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState, PointCloud2
 from unicontact_msgs.msg import SegmentedObject
 from unicontact_msgs.srv import SegmentObject
@@ -44,8 +41,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 from unicontact_perception.errors import (InvalidInput, SensorStale, UniContactError, code_of,
                                           status_of)
 from unicontact_perception.limits import check_regions
-from unicontact_perception.nodes.segmentation_params import declare_parameters
-from unicontact_perception.nodes.spin import spin_until_shutdown
+from unicontact_perception.nodes.toolkit import (CAMERA_QOS, CAMERA_QOS_RELIABLE,
+                                                 DIAGNOSTICS_TOPIC, JOINT_STATE_QOS,
+                                                 LATCHED_QOS, RELIABLE, Param, ParameterError,
+                                                 UniContactNode, run_node)
 from unicontact_perception.ros_conversions import fill_markers, fill_scene, fill_segmented_object
 from unicontact_perception.scene import SceneConfig, extract_object
 from unicontact_perception.segmentation import SegmentationConfig, segment
@@ -53,10 +52,78 @@ from unicontact_perception.segmentation import SegmentationConfig, segment
 HEAD_JOINTS = {"linear_joint": "torso", "pan_joint": "pan", "tilt_joint": "tilt"}
 
 
-class SegmentationNode(Node):
+def _not_empty(value: str) -> None:
+    if not value:
+        raise ValueError("must not be empty")
+
+
+def _rigid_pose(value) -> None:
+    T = np.asarray(value, dtype=float)
+    T = T.reshape(4, 4) if T.size == 16 else None
+    if T is None or not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1]) \
+            or not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4):
+        raise ValueError(f"must be 16 finite numbers, a rigid 4x4 pose row-major (last row "
+                         f"0 0 0 1), got {list(value)}")
+
+
+# Defaults equal src/unicontact_bringup/config/perception.yaml (which documents them).
+PARAMS = (
+    Param("processing_rate_hz", 10.0, "max continuous processing rate [Hz]", 0.1, 60.0),
+    Param("stale_timeout_s", 1.0, "a frame older than this is SENSOR_STALE [s]", 0.01, 3600.0),
+    Param("joint_state_max_age_s", 1.0, "warn if head joints are older [s]", 0.0, 3600.0),
+    Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.1, 60.0),
+    Param("torso", 0.0, "linear_joint when no joint states [m]", 0.0, 0.472),
+    Param("pan", 0.0, "pan_joint when no joint states [rad]", -1.5708, 1.5708),
+    Param("tilt", 0.0, "tilt_joint when no joint states [rad]", -1.5708, 1.5708),
+    Param("voxel_size", 0.005, "voxel downsample [m]", 0.0005, 0.1),
+    Param("outlier_neighbors", 20, "statistical outlier removal neighbours", 1, 500),
+    Param("outlier_std_ratio", 2.5, "statistical outlier removal std ratio", 0.1, 20.0),
+    Param("plane_distance", 0.008, "support plane inlier distance / cut [m]", 0.0005, 0.1),
+    Param("plane_iterations", 300, "RANSAC iterations", 10, 100000),
+    Param("max_plane_tilt", 0.35, "support plane max tilt from +z [rad]", 0.0, 1.5708),
+    Param("cluster_eps", 0.02, "DBSCAN neighbourhood [m]", 0.001, 0.5),
+    Param("cluster_min_points", 20, "DBSCAN min points", 1, 1000000),
+    Param("normal_knn", 20, "normal estimation neighbours", 3, 500),
+    Param("seed", 0, "RANSAC / k-means seed", 0, 2**31 - 1),
+    Param("num_regions", 16, "S, contact regions (request 0 = this)", 1, 62),
+    Param("segmentation_restarts", 4, "k-means restarts", 1, 64),
+    Param("segmentation_iterations", 20, "Lloyd iterations per k-means run", 1, 10000),
+    Param("marker_point_size", 0.005, "RViz point size [m]", 0.0001, 0.1),
+    Param("marker_arrow_length", 0.05, "RViz region normal arrow length [m]", 0.001, 1.0),
+    Param("marker_lifetime_s", 0.0, "RViz marker lifetime, 0 = forever [s]", 0.0, 3600.0),
+    Param("cloud_topic", "movo_camera/point_cloud/points", "Kinect PointCloud2 topic",
+          validate=_not_empty),
+    Param("joint_states_topic", "joint_states", "JointState topic with the head joints"),
+    Param("cloud_reliability", "best_effort", "best_effort = SensorDataQoS; reliable: for "
+          "reliable camera publishers (large best-effort samples can be lost)",
+          choices=("best_effort", "reliable")),
+    Param("continuous", True, "process every new frame (else only on request)"),
+    Param("use_joint_states", True, "head pose from the joint states"),
+    Param("publish_markers", True, "publish unicontact/markers"),
+    Param("object_frame", "base_link", "frame of the published object"),
+    Param("workspace_min", [0.2, -1.0, 0.2], "crop box min, base_link [m]"),
+    Param("workspace_max", [2.0, 1.0, 1.8], "crop box max, base_link [m]"),
+    Param("camera_pose", Parameter.Type.DOUBLE_ARRAY, "camera optical frame in base_link, "
+          "4x4 row-major (unset = head chain + joint states)", validate=_rigid_pose),
+)
+
+
+def _checked(p: dict) -> dict:
+    """The cross-field rules of PARAMS' values; camera_pose as 4x4 nested tuples or None.
+    Raises ParameterError: the node must not start."""
+    lo, hi = (np.asarray(p[k], dtype=float) for k in ("workspace_min", "workspace_max"))
+    if lo.shape != (3,) or hi.shape != (3,) or not np.all(lo < hi):
+        raise ParameterError(f"parameter 'workspace_min' {lo.tolist()} must be 3 numbers "
+                             f"below workspace_max {hi.tolist()}")
+    pose = p["camera_pose"]
+    p["camera_pose"] = None if pose is None else tuple(map(tuple, np.reshape(pose, (4, 4))))
+    return p
+
+
+class SegmentationNode(UniContactNode):
     def __init__(self) -> None:
-        super().__init__("segmentation_node")
-        self.p = declare_parameters(self)
+        super().__init__("segmentation_node", PARAMS)
+        self.p = _checked(self.p)
         self._lock = threading.Lock()  # guards the stored frame, joints and statistics
         self._work = threading.Lock()  # one extraction at a time (timer vs service)
         self._frame: PointCloud2 | None = None
@@ -69,25 +136,18 @@ class SegmentationNode(Node):
         self._stage_ms = {"extract": float("nan"), "segment": float("nan"),
                           "publish": float("nan")}
         sensors = MutuallyExclusiveCallbackGroup()
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                             history=HistoryPolicy.KEEP_LAST)
-        reliability = (ReliabilityPolicy.RELIABLE if self.p["cloud_reliability"] == "reliable"
-                       else qos_profile_sensor_data.reliability)
-        sensor_qos = QoSProfile(depth=1, reliability=reliability,
-                                durability=qos_profile_sensor_data.durability,
-                                history=HistoryPolicy.KEEP_LAST)
+        sensor_qos = (CAMERA_QOS_RELIABLE if self.p["cloud_reliability"] == "reliable"
+                      else CAMERA_QOS)
         self.create_subscription(PointCloud2, self.p["cloud_topic"], self._on_cloud, sensor_qos,
                                  callback_group=sensors)
         if self.p["use_joint_states"]:
-            # best effort matches reliable and best-effort publishers alike
-            joint_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
             self.create_subscription(JointState, self.p["joint_states_topic"], self._on_joints,
-                                     joint_qos, callback_group=sensors)
-        self._object_pub = self.create_publisher(SegmentedObject, "/unicontact/object", latched)
-        self._marker_pub = self.create_publisher(MarkerArray, "/unicontact/markers", latched)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_service(SegmentObject, "/unicontact/segment_object", self._on_request,
+                                     JOINT_STATE_QOS, callback_group=sensors)
+        self._object_pub = self.create_publisher(SegmentedObject, "unicontact/object",
+                                                 LATCHED_QOS)
+        self._marker_pub = self.create_publisher(MarkerArray, "unicontact/markers", LATCHED_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, RELIABLE)
+        self.create_service(SegmentObject, "unicontact/segment_object", self._on_request,
                             callback_group=MutuallyExclusiveCallbackGroup())
         if self.p["continuous"]:
             self.create_timer(1.0 / self.p["processing_rate_hz"], self._on_tick,
@@ -240,7 +300,7 @@ class SegmentationNode(Node):
         status.level, status.message = DiagnosticStatus.OK, "ok"
         if age > self.p["stale_timeout_s"]:
             status.level, status.message = DiagnosticStatus.WARN, "camera frames stale"
-        old = [k for k, a in joints.items() if a > self.p["joint_state_timeout_s"]]
+        old = [k for k, a in joints.items() if a > self.p["joint_state_max_age_s"]]
         if self.p["camera_pose"] is None and self.p["use_joint_states"] and old:
             status.level = DiagnosticStatus.WARN
             status.message += f"; head joint states old: {sorted(old)}"
@@ -257,19 +317,7 @@ class SegmentationNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = SegmentationNode()
-    except (ParameterException, ValueError) as exc:
-        print(f"segmentation_node: invalid parameters: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        spin_until_shutdown(node, threads=4)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SegmentationNode, args, threads=4)
 
 
 if __name__ == "__main__":

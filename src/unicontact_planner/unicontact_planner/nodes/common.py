@@ -1,79 +1,24 @@
-"""Shared pieces of the planner nodes: typed parameters, diagnostics, answers, main().
+"""Shared pieces of the planner nodes: diagnostics, answers, the last object. Parameters,
+QoS and main() are the node toolkit's (unicontact_perception.nodes.toolkit).
 
-- `declare_parameters(node, SPECS)`: every parameter with a ParameterDescriptor (range,
-  read-only, description) and validated (choices, ranges): a bad params file raises
-  ParameterError, and `main` turns that into a clear message and exit status 2.
 - `StageStats` + `DiagnosticsPublisher`: request / failure counts, last and mean stage
   times, extra key-values (staleness) on /diagnostics every `diagnostics_period_s`.
 - `error_answer(response, exc)`: error_code / error_message of any exception
   (UniContactError -> its code, anything else INTERNAL_ERROR: the node stays up).
-- `main(NodeClass)`: rclpy init, spin (perception's spin_until_shutdown), try_shutdown
-  (ros2/demos style).
 """
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import ParameterException
-from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
 
 from unicontact_perception.errors import ERROR_CODES, UniContactError, status_of
-from unicontact_perception.nodes.spin import spin_until_shutdown
+from unicontact_perception.nodes.toolkit import DIAGNOSTICS_TOPIC, RELIABLE
 
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
-STATE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 SUCCESS = ERROR_CODES["SUCCESS"]
-
-
-class ParameterError(ValueError):
-    """A parameter value outside its range / choices (bad params file)."""
-
-
-@dataclass(frozen=True)
-class Param:
-    """default; lo/hi: inclusive range (numbers); choices (strings); read_only."""
-
-    default: Any
-    description: str
-    lo: float | None = None
-    hi: float | None = None
-    choices: tuple[str, ...] = ()
-    read_only: bool = True
-
-
-def declare_parameters(node, specs: dict[str, Param]) -> dict[str, Any]:
-    """Declare and validate `specs`; returns {name: value}. Raises ParameterError."""
-    values = {}
-    for name, spec in specs.items():
-        desc = ParameterDescriptor(name=name, description=spec.description,
-                                   read_only=spec.read_only)
-        if spec.choices:
-            desc.additional_constraints = "one of: " + ", ".join(spec.choices)
-        if spec.lo is not None and isinstance(spec.default, float):
-            desc.floating_point_range = [FloatingPointRange(from_value=float(spec.lo),
-                                                            to_value=float(spec.hi), step=0.0)]
-        elif spec.lo is not None and isinstance(spec.default, int) and not isinstance(spec.default, bool):
-            desc.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
-        try:
-            value = node.declare_parameter(name, spec.default, desc).value
-        except (ParameterException, TypeError, ValueError) as exc:
-            raise ParameterError(f"parameter '{name}': {exc} ({spec.description})") from exc
-        if spec.choices and value not in spec.choices:
-            raise ParameterError(f"parameter '{name}' = {value!r}: must be one of {spec.choices}")
-        if spec.lo is not None and not (spec.lo <= value <= spec.hi):
-            raise ParameterError(f"parameter '{name}' = {value}: outside [{spec.lo}, {spec.hi}]")
-        values[name] = value
-    return values
 
 
 def error_answer(response, exc: BaseException, logger=None):
@@ -123,7 +68,7 @@ class DiagnosticsPublisher:
     def __init__(self, node, stats: StageStats, period_s: float, extra=None, level=None) -> None:
         self._node, self._stats = node, stats
         self._extra, self._level = extra, level
-        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, RELIABLE)
         self._timer = node.create_timer(period_s, self.publish)
         self._name = f"unicontact: {node.get_fully_qualified_name()}"
 
@@ -151,24 +96,6 @@ def request_deadline(request):
     if not seconds > 0 or seconds != seconds:
         return None
     return Deadline.after(min(seconds, 3600.0))
-
-
-def main(node_class, args=None, threads: int = 4) -> int:
-    """Run one node (ros2/demos style); a bad parameter exits with status 2."""
-    rclpy.init(args=args)
-    node = None
-    status = 0
-    try:
-        node = node_class()
-        spin_until_shutdown(node, threads)
-    except ParameterError as exc:
-        print(f"[{node_class.__name__}] bad parameter: {exc}", file=sys.stderr, flush=True)
-        status = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
 
 
 class LastObject:

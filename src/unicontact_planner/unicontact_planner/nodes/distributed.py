@@ -35,6 +35,7 @@ from unicontact_msgs.srv import ProposeContacts, RefineContacts, SolveContactIK
 
 from unicontact_perception.deadline import Deadline
 from unicontact_perception.errors import ERROR_CODES, Timeout, UniContactError
+from unicontact_perception.nodes.toolkit import RELIABLE
 from unicontact_perception.ros_conversions import regions_from_labels
 from unicontact_perception.segmentation import SegmentationConfig, segment
 
@@ -45,7 +46,6 @@ from ..robots.catalog import bundled_specs
 from ..ros_conversions import (contact_arrays, fill_scene64, fill_segmented_object64,
                                joint_state_dict, pose_arrays, set_joint_state, set_wrench,
                                wrench_array, xyz)
-from .common import RELIABLE
 from ..stages import (bounded_cloud, contact_cloud, further_failure, no_proposal_failure,
                       penetration_limit)
 

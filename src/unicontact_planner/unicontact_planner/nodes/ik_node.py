@@ -1,6 +1,7 @@
 """ik_node: two-stage collision-free IK (paper §3.4) as a service.
 
-Service  /unicontact/solve_contact_ik  unicontact_msgs/srv/SolveContactIK
+Service  unicontact/solve_contact_ik  unicontact_msgs/srv/SolveContactIK (relative: in the
+         root namespace /unicontact/solve_contact_ik)
 Out      /diagnostics
 Contacts (positions, inward normals) on the SegmentedObject -> the robot configuration that
 makes them (stages.IKStage = the pipeline's IK step and its dense penetration check).
@@ -23,28 +24,27 @@ import time
 
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 from unicontact_msgs.srv import SolveContactIK
 
 from unicontact_perception.errors import ERROR_CODES, InvalidInput, status_of
 from unicontact_perception.limits import check_contacts
+from unicontact_perception.nodes.toolkit import RELIABLE, Param, UniContactNode, run_node
 
 from ..ik.solver import PotentialField
 from ..ik.object_sdf import SCENE_CLEARANCE, scene_obstacles
 from ..robots import load_robot
 from ..ros_conversions import (contact_arrays, joint_state_dict, scene_from_msg,
                                segmented_object_from_msg64, set_joint_state, set_pose, set_xyz)
-from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
-                     declare_parameters, elapsed_ms, error_answer, main as run_node,
+from .common import (DiagnosticsPublisher, LastObject, StageStats, elapsed_ms, error_answer,
                      request_deadline)
 from ..stages import IKStage, locked_joints
 
-PARAMS = {
-    "preload_robots": Param("", "comma-separated robots built at start-up"),
-    "diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0),
-    "scene_clearance_m": Param(SCENE_CLEARANCE, "the robot keeps this far from the "
+PARAMS = (
+    Param("preload_robots", "", "comma-separated robots built at start-up"),
+    Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.05, 60.0),
+    Param("scene_clearance_m", SCENE_CLEARANCE, "the robot keeps this far from the "
                                "object's support plane and obstacles [m]", 0.0, 0.1),
-}
+)
 
 
 def _decode(msg):
@@ -52,10 +52,9 @@ def _decode(msg):
     return cloud, PotentialField(cloud.points, cloud.normals)
 
 
-class IKNode(Node):
+class IKNode(UniContactNode):
     def __init__(self) -> None:
-        super().__init__("ik_node")
-        self.p = declare_parameters(self, PARAMS)
+        super().__init__("ik_node", PARAMS)
         self.stats = StageStats()
         self.objects = LastObject(_decode)
         self._stages: dict[tuple, IKStage] = {}
@@ -63,7 +62,7 @@ class IKNode(Node):
         robots = [r.strip() for r in self.p["preload_robots"].split(",") if r.strip()]
         if robots:
             threading.Thread(target=self._preload, args=(robots,), daemon=True).start()
-        self.create_service(SolveContactIK, "/unicontact/solve_contact_ik", self._on_request,
+        self.create_service(SolveContactIK, "unicontact/solve_contact_ik", self._on_request,
                             qos_profile=RELIABLE, callback_group=MutuallyExclusiveCallbackGroup())
         self.diagnostics = DiagnosticsPublisher(
             self, self.stats, self.p["diagnostics_period_s"],
@@ -138,7 +137,7 @@ class IKNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(IKNode, args)
+    return run_node(IKNode, args, threads=4)
 
 
 if __name__ == "__main__":

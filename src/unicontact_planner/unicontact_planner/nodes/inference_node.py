@@ -1,6 +1,7 @@
 """inference_node: contact proposals (paper §3.2) as a service.
 
-Service  /unicontact/propose_contacts  unicontact_msgs/srv/ProposeContacts
+Service  unicontact/propose_contacts  unicontact_msgs/srv/ProposeContacts (relative: in the
+         root namespace /unicontact/propose_contacts)
 Out      /diagnostics
 The request's SegmentedObject (cloud + region labels) and target wrench give the feasible
 region sets (eq. 1, best margin first) and, per set, `proposals_per_set` initializer
@@ -18,37 +19,35 @@ from __future__ import annotations
 import time
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 from unicontact_msgs.msg import RegionSet
 from unicontact_msgs.srv import ProposeContacts
 
 from unicontact_perception.errors import ERROR_CODES, UniContactError, status_of
 from unicontact_perception.limits import check_contacts
+from unicontact_perception.nodes.toolkit import RELIABLE, Param, UniContactNode, run_node
 
 from ..pipeline import SynthesisConfig
 from ..ros_conversions import request_wrench_and_mu, segmented_object_from_msg64
-from .common import (RELIABLE, SUCCESS, DiagnosticsPublisher, Param, StageStats,
-                     declare_parameters, elapsed_ms, error_answer, main as run_node,
+from .common import (SUCCESS, DiagnosticsPublisher, StageStats, elapsed_ms, error_answer,
                      request_deadline)
 from ..stages import ProposalStage
 
 _D = SynthesisConfig()
-PARAMS = {
-    "init": Param(_D.init, "initializer of requests with init ''",
+PARAMS = (
+    Param("init", _D.init, "initializer of requests with init ''",
                   choices=("heuristic", "random", "network")),
-    "max_region_sets": Param(_D.max_region_sets, "feasible region sets proposed for", 1, 10000),
-    "proposals_per_set": Param(_D.proposals_per_set, "proposals per region set", 1, 1000),
-    "max_proposals": Param(_D.max_region_sets * _D.proposals_per_set,
+    Param("max_region_sets", _D.max_region_sets, "feasible region sets proposed for", 1, 10000),
+    Param("proposals_per_set", _D.proposals_per_set, "proposals per region set", 1, 1000),
+    Param("max_proposals", _D.max_region_sets * _D.proposals_per_set,
                            "request max_proposals = 0 uses this", 1, 65535),
-    "preload_robots": Param("", "comma-separated robots the initializer is built for at start-up"),
-    "diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0),
-}
+    Param("preload_robots", "", "comma-separated robots the initializer is built for at start-up"),
+    Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.05, 60.0),
+)
 
 
-class InferenceNode(Node):
+class InferenceNode(UniContactNode):
     def __init__(self) -> None:
-        super().__init__("inference_node")
-        self.p = declare_parameters(self, PARAMS)
+        super().__init__("inference_node", PARAMS)
         self.stage = ProposalStage(self.p["max_region_sets"], self.p["proposals_per_set"])
         self.stats = StageStats()
         self.load_error = ""
@@ -63,7 +62,7 @@ class InferenceNode(Node):
             except UniContactError as exc:  # e.g. no network weights: answer, do not die
                 self.load_error = f"initializer {self.p['init']!r} for {robot or 'any robot'}: {exc}"
                 self.get_logger().warning(self.load_error + " (requests that need it get INVALID_INPUT)")
-        self.create_service(ProposeContacts, "/unicontact/propose_contacts", self._on_request,
+        self.create_service(ProposeContacts, "unicontact/propose_contacts", self._on_request,
                             qos_profile=RELIABLE, callback_group=MutuallyExclusiveCallbackGroup())
         self.diagnostics = DiagnosticsPublisher(
             self, self.stats, self.p["diagnostics_period_s"],
@@ -102,7 +101,7 @@ class InferenceNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(InferenceNode, args)
+    return run_node(InferenceNode, args, threads=4)
 
 
 if __name__ == "__main__":

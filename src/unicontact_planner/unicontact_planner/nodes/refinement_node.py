@@ -1,6 +1,7 @@
 """refinement_node: contact refinement (paper §3.3, eqs. 2-3) as a service.
 
-Service  /unicontact/refine_contacts  unicontact_msgs/srv/RefineContacts
+Service  unicontact/refine_contacts  unicontact_msgs/srv/RefineContacts (relative: in the
+         root namespace /unicontact/refine_contacts)
 Out      /diagnostics
 One proposal (K cloud indices of the SegmentedObject) -> refined contacts and forces
 (stages.refine_stage = the pipeline's refine() call). error_code SUCCESS only when the
@@ -15,24 +16,23 @@ import time
 
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 from unicontact_msgs.srv import RefineContacts
 
 from unicontact_perception.errors import ERROR_CODES, status_of
 from unicontact_perception.limits import check_contacts
+from unicontact_perception.nodes.toolkit import RELIABLE, Param, UniContactNode, run_node
 
 from ..refine.trust_region import RegionSurfaces
 from ..refine.config import DEFAULT_FRICTION_MARGIN, MAX_FRICTION_MARGIN
 from ..ros_conversions import (fill_refined_contacts, request_max_normal_force,
                                request_wrench_and_mu, segmented_object_from_msg64)
-from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
-                     declare_parameters, elapsed_ms, error_answer, main as run_node,
+from .common import (DiagnosticsPublisher, LastObject, StageStats, elapsed_ms, error_answer,
                      request_deadline)
 from ..stages import refine_stage
 
-PARAMS = {"diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0),
-          "friction_margin": Param(DEFAULT_FRICTION_MARGIN, "forces planned in the cones of "
-                                   "mu x (1 - margin)", 0.0, MAX_FRICTION_MARGIN)}
+PARAMS = (Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.05, 60.0),
+          Param("friction_margin", DEFAULT_FRICTION_MARGIN, "forces planned in the cones of "
+                                   "mu x (1 - margin)", 0.0, MAX_FRICTION_MARGIN))
 
 
 def _decode(msg):
@@ -40,13 +40,12 @@ def _decode(msg):
     return cloud, regions, RegionSurfaces(cloud.points, cloud.normals, regions.labels)
 
 
-class RefinementNode(Node):
+class RefinementNode(UniContactNode):
     def __init__(self) -> None:
-        super().__init__("refinement_node")
-        self.p = declare_parameters(self, PARAMS)
+        super().__init__("refinement_node", PARAMS)
         self.stats = StageStats()
         self.objects = LastObject(_decode)
-        self.create_service(RefineContacts, "/unicontact/refine_contacts", self._on_request,
+        self.create_service(RefineContacts, "unicontact/refine_contacts", self._on_request,
                             qos_profile=RELIABLE, callback_group=MutuallyExclusiveCallbackGroup())
         self.diagnostics = DiagnosticsPublisher(self, self.stats, self.p["diagnostics_period_s"])
         self.get_logger().info("refinement_node ready")
@@ -80,7 +79,7 @@ class RefinementNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(RefinementNode, args)
+    return run_node(RefinementNode, args, threads=4)
 
 
 if __name__ == "__main__":

@@ -1,9 +1,10 @@
-"""synthesis_node: the task planner's service /unicontact/synthesize_contacts.
+"""synthesis_node: the task planner's service unicontact/synthesize_contacts.
 
     ros2 run unicontact_planner synthesis_node --ros-args --params-file planner.yaml
 
-Service  /unicontact/synthesize_contacts  unicontact_msgs/srv/SynthesizeContacts
-In       /joint_states  sensor_msgs/JointState (MOVO head + torso: cloud -> base_link)
+Names are relative (in the root namespace those of interfaces.md §3; /diagnostics absolute):
+Service  unicontact/synthesize_contacts  unicontact_msgs/srv/SynthesizeContacts
+In       joint_states  sensor_msgs/JointState (MOVO head + torso: cloud -> base_link)
 Out      /diagnostics   (requests, failures, stage times, queue, models, joint state age)
 Parameter `mode` (read-only):
   in_process   the pipeline (ContactSynthesizer) runs inside this node;
@@ -33,67 +34,66 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.node import Node
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from unicontact_msgs.srv import SynthesizeContacts
 
 from unicontact_perception.deadline import Deadline
+from unicontact_perception.nodes.toolkit import (JOINT_STATE_QOS, RELIABLE, Param,
+                                                 UniContactNode, run_node)
 
 from ..ik.object_sdf import SCENE_CLEARANCE
 from ..pipeline import SynthesisConfig
 from ..refine.config import MAX_FRICTION_MARGIN
-from .common import (RELIABLE, STATE_QOS, DiagnosticsPublisher, Param, StageStats,
-                     declare_parameters, main as run_node)
+from .common import DiagnosticsPublisher, StageStats
 from .request_pool import RequestPool, Ticket
 from .synthesis_request import (HEAD_JOINTS, Answer, JointStateCache, admit_request,
                                 busy_result, error_answer, run_request, timeout_result)
 from .synthesizers import SynthesizerCache
 
 _D = SynthesisConfig()
-PARAMS = {
-    "mode": Param("in_process", "in_process: pipeline in this node; distributed: call the "
+PARAMS = (
+    Param("mode", "in_process", "in_process: pipeline in this node; distributed: call the "
                   "inference / refinement / IK services", choices=("in_process", "distributed")),
-    "init": Param(_D.init, "default initializer of requests with init ''",
+    Param("init", _D.init, "default initializer of requests with init ''",
                   choices=("heuristic", "random", "network")),
-    "time_budget_s": Param(_D.time_budget_s, "default time budget of a request with "
+    Param("time_budget_s", _D.time_budget_s, "default time budget of a request with "
                            "timeout_sec 0, from its arrival [s]", 0.05, 600.0),
-    "num_regions": Param(_D.num_regions, "S, contact regions", 1, 62),
-    "friction_margin": Param(_D.friction_margin, "forces planned in the cones of mu x (1 - "
+    Param("num_regions", _D.num_regions, "S, contact regions", 1, 62),
+    Param("friction_margin", _D.friction_margin, "forces planned in the cones of mu x (1 - "
                              "margin) (in_process; distributed: refinement_node's own)",
                              0.0, MAX_FRICTION_MARGIN),
-    "max_region_sets": Param(_D.max_region_sets, "feasible region sets tried", 1, 10000),
-    "proposals_per_set": Param(_D.proposals_per_set, "initializer proposals per region set", 1, 1000),
-    "max_points": Param(_D.max_points, "larger clouds are subsampled to this many", 16, 1_000_000),
-    "preload_robots": Param("", "comma-separated robots whose pipeline is built at start-up"),
-    "workers": Param(2, "requests served at once (worker threads)", 1, 64),
-    "queue_size": Param(8, "requests waiting for a worker; more are answered BUSY", 0, 1024),
-    "answer_grace_s": Param(0.25, "a request's answer comes by its deadline + this [s]",
+    Param("max_region_sets", _D.max_region_sets, "feasible region sets tried", 1, 10000),
+    Param("proposals_per_set", _D.proposals_per_set, "initializer proposals per region set", 1, 1000),
+    Param("max_points", _D.max_points, "larger clouds are subsampled to this many", 16, 1_000_000),
+    Param("preload_robots", "", "comma-separated robots whose pipeline is built at start-up"),
+    Param("workers", 2, "requests served at once (worker threads)", 1, 64),
+    Param("queue_size", 8, "requests waiting for a worker; more are answered BUSY", 0, 1024),
+    Param("answer_grace_s", 0.25, "a request's answer comes by its deadline + this [s]",
                             0.0, 5.0),
-    "joint_state_max_age_s": Param(0.5, "MOVO: older /joint_states -> ROBOT_STATE_STALE [s]", 0.001, 3600.0),
-    "torso_quantum_m": Param(0.001, "MOVO: torso value rounding of cached arm models [m]", 1e-6, 0.05),
-    "head_quantum_rad": Param(0.05, "MOVO: head pan/tilt rounding of cached arm models [rad]", 1e-6, 0.5),
-    "diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.01, 60.0),
-    "scene_clearance_m": Param(SCENE_CLEARANCE, "the robot keeps this far from a request's "
+    Param("joint_state_max_age_s", 0.5, "MOVO: older /joint_states -> ROBOT_STATE_STALE [s]", 0.001, 3600.0),
+    Param("torso_quantum_m", 0.001, "MOVO: torso value rounding of cached arm models [m]", 1e-6, 0.05),
+    Param("head_quantum_rad", 0.05, "MOVO: head pan/tilt rounding of cached arm models [rad]", 1e-6, 0.5),
+    Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.01, 60.0),
+    Param("scene_clearance_m", SCENE_CLEARANCE, "the robot keeps this far from a request's "
                                "support and obstacles [m] (distributed: ik_node's too)",
                                0.0, 0.1),
     # distributed mode
-    "propose_service": Param("/unicontact/propose_contacts", "ProposeContacts service"),
-    "refine_service": Param("/unicontact/refine_contacts", "RefineContacts service"),
-    "ik_service": Param("/unicontact/solve_contact_ik", "SolveContactIK service"),
-    "service_wait_s": Param(5.0, "wait for a stage service to appear [s] (at most until "
+    Param("propose_service", "unicontact/propose_contacts", "ProposeContacts service"),
+    Param("refine_service", "unicontact/refine_contacts", "RefineContacts service"),
+    Param("ik_service", "unicontact/solve_contact_ik", "SolveContactIK service"),
+    Param("service_wait_s", 5.0, "wait for a stage service to appear [s] (at most until "
                             "the request's deadline)", 0.0, 600.0),
-    "propose_timeout_s": Param(10.0, "ProposeContacts call timeout [s]", 0.01, 600.0),
-    "refine_timeout_s": Param(10.0, "RefineContacts call timeout [s]", 0.01, 600.0),
-    "ik_timeout_s": Param(30.0, "SolveContactIK call timeout [s] (at most until the "
+    Param("propose_timeout_s", 10.0, "ProposeContacts call timeout [s]", 0.01, 600.0),
+    Param("refine_timeout_s", 10.0, "RefineContacts call timeout [s]", 0.01, 600.0),
+    Param("ik_timeout_s", 30.0, "SolveContactIK call timeout [s] (at most until the "
                           "request's deadline)", 0.01, 600.0),
-}
+)
 
 
-class SynthesisNode(Node):
+class SynthesisNode(UniContactNode):
     def __init__(self) -> None:
-        super().__init__("synthesis_node")
-        self.p = declare_parameters(self, PARAMS)
+        super().__init__("synthesis_node", PARAMS)
         self.config = SynthesisConfig(init=self.p["init"], time_budget_s=self.p["time_budget_s"],
                                       num_regions=self.p["num_regions"],
                                       friction_margin=self.p["friction_margin"],
@@ -103,7 +103,7 @@ class SynthesisNode(Node):
         self.stats = StageStats()
         self.joints = JointStateCache()
         self.synthesizers = None
-        self.create_subscription(JointState, "/joint_states", self._on_joint_state, STATE_QOS,
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, JOINT_STATE_QOS,
                                  callback_group=MutuallyExclusiveCallbackGroup())
         if self.p["mode"] == "in_process":
             self.synthesizers = SynthesizerCache(self.config, logger=self.get_logger())
@@ -120,7 +120,7 @@ class SynthesisNode(Node):
                                 name="synthesis")
         # Reentrant: several requests await their answers at once (the callback is a
         # coroutine; a mutually exclusive group would hold the others until it returns).
-        self.create_service(SynthesizeContacts, "/unicontact/synthesize_contacts", self._on_request,
+        self.create_service(SynthesizeContacts, "unicontact/synthesize_contacts", self._on_request,
                             qos_profile=RELIABLE, callback_group=ReentrantCallbackGroup())
         self.diagnostics = DiagnosticsPublisher(self, self.stats, self.p["diagnostics_period_s"],
                                                 extra=self._diagnostic_values,
@@ -212,7 +212,7 @@ class SynthesisNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(SynthesisNode, args)
+    return run_node(SynthesisNode, args, threads=4)
 
 
 if __name__ == "__main__":
