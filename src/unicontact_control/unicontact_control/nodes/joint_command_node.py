@@ -6,6 +6,8 @@ time-parameterised within the MOVO velocity/acceleration limits times `speed_sca
 (`unicontact_control.trajectory`), published as one JointTrajectory per controller
 (`/movo/<side>_arm_controller/joint_trajectory`, `/movo/<side>_gripper_controller/...`,
 reliable QoS), then monitored against `/joint_states` until the retreat is reached.
+Every name is relative (the ones here are those in the root namespace, interfaces.md §3;
+under `-r __ns:=/robot2` they are /robot2/...), but /diagnostics.
 
 What "start state" means here (the decision of issue #9): the ContactSet's `joint_state`
 is the *target* (contact configuration), not a start. Every trajectory is built from the

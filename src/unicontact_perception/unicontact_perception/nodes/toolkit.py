@@ -39,34 +39,33 @@ __all__ = ["Param", "ParameterError", "declare_parameters", "UniContactNode", "r
            "JOINT_STATE_QOS", "LATCHED_QOS", "DIAGNOSTICS_TOPIC", "GIL_SWITCH_INTERVAL_S"]
 
 # ----- QoS ---------------------------------------------------------------------------
+def _keep_last(depth: int, reliability: ReliabilityPolicy,
+               durability: DurabilityPolicy = DurabilityPolicy.VOLATILE) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
 # Services, commands, diagnostics, state publishers: reliable, volatile, keep last 10
 # (rclpy's default profile, spelled out so every node says the same).
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+RELIABLE = _keep_last(10, ReliabilityPolicy.RELIABLE)
 # Arm / gripper JointTrajectory commands: a lost command would be a silent no-op.
 COMMAND_QOS = RELIABLE
 # Camera clouds: SensorDataQoS (best effort) with depth 1, only the newest frame matters.
-CAMERA_QOS = QoSProfile(depth=1, reliability=qos_profile_sensor_data.reliability,
-                        durability=qos_profile_sensor_data.durability,
-                        history=HistoryPolicy.KEEP_LAST)
+CAMERA_QOS = _keep_last(1, qos_profile_sensor_data.reliability,
+                        qos_profile_sensor_data.durability)
 # For reliable camera publishers: a best-effort 8 MB QHD sample is often lost whole over
 # UDP loopback with Fast DDS defaults (one lost fragment drops it).
-CAMERA_QOS_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=qos_profile_sensor_data.durability,
-                                 history=HistoryPolicy.KEEP_LAST)
+CAMERA_QOS_RELIABLE = _keep_last(1, ReliabilityPolicy.RELIABLE,
+                                 qos_profile_sensor_data.durability)
 # Every /joint_states subscriber: best effort, because a best-effort subscription matches
 # reliable publishers (joint_state_broadcaster, sim_arm_driver) and best-effort ones
 # (some drivers, bag replays) alike, where a reliable one would not match the latter. The
 # state is a stream whose newest sample is all a node uses; a lost one is covered by the
 # next and the staleness limit (joint_state_max_age_s) catches a silent publisher.
-JOINT_STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.VOLATILE,
-                             history=HistoryPolicy.KEEP_LAST)
+JOINT_STATE_QOS = _keep_last(10, ReliabilityPolicy.BEST_EFFORT)
 # Static / latched outputs (the segmented object and its scene, markers): a late joiner
 # gets the newest one.
-LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                         history=HistoryPolicy.KEEP_LAST)
+LATCHED_QOS = _keep_last(1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
 # Absolute on purpose: diagnostic aggregators and rqt_robot_monitor read the one global
 # /diagnostics; each status names its node by its fully qualified name, so nodes in
 # several namespaces stay apart there.
