@@ -43,7 +43,7 @@ PARAMS = (
     Param("preload_robots", "", "comma-separated robots built at start-up"),
     Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.05, 60.0),
     Param("scene_clearance_m", SCENE_CLEARANCE, "the robot keeps this far from the "
-                               "object's support plane and obstacles [m]", 0.0, 0.1),
+          "object's support plane and obstacles [m]", 0.0, 0.1),
 )
 
 

@@ -35,11 +35,11 @@ from ..stages import ProposalStage
 _D = SynthesisConfig()
 PARAMS = (
     Param("init", _D.init, "initializer of requests with init ''",
-                  choices=("heuristic", "random", "network")),
+          choices=("heuristic", "random", "network")),
     Param("max_region_sets", _D.max_region_sets, "feasible region sets proposed for", 1, 10000),
     Param("proposals_per_set", _D.proposals_per_set, "proposals per region set", 1, 1000),
     Param("max_proposals", _D.max_region_sets * _D.proposals_per_set,
-                           "request max_proposals = 0 uses this", 1, 65535),
+          "request max_proposals = 0 uses this", 1, 65535),
     Param("preload_robots", "", "comma-separated robots the initializer is built for at start-up"),
     Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.05, 60.0),
 )

@@ -32,7 +32,7 @@ from ..stages import refine_stage
 
 PARAMS = (Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.05, 60.0),
           Param("friction_margin", DEFAULT_FRICTION_MARGIN, "forces planned in the cones of "
-                                   "mu x (1 - margin)", 0.0, MAX_FRICTION_MARGIN))
+                "mu x (1 - margin)", 0.0, MAX_FRICTION_MARGIN))
 
 
 def _decode(msg):

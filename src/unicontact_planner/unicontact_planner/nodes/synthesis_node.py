@@ -54,15 +54,15 @@ from .synthesizers import SynthesizerCache
 _D = SynthesisConfig()
 PARAMS = (
     Param("mode", "in_process", "in_process: pipeline in this node; distributed: call the "
-                  "inference / refinement / IK services", choices=("in_process", "distributed")),
+          "inference / refinement / IK services", choices=("in_process", "distributed")),
     Param("init", _D.init, "default initializer of requests with init ''",
-                  choices=("heuristic", "random", "network")),
+          choices=("heuristic", "random", "network")),
     Param("time_budget_s", _D.time_budget_s, "default time budget of a request with "
-                           "timeout_sec 0, from its arrival [s]", 0.05, 600.0),
+          "timeout_sec 0, from its arrival [s]", 0.05, 600.0),
     Param("num_regions", _D.num_regions, "S, contact regions", 1, 62),
     Param("friction_margin", _D.friction_margin, "forces planned in the cones of mu x (1 - "
-                             "margin) (in_process; distributed: refinement_node's own)",
-                             0.0, MAX_FRICTION_MARGIN),
+          "margin) (in_process; distributed: refinement_node's own)",
+          0.0, MAX_FRICTION_MARGIN),
     Param("max_region_sets", _D.max_region_sets, "feasible region sets tried", 1, 10000),
     Param("proposals_per_set", _D.proposals_per_set, "initializer proposals per region set", 1, 1000),
     Param("max_points", _D.max_points, "larger clouds are subsampled to this many", 16, 1_000_000),
@@ -70,24 +70,24 @@ PARAMS = (
     Param("workers", 2, "requests served at once (worker threads)", 1, 64),
     Param("queue_size", 8, "requests waiting for a worker; more are answered BUSY", 0, 1024),
     Param("answer_grace_s", 0.25, "a request's answer comes by its deadline + this [s]",
-                            0.0, 5.0),
+          0.0, 5.0),
     Param("joint_state_max_age_s", 0.5, "MOVO: older /joint_states -> ROBOT_STATE_STALE [s]", 0.001, 3600.0),
     Param("torso_quantum_m", 0.001, "MOVO: torso value rounding of cached arm models [m]", 1e-6, 0.05),
     Param("head_quantum_rad", 0.05, "MOVO: head pan/tilt rounding of cached arm models [rad]", 1e-6, 0.5),
     Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.01, 60.0),
     Param("scene_clearance_m", SCENE_CLEARANCE, "the robot keeps this far from a request's "
-                               "support and obstacles [m] (distributed: ik_node's too)",
-                               0.0, 0.1),
+          "support and obstacles [m] (distributed: ik_node's too)",
+          0.0, 0.1),
     # distributed mode
     Param("propose_service", "unicontact/propose_contacts", "ProposeContacts service"),
     Param("refine_service", "unicontact/refine_contacts", "RefineContacts service"),
     Param("ik_service", "unicontact/solve_contact_ik", "SolveContactIK service"),
     Param("service_wait_s", 5.0, "wait for a stage service to appear [s] (at most until "
-                            "the request's deadline)", 0.0, 600.0),
+          "the request's deadline)", 0.0, 600.0),
     Param("propose_timeout_s", 10.0, "ProposeContacts call timeout [s]", 0.01, 600.0),
     Param("refine_timeout_s", 10.0, "RefineContacts call timeout [s]", 0.01, 600.0),
     Param("ik_timeout_s", 30.0, "SolveContactIK call timeout [s] (at most until the "
-                          "request's deadline)", 0.01, 600.0),
+          "request's deadline)", 0.01, 600.0),
 )
 
 
