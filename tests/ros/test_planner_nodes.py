@@ -128,7 +128,6 @@ def answers(client, sphere, ready):
     return out
 
 
-@pytest.mark.parametrize("service", [DISTRIBUTED, IN_PROCESS])
 def test_names_in_the_root_namespace_are_those_of_interfaces_md(graph):
     for node in ("synthesis_node", "inference_node", "refinement_node", "ik_node"):
         check_node_names(graph, node)
@@ -139,6 +138,7 @@ def test_a_node_in_a_namespace_has_its_names_under_it(graph):
     check_node_names(graph, "synthesis_node (in_process)", "in_process")
 
 
+@pytest.mark.parametrize("service", [DISTRIBUTED, IN_PROCESS])
 def test_answer_passes_the_independent_physical_checks(answers, service):
     response = answers[service]
     assert response.error_code == C["SUCCESS"], response.error_message
