@@ -177,23 +177,21 @@ def test_adaptation_moves_a_contact_to_its_regions_point_nearest_the_clear_row()
     region = np.flatnonzero(labels == 1)
     start = int(region[np.argmax(np.linalg.norm(points[region] - spot, axis=1))])
 
-    class Refined:
-        contact_indices = np.array([start])
-
+    contacts = np.array([start])   # the refined contact's cloud index
     def failed(q):
         return IKResult(False, q, np.zeros(3), np.array([0, 0, 0, 1.0]), {}, (name,),
                         link_point[None], np.array([np.inf]), np.nan, (0, 0), 0.0,
                         "unreachable", 1, (), q, "", clear_q=q,
                         clear_link_points=link_point[None], clear_assignment=(name,))
 
-    moved = adapted_contacts(robot, failed(placed(np.zeros(3))), Refined, surfaces, labels)
+    moved = adapted_contacts(robot, failed(placed(np.zeros(3))), contacts, surfaces, labels)
     nearest = region[np.argmin(np.linalg.norm(points[region] - spot, axis=1))]
     assert moved is not None and moved.tolist() == [nearest]
     far = placed(spot / np.linalg.norm(spot) * (ADAPT_SNAP + 0.01))
-    assert adapted_contacts(robot, failed(far), Refined, surfaces, labels) is None
+    assert adapted_contacts(robot, failed(far), contacts, surfaces, labels) is None
     no_row = failed(placed(np.zeros(3)))
     object.__setattr__(no_row, "clear_q", None)
-    assert adapted_contacts(robot, no_row, Refined, surfaces, labels) is None
+    assert adapted_contacts(robot, no_row, contacts, surfaces, labels) is None
 
 
 def test_batched_rigid_fit_equals_the_fit_one_set_at_a_time():

@@ -4,7 +4,10 @@ inference_node, refinement_node, ik_node, started once for the module by NodeGra
 - A client calls /unicontact/synthesize_contacts (distributed) and the in_process node with
   a sphere cloud: both answers pass the independent physical checks (own FK, true SDF,
   own wrench sum), carry the wrench asked for, and agree: same seed -> the same proposals
-  are tried in the same order, so the same contacts (to 1e-12 m) and joints (to 1e-6 rad).
+  are tried in the same order (one loop, synthesis_loop.py, over two backends), so the
+  same status, message, failed stage and attempts, and the same contacts, forces, link
+  points, joints and base pose (to 1e-9); also where the first attempts fail and later
+  proposals and adaptation rounds succeed, and where every attempt fails.
 - Bad input on every service (empty / NaN cloud, unknown robot, K = 0, NaN wrench, an
   unavailable initializer, wrong frame, stale MOVO joint states, out-of-range indices): the right error code and a
   message, every process stays up and answers the next good request.
@@ -144,16 +147,64 @@ def test_answer_passes_the_independent_physical_checks(answers, service):
     assert all(v >= 0 for v in times.values()) and times["total"] >= times["ik"] > 0
 
 
-def test_distributed_and_in_process_agree(answers):
-    a, b = (result_from_contact_set(answers[s].solution) for s in (DISTRIBUTED, IN_PROCESS))
-    assert [c["link"] for c in a["contacts"]] == [c["link"] for c in b["contacts"]]
+def _assert_same_answer(a, b) -> None:
+    """Two SynthesizeContacts answers agree: status, message, failed stage, attempts, and
+    to 1e-9 the contacts, forces, link points, joint values and base pose."""
+    assert (a.error_code, a.error_message, a.failed_stage, a.attempts) == \
+        (b.error_code, b.error_message, b.failed_stage, b.attempts)
+    ra, rb = (result_from_contact_set(r.solution) for r in (a, b))
+    assert [c["link"] for c in ra["contacts"]] == [c["link"] for c in rb["contacts"]]
     for key in ("position", "normal", "force", "link_point"):
-        np.testing.assert_allclose([c[key] for c in a["contacts"]], [c[key] for c in b["contacts"]],
-                                   atol=1e-9, err_msg=key)
-    assert a["joint_positions"].keys() == b["joint_positions"].keys()
-    np.testing.assert_allclose(list(a["joint_positions"].values()),
-                               list(b["joint_positions"].values()), atol=1e-6)
-    np.testing.assert_allclose(a["base_pose"]["position"], b["base_pose"]["position"], atol=1e-6)
+        np.testing.assert_allclose([c[key] for c in ra["contacts"]],
+                                   [c[key] for c in rb["contacts"]], atol=1e-9, err_msg=key)
+    assert ra["joint_positions"].keys() == rb["joint_positions"].keys()
+    np.testing.assert_allclose(list(ra["joint_positions"].values()),
+                               list(rb["joint_positions"].values()), atol=1e-9)
+    for key in ("position", "orientation_xyzw"):
+        np.testing.assert_allclose(ra["base_pose"][key], rb["base_pose"][key], atol=1e-9)
+
+
+def test_distributed_and_in_process_agree(answers):
+    assert answers[DISTRIBUTED].attempts >= 1
+    _assert_same_answer(answers[DISTRIBUTED], answers[IN_PROCESS])
+
+
+# Beyond the first attempt (issue 24: one loop, two backends), on kinova_kg3 (the graph's
+# preloaded HAND), bench_tasks(4, seed=0, partial_fraction=0.0, num_points=1024) sent as
+# this request's float32 cloud; attempts as the in-process pipeline gave them:
+# - superquadric_3, "combined" wrench, seed 0: the first 5 proposals fail and the 6th
+#   succeeds, after 3 failed IKs of which 2 were followed by adaptation rounds (the
+#   contacts moved, the forces re-solved with ADAPT_REFINE, the IK warm-started);
+# - sphere_0, "lift", seed 0, max_normal_force 0.5 N: no refinement can lift it, so the
+#   whole work budget (max_attempts = 24, proposals fetched in 4 doubling prefixes) is
+#   spent and the answer is OPTIMIZATION_FAILED in stage optimization.
+# (task index, seed, max_normal_force [N] or 0, status, attempts, failed_stage)
+LATER_CASES = {
+    "adapted_and_later_proposal": (3, 0, 0.0, "SUCCESS", 6, ""),
+    "every_attempt_fails": (0, 0, 0.5, "OPTIMIZATION_FAILED", 24, "optimization"),
+}
+
+
+@pytest.fixture(scope="module")
+def bench_clouds():
+    from unicontact_planner.scenarios.objects import bench_tasks
+
+    return bench_tasks(4, seed=0, partial_fraction=0.0, num_points=1024)
+
+
+@pytest.mark.parametrize("case", sorted(LATER_CASES))
+def test_both_modes_agree_beyond_the_first_attempt(client, bench_clouds, ready, case):
+    index, seed, f_max, status, attempts, stage = LATER_CASES[case]
+    task = bench_clouds[index]
+    answers = {}
+    for service in (DISTRIBUTED, IN_PROCESS):
+        req = synthesis_request(task.cloud, task.wrench, HAND, 3, seed=seed, timeout_sec=300.0)
+        req.max_normal_force = f_max
+        answers[service] = client.call(SynthesizeContacts, service, req, timeout=400.0)
+    a = answers[DISTRIBUTED]
+    assert (a.error_code, a.attempts, a.failed_stage) == (C[status], attempts, stage), \
+        a.error_message
+    _assert_same_answer(a, answers[IN_PROCESS])
 
 
 @pytest.mark.parametrize("service", [DISTRIBUTED, IN_PROCESS])

@@ -6,6 +6,8 @@
 Stages (architecture.md): segmentation (§3.1) -> feasible region sets, best first ->
 initializer proposals (one point per region) -> refinement (§3.3, eqs. 2-3) -> two-stage
 IK (§3.4) -> accept, or take the next proposal / region set, within a time budget.
+The loop is synthesis_loop.run_synthesis (the one synthesis_node's distributed mode runs
+over ROS services); InProcessBackend runs its stages here, over stages.py.
 Expected failures (infeasible wrench, no IK, time out) come back as a result with a
 status; only malformed input raises (InvalidInput and friends).
 Deadline (issue #23): `synthesize(..., deadline=)` takes a perception.deadline.Deadline
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from typing import Iterator
 
 import numpy as np
 
@@ -26,24 +29,22 @@ from unicontact_perception.errors import (InvalidInput, OptimizationFailed, Time
 from unicontact_perception.limits import check_contacts
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.region_sets import RegionSetConfig
-from unicontact_perception.segmentation import SegmentationConfig, segment
+from unicontact_perception.segmentation import Regions, SegmentationConfig
 from unicontact_perception.wrench import cone_margin_deg
 
 from .ik.solver import IKConfig, PotentialField
 from .proposals.initializers import make_initializer
-from .refine.trust_region import RefineConfig, RegionSurfaces
+from .refine.trust_region import RefineConfig, RefineResult, RegionSurfaces
 from .refine.config import DEFAULT_FRICTION_MARGIN, check_friction_margin
 from .robots import RobotModel, load_robot
 from .ik.object_sdf import Obstacles
 from .stages import (ADAPT_REFINE, PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage,
                      adapted_contacts, bounded_cloud, contact_cloud, feasible_region_sets,
-                     further_failure, iter_proposals, no_proposal_failure, penetration_limit,
-                     refine_stage)
-
-MIN_REGIONS = 4    # coarsest segmentation tried when no region set is feasible
+                     iter_proposals, penetration_limit, refine_stage)
+from .synthesis_loop import MIN_REGIONS, IKAttempt, LoopSettings, Refinement, run_synthesis
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
 __all__ = ["ContactSynthesizer", "SynthesisConfig", "SynthesisResult", "ContactResult",
-           "failure_result", "PIPELINE_IK", "VERIFY_PENETRATION", "VERIFY_SAMPLING", "STAGES"]
+           "InProcessBackend", "MIN_REGIONS", "failure_result", "PIPELINE_IK", "VERIFY_PENETRATION", "VERIFY_SAMPLING", "STAGES"]
 
 
 # The work budget (max_attempts, the IK's seeds x iterations) decides the outcome; the
@@ -175,6 +176,98 @@ class _Timer:
         return {**self.ms, "total": (time.perf_counter() - self.start) * 1e3}
 
 
+class InProcessBackend:
+    """The synthesis loop's stages in this process (synthesis_loop.SynthesisBackend over
+    stages.py): one request of a ContactSynthesizer. cloud: the contact cloud (what may be
+    touched); whole: what the robot avoids; wrench [6] [N; N m] about cloud.com; limit [m]:
+    the accepted depth (stages.penetration_limit); times: stage times [ms], charged here."""
+
+    def __init__(self, synth: ContactSynthesizer, cloud: ObjectCloud, whole: ObjectCloud,
+                 wrench: np.ndarray, K: int, mu: float, seed: int, init: str,
+                 deadline: Deadline, times: dict[str, float], *, limit: float,
+                 obstacles: Obstacles | None, seed_q: np.ndarray | None,
+                 max_normal_force: float | None, friction_margin: float) -> None:
+        self.synth, self.cloud, self.whole, self.wrench = synth, cloud, whole, wrench
+        self.K, self.mu, self.seed, self.init, self.deadline = K, mu, seed, init, deadline
+        self.times, self.limit, self.obstacles, self.seed_q = times, limit, obstacles, seed_q
+        self.max_normal_force, self.friction_margin = max_normal_force, friction_margin
+        self.initializer = synth.initializer(init)  # an unknown name fails before any work
+        self.labels: np.ndarray | None = None       # of the segmentation proposed on
+        self.surfaces: RegionSurfaces | None = None
+        self.potential: PotentialField | None = None
+
+    def _charge(self, stage: str, since: float) -> None:
+        self.times[stage] += (time.perf_counter() - since) * 1e3
+
+    def propose(self, regions: Regions) -> _LazyProposals | None:
+        c = self.synth.config
+        start = time.perf_counter()
+        feasible = feasible_region_sets(self.cloud, regions, self.wrench, self.K, self.mu,
+                                        self.seed, c.max_region_sets, c.region_sets,
+                                        self.deadline)
+        self._charge("region_sets", start)
+        if not feasible:
+            return None
+        self.labels = regions.labels
+        self.surfaces = RegionSurfaces(self.cloud.points, self.cloud.normals, regions.labels)
+        self.potential = PotentialField(self.whole.points, self.whole.normals)
+        pairs = iter_proposals(self.initializer, self.cloud, regions, feasible, self.wrench,
+                               c.proposals_per_set, np.random.default_rng(self.seed),
+                               self.deadline)
+        return _LazyProposals(pairs, len(feasible), self.init, self)
+
+    def refine(self, indices: np.ndarray, adapted: bool) -> Refinement:
+        start = time.perf_counter()
+        try:
+            refined = refine_stage(self.cloud, self.labels, indices, self.wrench, self.mu,
+                                   self.surfaces,
+                                   ADAPT_REFINE if adapted else self.synth.config.refine,
+                                   self.deadline, self.max_normal_force, self.friction_margin)
+        except OptimizationFailed as exc:  # a QP the solver could not finish
+            return Refinement(exc.status, str(exc), None)
+        finally:
+            self._charge("optimization", start)
+        message = "" if refined.success else f"refinement stopped: {refined.stop_reason}"
+        return Refinement(refined.status, message, refined)
+
+    def solve_ik(self, contacts: RefineResult, seed: int, warm_q: np.ndarray | None
+                 ) -> IKAttempt:
+        start = time.perf_counter()
+        ik, failure = self.synth._ik.solve(contacts.positions, contacts.normals, self.potential,
+                                           seed, self.deadline.remaining(), self.limit,
+                                           obstacles=self.obstacles, seed_q=self.seed_q,
+                                           warm=() if warm_q is None else (warm_q,))
+        if not failure:
+            self._charge("ik", start)
+            return IKAttempt("", ik)
+        adapted = adapted_contacts(self.synth.robot, ik, contacts.contact_indices,
+                                   self.surfaces, self.labels)
+        self._charge("ik", start)
+        return IKAttempt(failure, ik, adapted, ik.clear_q)
+
+
+class _LazyProposals:
+    """The proposals of one (region set, proposal) iterator (stages.iter_proposals), read
+    in order and kept; the time drawing them is charged to initialization."""
+
+    def __init__(self, pairs: Iterator, feasible_sets: int, init: str,
+                 backend: InProcessBackend) -> None:
+        self._pairs, self._drawn, self._backend = pairs, [], backend
+        self.feasible_sets, self.init = feasible_sets, init
+
+    def get(self, index: int) -> np.ndarray | None:
+        start = time.perf_counter()
+        try:
+            while len(self._drawn) <= index:
+                pair = next(self._pairs, None)
+                if pair is None:
+                    return None
+                self._drawn.append(pair[1])
+            return self._drawn[index]
+        finally:
+            self._backend._charge("initialization", start)
+
+
 class ContactSynthesizer:
     """Configured once (robot model, stage configs), reused across calls; not thread-safe."""
 
@@ -244,85 +337,24 @@ class ContactSynthesizer:
         whole = cloud   # what the robot avoids; contacts only where they can be approached
         cloud = contact_cloud(whole, obstacles, self.config.approach_distance)
         timer.add("segmentation", t)
-        init = init or self.config.init
-        initializer = self.initializer(init)
         c = self.config
+        init = init or c.init
         seg_cfg = replace(c.segmentation or SegmentationConfig(), num_regions=c.num_regions,
                           seed=seed)
         base = dict(robot=self._robot_label, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
-
-        # Fewer, larger regions when no set of K of them can produce the wrench (a wrench
-        # may need contacts spread over more regions than K at this resolution).
-        num_regions = seg_cfg.num_regions
-        while True:
-            t = time.perf_counter()
-            regions = segment(cloud, replace(seg_cfg, num_regions=num_regions), deadline)
-            t = timer.add("segmentation", t)
-            feasible_sets = feasible_region_sets(cloud, regions, w, K, mu, seed,
-                                                 c.max_region_sets, c.region_sets, deadline)
-            t = timer.add("region_sets", t)
-            if feasible_sets or num_regions <= max(K, MIN_REGIONS):
-                break
-            num_regions = max(num_regions // 2, K, MIN_REGIONS)
-        if not feasible_sets:
-            return SynthesisResult(False, "INFEASIBLE_WRENCH",
-                                   f"no set of {K} contact regions can produce the wrench "
-                                   f"(S={regions.num_regions}, mu={mu})", failed_stage="region_sets",
-                                   timing_ms=timer.totals(), **base)
-
-        rng = np.random.default_rng(seed)
-        surfaces = RegionSurfaces(cloud.points, cloud.normals, regions.labels)
-        potential = PotentialField(whole.points, whole.normals)
-        furthest, message, attempts = "INFEASIBLE_WRENCH", "", 0
-        limit = penetration_limit(noise)
-        proposals = iter_proposals(initializer, cloud, regions, feasible_sets, w,
-                                   self.config.proposals_per_set, rng, deadline)
-        while attempts < c.max_attempts:
-            t = time.perf_counter()
-            pair = next(proposals, None)
-            t = timer.add("initialization", t)
-            if pair is None:
-                break
-            if deadline.expired():
-                return self._failure("TIMED_OUT", f"time budget {deadline.budget_s:g} s "
-                                     f"spent; furthest failure: {furthest} {message}",
-                                     furthest, attempts, timer, base)
-            attempts += 1
-            indices, warm = pair[1], ()
-            for round_ in range(c.adapt_rounds + 1):
-                t = time.perf_counter()
-                try:
-                    refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
-                                           c.refine if round_ == 0 else ADAPT_REFINE,
-                                           deadline, max_normal_force, margin)
-                except OptimizationFailed as exc:  # a QP the solver could not finish
-                    timer.add("optimization", t)
-                    furthest, message = further_failure(furthest, message, exc.status, str(exc))
-                    break
-                t = timer.add("optimization", t)
-                if not refined.success:
-                    furthest, message = further_failure(
-                        furthest, message, refined.status,
-                        f"refinement stopped: {refined.stop_reason}")
-                    break
-                ik, failure = self._ik.solve(refined.positions, refined.normals, potential,
-                                             seed + attempts, deadline.remaining(),
-                                             limit, obstacles=obstacles, seed_q=seed_q,
-                                             warm=warm)
-                t = timer.add("ik", t)
-                if not failure:
-                    return self._success(refined, ik, regions.labels, attempts, timer, base)
-                furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION", failure)
-                indices = adapted_contacts(self.robot, ik, refined, surfaces, regions.labels)
-                if indices is None or deadline.expired():
-                    break
-                warm = (ik.clear_q,)
-        if attempts == 0:
-            status, message, stage = no_proposal_failure(len(feasible_sets), init)
-            return SynthesisResult(False, status, message, failed_stage=stage, attempts=0,
-                                   timing_ms=timer.totals(), **base)
-        return self._failure(furthest, message or "every proposal failed", furthest, attempts,
-                             timer, base)
+        backend = InProcessBackend(self, cloud, whole, w, K, mu, seed, init, deadline, timer.ms,
+                                   limit=penetration_limit(noise), obstacles=obstacles,
+                                   seed_q=seed_q, max_normal_force=max_normal_force,
+                                   friction_margin=margin)
+        settings = LoopSettings(num_contacts=K, mu=mu, seed=seed, segmentation=seg_cfg,
+                                max_attempts=c.max_attempts, adapt_rounds=c.adapt_rounds)
+        outcome = run_synthesis(backend, cloud, settings, deadline, timer.ms)
+        if outcome.success:
+            return self._success(outcome.refinement.contacts, outcome.ik.solution,
+                                 backend.labels, outcome.attempts, timer, base)
+        return SynthesisResult(False, outcome.status, outcome.message,
+                               failed_stage=outcome.failed_stage, attempts=outcome.attempts,
+                               timing_ms=timer.totals(), **base)
 
     def _success(self, refined, ik, labels, attempts, timer, base) -> SynthesisResult:
         contacts = tuple(
@@ -336,13 +368,6 @@ class ContactSynthesizer:
             contacts=contacts, wrench_achieved=refined.wrench_achieved,
             optimization_distance=refined.optimization_distance, timing_ms=timer.totals(),
             attempts=attempts, **base)
-
-    @staticmethod
-    def _failure(status, message, furthest, attempts, timer, base) -> SynthesisResult:
-        stage = {"INFEASIBLE_WRENCH": "optimization", "OPTIMIZATION_FAILED": "optimization",
-                 "NO_IK_SOLUTION": "ik"}.get(furthest, "")
-        return SynthesisResult(False, status, message, failed_stage=stage, attempts=attempts,
-                               timing_ms=timer.totals(), **base)
 
 
 def failure_result(exc: BaseException, robot: str, wrench=None) -> SynthesisResult:

@@ -1,5 +1,6 @@
-"""The pipeline's stages one call at a time: ContactSynthesizer.synthesize (pipeline.py)
-runs its loop over these, and the distributed nodes call them one service at a time.
+"""The pipeline's stages one call at a time: the synthesis loop (synthesis_loop.py) runs
+over these in process (pipeline.InProcessBackend), and the distributed nodes call them one
+service at a time (nodes/distributed.RosBackend).
   bounded_cloud      the seeded subsample of clouds above max_points, smoothed, and its
                      depth noise (penetration_limit: the acceptance margin it needs)
   ProposalStage      decide_region_sets + initializer.propose over the feasible sets, best
@@ -11,6 +12,7 @@ runs its loop over these, and the distributed nodes call them one service at a t
                      the cloud, VERIFY_SAMPLING / penetration_limit; coal self-collision;
                      obstacles) and the paper's null-space step (push_out) as polish; a
                      fixed-base arm falls back to the paper's IK (solve_contact_ik)
+  adapted_contacts   where the contacts move after a failed IK (its best clear row)
   further_failure    which of two failures got further down the pipeline (the status
                      reported when nothing succeeds)
 Deadlines (issue #23): every stage function takes an optional `deadline`
@@ -77,7 +79,7 @@ BATCH_IK_ARM = BatchIKConfig(seeds=48, iterations=45, halving=((16, 16), (28, 4)
                              check_from=16)
 VERIFY_CANDIDATES = 3
 
-# Adaptation (pipeline.py): the refinement from contacts moved to where the robot reaches
+# Adaptation (synthesis_loop.py): the refinement from contacts moved to where the robot reaches
 # keeps them near there (a small trust region), so they stay reachable.
 ADAPT_REFINE = RefineConfig(s0=0.003, s_max=0.005)
 ADAPT_SNAP = 0.015  # [m] a fingertip farther than this from its region's surface: no move
@@ -212,24 +214,27 @@ def iter_proposals(initializer, cloud: ObjectCloud, regions: Regions, feasible: 
             yield region_set, np.asarray(proposal, dtype=np.int64)
 
 
-def adapted_contacts(robot: RobotModel, ik: IKResult, refined: RefineResult,
+def adapted_contacts(robot: RobotModel, ik: IKResult, contact_indices: np.ndarray,
                      surfaces: RegionSurfaces, labels: np.ndarray) -> np.ndarray | None:
     """Cloud indices [K] of the points, in each contact's own region, nearest to where the
     failed IK's best collision-free row (IKResult.clear_q) put the links' contact points
     (the paper's interleave: the contacts follow the robot); None without such a row, when
-    a link point is more than ADAPT_SNAP off its region's surface, or nothing would move."""
-    if ik.clear_q is None or len(ik.clear_assignment) != len(refined.contact_indices):
+    a link point is more than ADAPT_SNAP off its region's surface, or nothing would move.
+    contact_indices [K]: the refined contacts' cloud indices (RefineResult.contact_indices)
+    in the cloud `surfaces` and `labels` are of."""
+    contact_indices = np.asarray(contact_indices, dtype=np.int64)
+    if ik.clear_q is None or len(ik.clear_assignment) != len(contact_indices):
         return None
     frames = [robot.contact_surfaces[name].frame_id for name in ik.clear_assignment]
     tips = robot.point_positions(ik.clear_q, frames, ik.clear_link_points)
     out = []
-    for tip, index in zip(tips, refined.contact_indices):
+    for tip, index in zip(tips, contact_indices):
         moved = surfaces.nearest(int(labels[index]), tip)
         if np.linalg.norm(surfaces.points[moved] - tip) > ADAPT_SNAP:
             return None
         out.append(moved)
     out = np.asarray(out, dtype=np.int64)
-    return None if np.array_equal(out, refined.contact_indices) else out
+    return None if np.array_equal(out, contact_indices) else out
 
 
 def contact_cloud(cloud: ObjectCloud, obstacles: Obstacles | None,
@@ -316,21 +321,22 @@ class IKStage:
         stride = max(1, config.avoidance_stride)
         self._rank_samples = (robot.link_samples.frame_ids[::stride],
                               robot.link_samples.points[::stride])
-        self._env_key: tuple | None = None
+        self._env_key: tuple[PotentialField, Obstacles | None] | None = None
         self._env: EnvironmentSDF | None = None
 
     def environment(self, field: PotentialField, obstacles: Obstacles | None = None
                     ) -> EnvironmentSDF:
         """The grid signed distance of this cloud (and obstacles), built once per field."""
-        key = (id(field), id(obstacles))
-        if self._env_key != key or self._env is None:
+        # keyed by the objects themselves, held: an id() could be a freed field's
+        key = self._env_key
+        if key is None or key[0] is not field or key[1] is not obstacles or self._env is None:
             grid = object_sdf(field)
             box = None
             if obstacles is not None and len(obstacles.points):
                 reach = robot_reach(self.robot)
                 box = (field.points.min(axis=0) - reach, field.points.max(axis=0) + reach)
             self._env = EnvironmentSDF(grid, obstacles, box)
-            self._env_key = key
+            self._env_key = (field, obstacles)
         return self._env
 
     def solve(self, positions: np.ndarray, normals: np.ndarray, field: PotentialField,

@@ -1,13 +1,15 @@
 """The synthesis loop over ROS: ProposeContacts -> RefineContacts -> SolveContactIK.
 
-The same loop as ContactSynthesizer.synthesize (pipeline.py), with its stages behind the
-inference / refinement / IK services (unicontact_planner.stages holds their bodies):
-  segment here (seeded, S regions; S halved down to max(K, MIN_REGIONS) while no region
-  set is feasible) -> ProposeContacts for the first P proposals (P =
-  proposals_per_set, doubled whenever they are used up: the answer is a prefix of one
-  seeded sequence, so the proposals tried are exactly the in-process ones) -> per proposal,
-  while the time budget lasts: RefineContacts; on success SolveContactIK with seed + attempt;
-  the first accepted IK wins, else the failure that got furthest.
+The one loop (synthesis_loop.run_synthesis, as ContactSynthesizer runs it in process)
+with its stages behind the inference / refinement / IK services (RosBackend; the
+stage nodes call the same functions of unicontact_planner.stages):
+  segmentation here; proposals = ProposeContacts for the first P (P = proposals_per_set,
+  doubled whenever they are used up: the answer is a prefix of one seeded sequence, so
+  the proposals tried are exactly the in-process ones); refinement = RefineContacts
+  (`adapted`: the adaptation round's trust region); IK = SolveContactIK with the
+  pipeline's penetration limit for the cloud's depth noise, the warm start, and the
+  contacts' cloud indices, from which ik_node computes where they move (adapted_indices)
+  and the configuration to start from next (clear_q).
 The request's deadline (task.deadline: timeout_sec from its arrival, issue #23) bounds
 everything: segmentation checks it, no proposal starts after it, and every call waits at
 most until it (and at most its own *_timeout_s), so a stage node that dies or hangs
@@ -26,6 +28,7 @@ import functools
 import threading
 import time
 from dataclasses import replace
+from typing import Any, Callable
 
 import numpy as np
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -34,20 +37,21 @@ from unicontact_msgs.msg import SegmentedObject
 from unicontact_msgs.srv import ProposeContacts, RefineContacts, SolveContactIK
 
 from unicontact_perception.deadline import Deadline
-from unicontact_perception.errors import ERROR_CODES, Timeout, UniContactError
+from unicontact_perception.errors import ERROR_CODES, Timeout
+from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.ros_conversions import regions_from_labels
-from unicontact_perception.segmentation import SegmentationConfig, segment
+from unicontact_perception.segmentation import Regions, SegmentationConfig
 
-from ..pipeline import MIN_REGIONS, ContactResult, SynthesisResult
-
+from ..pipeline import ContactResult, SynthesisResult
 from ..robots import load_robot
 from ..robots.catalog import bundled_specs
 from ..ros_conversions import (contact_arrays, fill_scene64, fill_segmented_object64,
                                joint_state_dict, pose_arrays, set_joint_state, set_wrench,
                                wrench_array, xyz)
 from .common import RELIABLE
-from ..stages import (bounded_cloud, contact_cloud, further_failure, no_proposal_failure,
-                      penetration_limit)
+from ..stages import bounded_cloud, contact_cloud, penetration_limit
+from ..synthesis_loop import (IKAttempt, LoopSettings, Refinement, StageFailure, StageTracker,
+                              run_synthesis)
 
 STATUS_OF = {v: k for k, v in ERROR_CODES.items()}
 
@@ -55,19 +59,18 @@ STATUS_OF = {v: k for k, v in ERROR_CODES.items()}
 @functools.lru_cache(maxsize=1)
 def _bundled_names() -> frozenset:
     return frozenset(bundled_specs())
+
+
 # The refinement's own outcomes; any other code is a failure of the call itself.
 REFINE_OUTCOMES = {ERROR_CODES[s] for s in ("SUCCESS", "INFEASIBLE_WRENCH", "OPTIMIZATION_FAILED")}
 
-
-class StageFailure(UniContactError):
-    """A stage call failed for a reason other than the stage's own outcome."""
-
-    def __init__(self, status: str, message: str, stage: str) -> None:
-        super().__init__(message, stage=stage)
-        self.status, self.stage = status, stage
+__all__ = ["DistributedSynthesis", "RosBackend", "StageFailure"]
 
 
 class DistributedSynthesis:
+    """synthesis_node's distributed mode: the stage service clients (on `node`), the
+    pipeline settings (config: a SynthesisConfig) and the node's parameters."""
+
     def __init__(self, node, config, params: dict) -> None:
         self.node, self.config, self.p = node, config, params
         group = ReentrantCallbackGroup()
@@ -115,6 +118,26 @@ class DistributedSynthesis:
                                stage)
         return future.result()
 
+
+    def timed_call(self, stage: str, request, deadline: Deadline, ms: dict[str, float],
+                   ticket: StageTracker | None,
+                   work_ms: Callable[[Any], dict[str, float]] | None = None):
+        """_call, its wall time charged to ms: to the stages by `work_ms(response)` (what
+        the service reports as its own work, the rest to "setup": transport, a first
+        model build) or, without work_ms, all to `stage`; a failed call's to `stage`."""
+        start = time.perf_counter()
+        try:
+            response = self._call(stage, request, deadline, ticket)
+        except StageFailure:
+            ms[stage] += (time.perf_counter() - start) * 1e3
+            raise
+        wall = (time.perf_counter() - start) * 1e3
+        work = {stage: wall} if work_ms is None else work_ms(response)
+        for name, value in work.items():
+            ms[name] += value
+        ms["setup"] += max(0.0, wall - sum(work.values()))
+        return response
+
     def solve(self, task, robot: str, locked: dict | None, ticket=None) -> dict:
         """Result JSON (SynthesisResult.to_json()) of one robot; never raises for a stage.
         ticket (request_pool.Ticket): its `stage` follows the calls (a late answer names it)."""
@@ -122,156 +145,38 @@ class DistributedSynthesis:
         deadline = task.deadline or Deadline.after(task.budget_s)
         ms = {"segmentation": 0.0, "region_sets": 0.0, "initialization": 0.0,
               "optimization": 0.0, "ik": 0.0, "setup": 0.0}  # setup: not charged to the budget
-        w, mu, K, seed = task.wrench, task.mu, task.num_contacts, task.seed
         if robot not in _bundled_names():  # UnknownRobot before any call (bundled: known)
             load_robot(robot, list(task.contact_frames) or None)
-        whole, noise = bounded_cloud(task.cloud, self.config, seed)
-        depth_limit = penetration_limit(noise)  # the IK node sees the smoothed cloud only
+        whole, noise = bounded_cloud(task.cloud, self.config, task.seed)
         # contacts only where they can be approached clear of the scene (as the pipeline);
         # the IK node avoids the whole cloud and the scene
         cloud = contact_cloud(whole, task.obstacles(self.p["scene_clearance_m"]),
                               self.config.approach_distance)
-        ik_whole = None if cloud is whole else fill_scene64(
-            fill_segmented_object64(SegmentedObject(), whole, regions_from_labels(
-                whole, np.zeros(whole.num_points, dtype=np.int64), num_regions=1)),
-            task.support_plane, task.scene_points, task.support_outline)
-        base = dict(robot=robot, wrench_target=w, mu=mu, com=np.asarray(cloud.com))
+        backend = RosBackend(self, task, robot, locked, whole, cloud, penetration_limit(noise),
+                             deadline, ms, ticket)
+        c = self.config
+        settings = LoopSettings(
+            num_contacts=task.num_contacts, mu=task.mu, seed=task.seed,
+            segmentation=replace(c.segmentation or SegmentationConfig(),
+                                 num_regions=c.num_regions, seed=task.seed),
+            max_attempts=c.max_attempts, adapt_rounds=c.adapt_rounds)
+        base = dict(robot=robot, wrench_target=task.wrench, mu=task.mu,
+                    com=np.asarray(cloud.com))
 
         def result(success, status, message, stage="", **extra) -> dict:
             timing = {**ms, "total": (time.perf_counter() - start) * 1e3}  # wall, set-up included
             return SynthesisResult(success, status, message, failed_stage=stage,
                                    timing_ms=timing, **base, **extra).to_json()
 
-        seg_cfg = replace(self.config.segmentation or SegmentationConfig(),
-                          num_regions=self.config.num_regions, seed=seed)
-        seed_state = set_joint_state(JointState(), locked or {})
-        furthest, message, attempts, tried = "INFEASIBLE_WRENCH", "", 0, 0
-        limit = self.config.proposals_per_set
         try:
-            # Fewer, larger regions while no set of K of them is feasible (as the pipeline).
-            num_regions = seg_cfg.num_regions
-            while True:
-                t = time.perf_counter()
-                if ticket is not None:
-                    ticket.stage = "segmentation"
-                regions = segment(cloud, replace(seg_cfg, num_regions=num_regions), deadline)
-                obj = fill_segmented_object64(SegmentedObject(), cloud, regions)
-                ik_obj = ik_whole or fill_scene64(obj, task.support_plane, task.scene_points,
-                                                  task.support_outline)
-                ms["segmentation"] += (time.perf_counter() - t) * 1e3
-                proposals = self._propose(obj, w, robot, K, mu, seed, task.init, limit, ms,
-                                          deadline, ticket)
-                if proposals is not None or num_regions <= max(K, MIN_REGIONS):
-                    break
-                num_regions = max(num_regions // 2, K, MIN_REGIONS)
-            if proposals is None:
-                return result(False, "INFEASIBLE_WRENCH",
-                              f"no set of {K} contact regions can produce the wrench "
-                              f"(S={regions.num_regions}, mu={mu})", "region_sets", attempts=0)
-            while True:
-                if proposals is None:  # cannot happen: the same object was feasible
-                    raise StageFailure("INTERNAL_ERROR", "region sets changed", "region_sets")
-                for indices in proposals[tried:]:
-                    if deadline.expired():
-                        return self._failure("TIMED_OUT", f"time budget {deadline.budget_s:g} s "
-                                             f"spent; furthest failure: {furthest} {message}",
-                                             furthest, attempts, result)
-                    attempts += 1
-                    refined = self._refine(obj, w, indices, mu, task.max_normal_force, ms,
-                                           deadline, ticket)
-                    if refined.error_code != ERROR_CODES["SUCCESS"]:
-                        furthest, message = further_failure(furthest, message,
-                                                     STATUS_OF[refined.error_code],
-                                                     refined.error_message)
-                        continue
-                    ik = self._ik(ik_obj, refined.contacts, robot, task.contact_frames, seed_state,
-                                  seed + attempts, ms, deadline, ticket)
-                    if ik.error_code != ERROR_CODES["SUCCESS"]:
-                        furthest, message = further_failure(furthest, message, "NO_IK_SOLUTION",
-                                                     ik.error_message)
-                        continue
-                    if ik.max_penetration > depth_limit:
-                        furthest, message = further_failure(
-                            furthest, message, "NO_IK_SOLUTION",
-                            f"robot {ik.max_penetration * 1e3:.1f} mm inside the object "
-                            f"(limit {depth_limit * 1e3:.1f} mm for its depth noise)")
-                        continue
-                    return self._success(refined, ik, attempts, result)
-                tried = len(proposals)
-                if len(proposals) < limit:  # every feasible set has been proposed for
-                    if attempts == 0:
-                        status, text, stage = no_proposal_failure(None, task.init)
-                        return result(False, status, text, stage, attempts=0)
-                    return self._failure(furthest, message or "every proposal failed", furthest,
-                                         attempts, result)
-                limit *= 2
-                proposals = self._propose(obj, w, robot, K, mu, seed, task.init, limit, ms,
-                                          deadline, ticket)
-        except StageFailure as exc:
-            return result(False, exc.status, str(exc), exc.stage, attempts=attempts)
+            outcome = run_synthesis(backend, cloud, settings, deadline, ms, ticket)
         except Timeout as exc:  # segmentation noticed the deadline
             return result(False, exc.status, str(exc), str(exc.details.get("stage", "")),
-                          attempts=attempts)
-
-    def _propose(self, obj, w, robot, K, mu, seed, init, limit, ms, deadline, ticket):
-        """[K] index arrays of the first `limit` proposals; None when no set is feasible."""
-        req = ProposeContacts.Request(object=obj, robot=robot, num_contacts=K,
-                                      friction_coefficient=mu, max_proposals=min(limit, 65535),
-                                      seed=seed, init=init)
-        set_wrench(req.target_wrench, w)
-        t = time.perf_counter()
-        try:
-            res = self._call("initialization", req, deadline, ticket)
-        except StageFailure:
-            ms["initialization"] += (time.perf_counter() - t) * 1e3
-            raise
-        wall = (time.perf_counter() - t) * 1e3
-        region_ms, init_ms = (list(res.stage_times_ms) + [0.0, 0.0])[:2]
-        ms["region_sets"] += region_ms
-        ms["initialization"] += init_ms
-        ms["setup"] += max(0.0, wall - region_ms - init_ms)  # transport, initializer build
-        if res.error_code == ERROR_CODES["INFEASIBLE_WRENCH"]:
-            return None
-        if res.error_code != ERROR_CODES["SUCCESS"]:
-            raise StageFailure(STATUS_OF.get(res.error_code, "INTERNAL_ERROR"),
-                               res.error_message, "initialization")
-        flat = np.asarray(res.point_indices, dtype=np.int64)
-        return [flat[i:i + K] for i in range(0, flat.size, K)]
-
-    def _refine(self, obj, w, indices, mu, max_normal_force, ms, deadline, ticket):
-        req = RefineContacts.Request(object=obj, point_indices=[int(i) for i in indices],
-                                     friction_coefficient=mu,
-                                     max_normal_force=float(max_normal_force or 0.0))
-        set_wrench(req.target_wrench, w)
-        t = time.perf_counter()
-        try:
-            res = self._call("optimization", req, deadline, ticket)
-        finally:
-            ms["optimization"] += (time.perf_counter() - t) * 1e3
-        if res.error_code not in REFINE_OUTCOMES:
-            raise StageFailure(STATUS_OF.get(res.error_code, "INTERNAL_ERROR"),
-                               res.error_message, "optimization")
-        return res
-
-    def _ik(self, obj, contacts, robot, frames, seed_state, seed, ms, deadline, ticket):
-        req = SolveContactIK.Request(object=obj, contacts=contacts, robot=robot,
-                                     contact_frames=list(frames), seed_state=seed_state, seed=seed)
-        t = time.perf_counter()
-        try:
-            res = self._call("ik", req, deadline, ticket)
-        except StageFailure:
-            ms["ik"] += (time.perf_counter() - t) * 1e3
-            raise
-        wall = (time.perf_counter() - t) * 1e3
-        ms["ik"] += res.time_ms
-        ms["setup"] += max(0.0, wall - res.time_ms)  # transport, a first model build
-        if res.error_code not in (ERROR_CODES["SUCCESS"], ERROR_CODES["NO_IK_SOLUTION"]):
-            raise StageFailure(STATUS_OF.get(res.error_code, "INTERNAL_ERROR"),
-                               res.error_message, "ik")
-        return res
-
-    @staticmethod
-    def _success(refined, ik, attempts, result) -> dict:
+                          attempts=0)
+        if not outcome.success:
+            return result(False, outcome.status, outcome.message, outcome.failed_stage,
+                          attempts=outcome.attempts)
+        refined, ik = outcome.refinement.contacts, outcome.ik.solution
         positions, normals, forces = contact_arrays(refined.contacts)
         contacts = tuple(ContactResult(position=positions[i], normal=normals[i], force=forces[i],
                                        link=c.link, link_point=xyz(c.link_point),
@@ -283,10 +188,117 @@ class DistributedSynthesis:
                       joint_positions=joint_state_dict(ik.solution.joint_state), contacts=contacts,
                       wrench_achieved=wrench_array(refined.contacts.wrench_achieved),
                       optimization_distance=float(refined.contacts.optimization_distance),
-                      attempts=attempts)
+                      attempts=outcome.attempts)
 
-    @staticmethod
-    def _failure(status, message, furthest, attempts, result) -> dict:
-        stage = {"INFEASIBLE_WRENCH": "optimization", "OPTIMIZATION_FAILED": "optimization",
-                 "NO_IK_SOLUTION": "ik"}.get(furthest, "")
-        return result(False, status, message, stage, attempts=attempts)
+
+class RosBackend:
+    """The synthesis loop's stages as service calls (synthesis_loop.SynthesisBackend):
+    one request of DistributedSynthesis for one robot. whole: the bounded cloud the robot
+    avoids; cloud: the contact cloud; limit [m]: the accepted depth for the cloud's depth
+    noise (stages.penetration_limit: the IK node sees the smoothed cloud only);
+    friction_margin: sent with every refinement, None: refinement_node's parameter."""
+
+    def __init__(self, synthesis: DistributedSynthesis, task, robot: str, locked: dict | None,
+                 whole: ObjectCloud, cloud: ObjectCloud, limit: float, deadline: Deadline,
+                 ms: dict[str, float], ticket: StageTracker | None = None,
+                 friction_margin: float | None = None) -> None:
+        self.synthesis, self.task, self.robot, self.cloud = synthesis, task, robot, cloud
+        self.limit, self.deadline, self.ms, self.ticket = limit, deadline, ms, ticket
+        self.friction_margin = friction_margin
+        self.seed_state = set_joint_state(JointState(), locked or {})
+        # the object the contacts lie on (set by propose) and what the IK node avoids: the
+        # whole cloud (one region) and the scene when it is larger than the contact cloud
+        self.obj: SegmentedObject | None = None
+        self.whole_obj = None if cloud is whole else self._with_scene(fill_segmented_object64(
+            SegmentedObject(), whole, regions_from_labels(
+                whole, np.zeros(whole.num_points, dtype=np.int64), num_regions=1)))
+
+    def _with_scene(self, msg: SegmentedObject) -> SegmentedObject:
+        t = self.task
+        return fill_scene64(msg, t.support_plane, t.scene_points, t.support_outline)
+
+    def fetch_proposals(self, limit: int):
+        """The ProposeContacts response for the first `limit` proposals on self.obj."""
+        t = self.task
+        req = ProposeContacts.Request(object=self.obj, robot=self.robot,
+                                      num_contacts=t.num_contacts, friction_coefficient=t.mu,
+                                      max_proposals=min(limit, 65535), seed=t.seed, init=t.init)
+        set_wrench(req.target_wrench, t.wrench)
+        res = self.synthesis.timed_call(
+            "initialization", req, self.deadline, self.ms, self.ticket,
+            lambda r: dict(zip(("region_sets", "initialization"),
+                               (list(r.stage_times_ms) + [0.0, 0.0])[:2])))
+        if res.error_code not in (ERROR_CODES["SUCCESS"], ERROR_CODES["INFEASIBLE_WRENCH"]):
+            raise StageFailure(STATUS_OF.get(res.error_code, "INTERNAL_ERROR"),
+                               res.error_message, "initialization")
+        return res
+
+    def propose(self, regions: Regions) -> _RosProposals | None:
+        self.obj = self._with_scene(fill_segmented_object64(SegmentedObject(), self.cloud,
+                                                            regions))
+        limit = self.synthesis.config.proposals_per_set
+        res = self.fetch_proposals(limit)
+        if res.error_code == ERROR_CODES["INFEASIBLE_WRENCH"]:
+            return None
+        return _RosProposals(self, res, limit)
+
+    def refine(self, indices: np.ndarray, adapted: bool) -> Refinement:
+        t = self.task
+        req = RefineContacts.Request(object=self.obj, point_indices=[int(i) for i in indices],
+                                     friction_coefficient=t.mu,
+                                     max_normal_force=float(t.max_normal_force or 0.0),
+                                     adapted=bool(adapted),
+                                     use_friction_margin=self.friction_margin is not None,
+                                     friction_margin=float(self.friction_margin or 0.0))
+        set_wrench(req.target_wrench, t.wrench)
+        res = self.synthesis.timed_call("optimization", req, self.deadline, self.ms, self.ticket)
+        if res.error_code not in REFINE_OUTCOMES:
+            raise StageFailure(STATUS_OF.get(res.error_code, "INTERNAL_ERROR"),
+                               res.error_message, "optimization")
+        return Refinement(STATUS_OF[res.error_code], res.error_message, res)
+
+    def solve_ik(self, contacts, seed: int, warm_q: np.ndarray | None) -> IKAttempt:
+        req = SolveContactIK.Request(
+            object=self.whole_obj or self.obj, contacts=contacts.contacts, robot=self.robot,
+            contact_frames=list(self.task.contact_frames), seed_state=self.seed_state,
+            seed=int(seed), penetration_limit=float(self.limit),
+            warm_q=[] if warm_q is None else [float(v) for v in warm_q],
+            point_indices=[int(i) for i in contacts.point_indices])
+        if self.whole_obj is not None:
+            req.contact_object = self.obj
+        res = self.synthesis.timed_call("ik", req, self.deadline, self.ms, self.ticket,
+                                        lambda r: {"ik": r.time_ms})
+        if res.error_code == ERROR_CODES["SUCCESS"]:
+            return IKAttempt("", res)
+        if res.error_code != ERROR_CODES["NO_IK_SOLUTION"]:
+            raise StageFailure(STATUS_OF.get(res.error_code, "INTERNAL_ERROR"),
+                               res.error_message, "ik")
+        adapted = np.asarray(res.adapted_indices, dtype=np.int64)
+        clear_q = np.asarray(res.clear_q, dtype=np.float64)
+        return IKAttempt(res.error_message, res, adapted if adapted.size else None,
+                         clear_q if clear_q.size else None)
+
+
+class _RosProposals:
+    """ProposeContacts answers as one lazily extended sequence: a prefix of `limit`
+    proposals, fetched again twice as long when it is used up (the same seeded sequence,
+    so the proposals read are the in-process ones)."""
+
+    def __init__(self, backend: RosBackend, response, limit: int) -> None:
+        self._backend, self._limit = backend, limit
+        self.feasible_sets, self.init = int(response.feasible_sets), str(response.init)
+        self._take(response)
+
+    def _take(self, response) -> None:
+        K = self._backend.task.num_contacts
+        self._drawn = np.asarray(response.point_indices, dtype=np.int64).reshape(-1, K)
+
+    def get(self, index: int) -> np.ndarray | None:
+        if index >= len(self._drawn) == self._limit:  # a full prefix: there may be more
+            self._limit = max(2 * self._limit, index + 1)
+            response = self._backend.fetch_proposals(self._limit)
+            if response.error_code == ERROR_CODES["INFEASIBLE_WRENCH"]:
+                raise StageFailure("INTERNAL_ERROR", "region sets changed between calls on "
+                                   "the same object", "region_sets")
+            self._take(response)
+        return self._drawn[index] if index < len(self._drawn) else None

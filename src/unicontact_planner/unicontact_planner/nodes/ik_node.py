@@ -30,6 +30,7 @@ from unicontact_perception.errors import ERROR_CODES, InvalidInput, status_of
 from unicontact_perception.limits import check_contacts
 
 from ..ik.solver import PotentialField
+from ..refine.trust_region import RegionSurfaces
 from ..ik.object_sdf import SCENE_CLEARANCE, scene_obstacles
 from ..robots import load_robot
 from ..ros_conversions import (contact_arrays, joint_state_dict, scene_from_msg,
@@ -37,7 +38,7 @@ from ..ros_conversions import (contact_arrays, joint_state_dict, scene_from_msg,
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node,
                      request_deadline)
-from ..stages import IKStage, locked_joints
+from ..stages import VERIFY_PENETRATION, IKStage, adapted_contacts, locked_joints
 
 PARAMS = {
     "preload_robots": Param("", "comma-separated robots built at start-up"),
@@ -52,12 +53,27 @@ def _decode(msg):
     return cloud, PotentialField(cloud.points, cloud.normals)
 
 
+def _decode_regions(msg):
+    """(labels [N], RegionSurfaces) of the object the contacts lie on (adaptation)."""
+    cloud, regions = segmented_object_from_msg64(msg)
+    return regions.labels, RegionSurfaces(cloud.points, cloud.normals, regions.labels)
+
+
+def _penetration_limit(value: float) -> float:
+    """A request's penetration_limit [m]; 0 = VERIFY_PENETRATION (InvalidInput if < 0)."""
+    limit = float(value)
+    if not (np.isfinite(limit) and limit >= 0):
+        raise InvalidInput(f"penetration_limit must be >= 0 [m] (0 = default), got {limit}")
+    return limit or VERIFY_PENETRATION
+
+
 class IKNode(Node):
     def __init__(self) -> None:
         super().__init__("ik_node")
         self.p = declare_parameters(self, PARAMS)
         self.stats = StageStats()
         self.objects = LastObject(_decode)
+        self.contact_objects = LastObject(_decode_regions)
         self._stages: dict[tuple, IKStage] = {}
         self._lock = threading.Lock()
         robots = [r.strip() for r in self.p["preload_robots"].split(",") if r.strip()]
@@ -102,11 +118,21 @@ class IKNode(Node):
             plane, points, outline = scene_from_msg(request.object)
             obstacles = scene_obstacles(plane, points, cloud.com,
                                         self.p["scene_clearance_m"], outline)
+            limit = _penetration_limit(request.penetration_limit)
+            warm = np.asarray(request.warm_q, dtype=np.float64)
+            if warm.size not in (0, stage.robot.model.nq):
+                raise InvalidInput(f"warm_q has {warm.size} values; {request.robot} has "
+                                   f"nq = {stage.robot.model.nq}")
             solve_start = time.perf_counter()  # time_ms: the solve, not a first model build
             ik, failure = stage.solve(positions, normals, field, int(request.seed),
                                       None if deadline is None else deadline.remaining(),
-                                      obstacles=obstacles)
+                                      limit, obstacles=obstacles,
+                                      warm=(warm,) if warm.size else ())
             self._fill(response, request, ik, cloud.frame)
+            if failure and len(request.point_indices):
+                adapted = self._adapted(request, stage, ik, positions.shape[0])
+                response.adapted_indices = [] if adapted is None else [int(i) for i in adapted]
+                response.clear_q = [] if ik.clear_q is None else [float(v) for v in ik.clear_q]
             status = "NO_IK_SOLUTION" if failure else "SUCCESS"
             response.error_code = ERROR_CODES[status]
             response.error_message = failure
@@ -117,6 +143,19 @@ class IKNode(Node):
             response.time_ms = elapsed_ms(start)
         self.stats.record(status, {"ik": response.time_ms, "total": elapsed_ms(start)})
         return response
+
+    def _adapted(self, request, stage: IKStage, ik, num_contacts: int):
+        """stages.adapted_contacts of a failed IK: where in the contact object (the
+        request's contact_object, else its object) the contacts move; InvalidInput when
+        point_indices do not name one point of it per contact."""
+        msg = request.contact_object if int(request.contact_object.cloud.width) * int(
+            request.contact_object.cloud.height) else request.object
+        labels, surfaces = self.contact_objects.get(msg)
+        indices = np.asarray(request.point_indices, dtype=np.int64)
+        if indices.size != num_contacts or indices.min() < 0 or indices.max() >= labels.size:
+            raise InvalidInput(f"point_indices must be {num_contacts} indices into the "
+                               f"{labels.size}-point contact object, got {indices.tolist()}")
+        return adapted_contacts(stage.robot, ik, indices, surfaces, labels)
 
     @staticmethod
     def _fill(response, request, ik, frame: str) -> None:

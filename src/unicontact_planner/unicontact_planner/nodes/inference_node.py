@@ -79,10 +79,11 @@ class InferenceNode(Node):
             w, mu = request_wrench_and_mu(request.target_wrench, request.friction_coefficient)
             K = check_contacts(int(request.num_contacts))  # bounded before work
             limit = int(request.max_proposals) or self.p["max_proposals"]
+            init = str(request.init).strip() or self.p["init"]
             pairs, feasible, times = self.stage.propose(
-                cloud, regions, w, str(request.robot), K, mu,
-                int(request.seed), str(request.init).strip() or self.p["init"], limit,
+                cloud, regions, w, str(request.robot), K, mu, int(request.seed), init, limit,
                 deadline)
+            response.feasible_sets, response.init = int(feasible), init
             response.region_sets = [RegionSet(regions=list(s.regions), feasible=s.feasible,
                                               margin=float(s.margin)) for s, _ in pairs]
             response.point_indices = [int(i) for _, p in pairs for i in p]

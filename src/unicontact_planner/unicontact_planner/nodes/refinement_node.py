@@ -28,7 +28,7 @@ from ..ros_conversions import (fill_refined_contacts, request_max_normal_force,
 from .common import (RELIABLE, DiagnosticsPublisher, LastObject, Param, StageStats,
                      declare_parameters, elapsed_ms, error_answer, main as run_node,
                      request_deadline)
-from ..stages import refine_stage
+from ..stages import ADAPT_REFINE, refine_stage
 
 PARAMS = {"diagnostics_period_s": Param(1.0, "/diagnostics period [s]", 0.05, 60.0),
           "friction_margin": Param(DEFAULT_FRICTION_MARGIN, "forces planned in the cones of "
@@ -61,9 +61,12 @@ class RefinementNode(Node):
             f_max = request_max_normal_force(request.max_normal_force)
             indices = np.asarray(request.point_indices, dtype=np.int64)
             check_contacts(indices.size)  # bounded before work (limits.py)
+            margin = (request.friction_margin if request.use_friction_margin
+                      else self.p["friction_margin"])  # refine_stage checks its range
             refined = refine_stage(cloud, regions.labels, indices, w, mu, surfaces,
+                                   ADAPT_REFINE if request.adapted else None,
                                    deadline=deadline, max_normal_force=f_max,
-                                   friction_margin=self.p["friction_margin"])
+                                   friction_margin=margin)
             fill_refined_contacts(response.contacts, refined, regions.labels, w, cloud.com, mu,
                                   cloud.frame)
             response.point_indices = [int(i) for i in refined.contact_indices]

@@ -267,6 +267,7 @@ def fill_response(response, result: dict, frame: str, stamp=None, reachable=()):
     response.stage_names = list(STAGE_NAMES)
     response.stage_times_ms = [float(timing.get(k, 0.0)) for k in STAGE_NAMES]
     response.reachable_arms = list(reachable)
+    response.attempts = min(int(result.get("attempts", 0)), 65535)
     return response
 
 
