@@ -173,15 +173,24 @@ def test_distributed_and_in_process_agree(answers):
 # preloaded HAND), bench_tasks(4, seed=0, partial_fraction=0.0, num_points=1024) sent as
 # this request's float32 cloud; attempts as the in-process pipeline gave them:
 # - superquadric_3, "combined" wrench, seed 0: the first 5 proposals fail and the 6th
-#   succeeds, after 3 failed IKs of which 2 were followed by adaptation rounds (the
-#   contacts moved, the forces re-solved with ADAPT_REFINE, the IK warm-started);
+#   succeeds; 1-2 of the failed IKs are followed by adaptation rounds (the contacts
+#   moved, the forces re-solved with ADAPT_REFINE, the IK warm-started: how many
+#   depends on proxsuite's last bits, architecture.md "Reproducibility"; the answer
+#   was the same in each of 5 in-process runs with the heap laid out differently);
 # - sphere_0, "lift", seed 0, max_normal_force 0.5 N: no refinement can lift it, so the
 #   whole work budget (max_attempts = 24, proposals fetched in 4 doubling prefixes) is
 #   spent and the answer is OPTIMIZATION_FAILED in stage optimization.
-# (task index, seed, max_normal_force [N] or 0, status, attempts, failed_stage)
+# - the `sphere` cloud on a table (support plane 5 mm under it), lift, seed 1: the first
+#   IK fails and its adaptation round succeeds (attempt 1); the table leaves only part
+#   of the cloud as contacts, so ik_node adapts on the contact object it is sent.
+# task: the index in bench_tasks, or None for the sphere; max_normal_force [N] (0: none)
 LATER_CASES = {
-    "adapted_and_later_proposal": (3, 0, 0.0, "SUCCESS", 6, ""),
-    "every_attempt_fails": (0, 0, 0.5, "OPTIMIZATION_FAILED", 24, "optimization"),
+    "adapted_and_later_proposal": dict(task=3, seed=0, status="SUCCESS", attempts=6),
+    "every_attempt_fails": dict(task=0, seed=0, max_normal_force=0.5,
+                                status="OPTIMIZATION_FAILED", attempts=24,
+                                stage="optimization"),
+    "adapted_on_a_table": dict(task=None, seed=1, support_plane=[0.0, 0.0, 1.0, RADIUS + 0.005],
+                               status="SUCCESS", attempts=1),
 }
 
 
@@ -193,17 +202,19 @@ def bench_clouds():
 
 
 @pytest.mark.parametrize("case", sorted(LATER_CASES))
-def test_both_modes_agree_beyond_the_first_attempt(client, bench_clouds, ready, case):
-    index, seed, f_max, status, attempts, stage = LATER_CASES[case]
-    task = bench_clouds[index]
+def test_both_modes_agree_beyond_the_first_attempt(client, bench_clouds, sphere, ready, case):
+    spec = LATER_CASES[case]
+    task = bench_clouds[spec["task"]] if spec["task"] is not None else None
+    cloud, wrench = (task.cloud, task.wrench) if task is not None else (sphere, LIFT)
     answers = {}
     for service in (DISTRIBUTED, IN_PROCESS):
-        req = synthesis_request(task.cloud, task.wrench, HAND, 3, seed=seed, timeout_sec=300.0)
-        req.max_normal_force = f_max
+        req = synthesis_request(cloud, wrench, HAND, 3, seed=spec["seed"], timeout_sec=300.0)
+        req.max_normal_force = spec.get("max_normal_force", 0.0)
+        req.support_plane = spec.get("support_plane", [])
         answers[service] = client.call(SynthesizeContacts, service, req, timeout=400.0)
     a = answers[DISTRIBUTED]
-    assert (a.error_code, a.attempts, a.failed_stage) == (C[status], attempts, stage), \
-        a.error_message
+    assert (a.error_code, a.attempts, a.failed_stage) == \
+        (C[spec["status"]], spec["attempts"], spec.get("stage", "")), a.error_message
     _assert_same_answer(a, answers[IN_PROCESS])
 
 
@@ -286,6 +297,18 @@ def test_stage_services_reject_bad_input_and_stay_up(graph, client, sphere, read
     assert answer.error_code in (C["SUCCESS"], C["NO_IK_SOLUTION"])
     assert (answer.error_code == C["SUCCESS"]) == (answer.error_message == "")
     assert len(answer.reach_error) == 3 and answer.solution.joint_state.name
+    # the adaptation's inputs (issue 24) are checked before any work
+    for bad in (dict(penetration_limit=-1.0), dict(warm_q=[0.0] * 3),
+                dict(point_indices=[0, 1]), dict(point_indices=[0, 1, 10**6])):
+        req = SolveContactIK.Request(object=obj, contacts=refined.contacts, robot=HAND, **bad)
+        response = client.call(SolveContactIK, IK, req, timeout=60.0)
+        assert response.error_code == C["INVALID_INPUT"], (bad, response.error_message)
+    req = RefineContacts.Request(object=obj, point_indices=list(good.point_indices[:3]),
+                                 use_friction_margin=True, friction_margin=0.95)
+    req.target_wrench.force.z = LIFT[2]
+    response = client.call(RefineContacts, REFINE, req, timeout=30.0)
+    assert response.error_code == C["INVALID_INPUT"] and "friction margin" in \
+        response.error_message
     graph.check_alive()
 
 

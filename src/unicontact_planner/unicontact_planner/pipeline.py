@@ -208,12 +208,12 @@ class InProcessBackend:
         self._charge("region_sets", start)
         if not feasible:
             return None
+        rng = np.random.default_rng(self.seed)
         self.labels = regions.labels
         self.surfaces = RegionSurfaces(self.cloud.points, self.cloud.normals, regions.labels)
         self.potential = PotentialField(self.whole.points, self.whole.normals)
         pairs = iter_proposals(self.initializer, self.cloud, regions, feasible, self.wrench,
-                               c.proposals_per_set, np.random.default_rng(self.seed),
-                               self.deadline)
+                               c.proposals_per_set, rng, self.deadline)
         return _LazyProposals(pairs, len(feasible), self.init, self)
 
     def refine(self, indices: np.ndarray, adapted: bool) -> Refinement:
@@ -233,17 +233,18 @@ class InProcessBackend:
     def solve_ik(self, contacts: RefineResult, seed: int, warm_q: np.ndarray | None
                  ) -> IKAttempt:
         start = time.perf_counter()
-        ik, failure = self.synth._ik.solve(contacts.positions, contacts.normals, self.potential,
-                                           seed, self.deadline.remaining(), self.limit,
-                                           obstacles=self.obstacles, seed_q=self.seed_q,
-                                           warm=() if warm_q is None else (warm_q,))
-        if not failure:
+        try:
+            ik, failure = self.synth._ik.solve(
+                contacts.positions, contacts.normals, self.potential, seed,
+                self.deadline.remaining(), self.limit, obstacles=self.obstacles,
+                seed_q=self.seed_q, warm=() if warm_q is None else (warm_q,))
+            if not failure:
+                return IKAttempt("", ik)
+            adapted = adapted_contacts(self.synth.robot, ik, contacts.contact_indices,
+                                       self.surfaces, self.labels)
+            return IKAttempt(failure, ik, adapted, ik.clear_q)
+        finally:
             self._charge("ik", start)
-            return IKAttempt("", ik)
-        adapted = adapted_contacts(self.synth.robot, ik, contacts.contact_indices,
-                                   self.surfaces, self.labels)
-        self._charge("ik", start)
-        return IKAttempt(failure, ik, adapted, ik.clear_q)
 
 
 class _LazyProposals:

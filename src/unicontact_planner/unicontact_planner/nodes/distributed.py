@@ -294,7 +294,7 @@ class _RosProposals:
         self._drawn = np.asarray(response.point_indices, dtype=np.int64).reshape(-1, K)
 
     def get(self, index: int) -> np.ndarray | None:
-        if index >= len(self._drawn) == self._limit:  # a full prefix: there may be more
+        if index >= len(self._drawn) and len(self._drawn) == self._limit:  # full: maybe more
             self._limit = max(2 * self._limit, index + 1)
             response = self._backend.fetch_proposals(self._limit)
             if response.error_code == ERROR_CODES["INFEASIBLE_WRENCH"]:

@@ -120,17 +120,18 @@ class IKNode(Node):
                                         self.p["scene_clearance_m"], outline)
             limit = _penetration_limit(request.penetration_limit)
             warm = np.asarray(request.warm_q, dtype=np.float64)
-            if warm.size not in (0, stage.robot.model.nq):
-                raise InvalidInput(f"warm_q has {warm.size} values; {request.robot} has "
-                                   f"nq = {stage.robot.model.nq}")
+            if warm.size not in (0, stage.robot.model.nq) or not np.all(np.isfinite(warm)):
+                raise InvalidInput(f"warm_q must be empty or {stage.robot.model.nq} finite "
+                                   f"values ({request.robot}'s nq), got {warm.size}")
+            on = self._contact_object(request, positions.shape[0])  # checked before work
             solve_start = time.perf_counter()  # time_ms: the solve, not a first model build
             ik, failure = stage.solve(positions, normals, field, int(request.seed),
                                       None if deadline is None else deadline.remaining(),
                                       limit, obstacles=obstacles,
                                       warm=(warm,) if warm.size else ())
             self._fill(response, request, ik, cloud.frame)
-            if failure and len(request.point_indices):
-                adapted = self._adapted(request, stage, ik, positions.shape[0])
+            if failure and on is not None:
+                adapted = adapted_contacts(stage.robot, ik, *on)
                 response.adapted_indices = [] if adapted is None else [int(i) for i in adapted]
                 response.clear_q = [] if ik.clear_q is None else [float(v) for v in ik.clear_q]
             status = "NO_IK_SOLUTION" if failure else "SUCCESS"
@@ -144,10 +145,13 @@ class IKNode(Node):
         self.stats.record(status, {"ik": response.time_ms, "total": elapsed_ms(start)})
         return response
 
-    def _adapted(self, request, stage: IKStage, ik, num_contacts: int):
-        """stages.adapted_contacts of a failed IK: where in the contact object (the
-        request's contact_object, else its object) the contacts move; InvalidInput when
-        point_indices do not name one point of it per contact."""
+    def _contact_object(self, request, num_contacts: int):
+        """(point_indices [K], RegionSurfaces, labels [N]) of the object the contacts lie
+        on (the request's contact_object, else its object): what stages.adapted_contacts
+        needs after a failed IK; None without point_indices. InvalidInput unless they
+        name one point of it per contact."""
+        if not len(request.point_indices):
+            return None
         msg = request.contact_object if int(request.contact_object.cloud.width) * int(
             request.contact_object.cloud.height) else request.object
         labels, surfaces = self.contact_objects.get(msg)
@@ -155,7 +159,7 @@ class IKNode(Node):
         if indices.size != num_contacts or indices.min() < 0 or indices.max() >= labels.size:
             raise InvalidInput(f"point_indices must be {num_contacts} indices into the "
                                f"{labels.size}-point contact object, got {indices.tolist()}")
-        return adapted_contacts(stage.robot, ik, indices, surfaces, labels)
+        return indices, surfaces, labels
 
     @staticmethod
     def _fill(response, request, ik, frame: str) -> None:
