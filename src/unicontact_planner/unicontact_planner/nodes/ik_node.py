@@ -31,13 +31,14 @@ from unicontact_perception.limits import check_contacts
 from unicontact_perception.nodes.toolkit import RELIABLE, Param, UniContactNode, run_node
 
 from ..ik.solver import PotentialField
+from ..refine.trust_region import RegionSurfaces
 from ..ik.object_sdf import SCENE_CLEARANCE, scene_obstacles
 from ..robots import load_robot
 from ..ros_conversions import (contact_arrays, joint_state_dict, scene_from_msg,
                                segmented_object_from_msg64, set_joint_state, set_pose, set_xyz)
 from .common import (DiagnosticsPublisher, LastObject, StageStats, elapsed_ms, error_answer,
                      request_deadline)
-from ..stages import IKStage, locked_joints
+from ..stages import VERIFY_PENETRATION, IKStage, adapted_contacts, locked_joints
 
 PARAMS = (
     Param("preload_robots", "", "comma-separated robots built at start-up"),
@@ -52,11 +53,26 @@ def _decode(msg):
     return cloud, PotentialField(cloud.points, cloud.normals)
 
 
+def _decode_regions(msg):
+    """(labels [N], RegionSurfaces) of the object the contacts lie on (adaptation)."""
+    cloud, regions = segmented_object_from_msg64(msg)
+    return regions.labels, RegionSurfaces(cloud.points, cloud.normals, regions.labels)
+
+
+def _penetration_limit(value: float) -> float:
+    """A request's penetration_limit [m]; 0 = VERIFY_PENETRATION (InvalidInput if < 0)."""
+    limit = float(value)
+    if not (np.isfinite(limit) and limit >= 0):
+        raise InvalidInput(f"penetration_limit must be >= 0 [m] (0 = default), got {limit}")
+    return limit or VERIFY_PENETRATION
+
+
 class IKNode(UniContactNode):
     def __init__(self) -> None:
         super().__init__("ik_node", PARAMS)
         self.stats = StageStats()
         self.objects = LastObject(_decode)
+        self.contact_objects = LastObject(_decode_regions)
         self._stages: dict[tuple, IKStage] = {}
         self._lock = threading.Lock()
         robots = [r.strip() for r in self.p["preload_robots"].split(",") if r.strip()]
@@ -101,11 +117,22 @@ class IKNode(UniContactNode):
             plane, points, outline = scene_from_msg(request.object)
             obstacles = scene_obstacles(plane, points, cloud.com,
                                         self.p["scene_clearance_m"], outline)
+            limit = _penetration_limit(request.penetration_limit)
+            warm = np.asarray(request.warm_q, dtype=np.float64)
+            if warm.size not in (0, stage.robot.model.nq) or not np.all(np.isfinite(warm)):
+                raise InvalidInput(f"warm_q must be empty or {stage.robot.model.nq} finite "
+                                   f"values ({request.robot}'s nq), got {warm.size}")
+            on = self._contact_object(request, positions.shape[0])  # checked before work
             solve_start = time.perf_counter()  # time_ms: the solve, not a first model build
             ik, failure = stage.solve(positions, normals, field, int(request.seed),
                                       None if deadline is None else deadline.remaining(),
-                                      obstacles=obstacles)
+                                      limit, obstacles=obstacles,
+                                      warm=(warm,) if warm.size else ())
             self._fill(response, request, ik, cloud.frame)
+            if failure and on is not None:
+                adapted = adapted_contacts(stage.robot, ik, *on)
+                response.adapted_indices = [] if adapted is None else [int(i) for i in adapted]
+                response.clear_q = [] if ik.clear_q is None else [float(v) for v in ik.clear_q]
             status = "NO_IK_SOLUTION" if failure else "SUCCESS"
             response.error_code = ERROR_CODES[status]
             response.error_message = failure
@@ -116,6 +143,22 @@ class IKNode(UniContactNode):
             response.time_ms = elapsed_ms(start)
         self.stats.record(status, {"ik": response.time_ms, "total": elapsed_ms(start)})
         return response
+
+    def _contact_object(self, request, num_contacts: int):
+        """(point_indices [K], RegionSurfaces, labels [N]) of the object the contacts lie
+        on (the request's contact_object, else its object): what stages.adapted_contacts
+        needs after a failed IK; None without point_indices. InvalidInput unless they
+        name one point of it per contact."""
+        if not len(request.point_indices):
+            return None
+        msg = request.contact_object if int(request.contact_object.cloud.width) * int(
+            request.contact_object.cloud.height) else request.object
+        labels, surfaces = self.contact_objects.get(msg)
+        indices = np.asarray(request.point_indices, dtype=np.int64)
+        if indices.size != num_contacts or indices.min() < 0 or indices.max() >= labels.size:
+            raise InvalidInput(f"point_indices must be {num_contacts} indices into the "
+                               f"{labels.size}-point contact object, got {indices.tolist()}")
+        return indices, surfaces, labels
 
     @staticmethod
     def _fill(response, request, ik, frame: str) -> None:
