@@ -654,3 +654,50 @@ def test_forces_stay_in_the_true_cone_when_one_normal_is_off(monkeypatch):
     control = plan(blind)
     assert control.success
     assert np.max(angles_to_true(control)) > np.degrees(np.arctan(config.mu)) + 5
+
+
+def test_minimum_force_is_kept_when_its_residual_ties_to_solver_precision():
+    """The minimum-force QP holds the residual QP's achieved wrench as equalities, so the
+    two residuals tie to solver precision; the decision must not hang on the last bit."""
+    from unicontact_planner.refine.force_qp import WrenchResidual, keeps_minimum_force
+
+    config = RefineConfig()
+    residual = WrenchResidual(force=0.0, torque=5e-6, weighted=1.7e-4)
+    for worse_by in (-1e-15, 0.0, 1e-16, 1e-12):
+        tied = WrenchResidual(force=0.0, torque=5e-6, weighted=1.7e-4 + worse_by)
+        assert keeps_minimum_force(residual, tied, config), worse_by
+    assert not keeps_minimum_force(residual, WrenchResidual(0.0, 5e-6, 1.7e-4 + 1e-6), config)
+    assert not keeps_minimum_force(residual, WrenchResidual(0.0, 2e-5, 1.7e-4), config)
+
+
+def test_two_contact_push_with_a_residual_returns_the_minimum_forces():
+    """A pinch cannot make torque about its own chord: with a small such torque in the
+    target (within tolerance) the residual is non-zero, and the forces returned must be the
+    minimum-norm ones for the achieved wrench (cvxpy reference), in every orientation (the
+    old exact tie-break kept them in about half of these, by the last bits)."""
+    from scipy.spatial.transform import Rotation
+    from unicontact_perception.wrench import wrench_basis
+    from unicontact_planner.refine.force_qp import ContactForceSolver
+
+    config = RefineConfig()
+    rng = np.random.default_rng(4)
+    com = np.zeros(3)
+    for case in range(20):
+        R = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
+        half = rng.uniform(0.02, 0.05)
+        p = np.array([[-half, 0.0, 0.0], [half, 0.0, 0.0]]) @ R.T
+        n = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]) @ R.T
+        angle = rng.uniform(0, 2 * np.pi)
+        push = rng.uniform(0.5, 4.0) * np.array([0.0, np.cos(angle), np.sin(angle)]) @ R.T
+        chord_torque = np.array([rng.uniform(2e-6, 8e-6), 0.0, 0.0]) @ R.T
+        w = np.concatenate([push, chord_torque])
+        frames = tangent_basis(n)
+        G = wrench_basis(p, n, com, frames=frames)
+        weights = config.weights(characteristic_length(p, com, config))
+        ours = ContactForceSolver(2, config).solve(G, frames, w, weights)
+        assert ours.feasible and ours.residual.weighted > 1e-7, case
+        assert ours.minimal, case
+        Gm = ref.grasp_matrix(p, frames, com)
+        _, f_ref = ref.min_force_qp(Gm, ours.wrench_achieved, config.mu_opt, config.num_edges,
+                                    config.eta_opt, config.f_max)
+        np.testing.assert_allclose(ours.forces_local.ravel(), f_ref, atol=1e-6, err_msg=case)

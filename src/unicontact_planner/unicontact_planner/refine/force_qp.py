@@ -105,6 +105,22 @@ class _DenseQP:
         return np.array(self.qp.results.x), self.qp.results.info.status in _SOLVED
 
 
+# The minimum-force QP holds the wrench the residual QP achieved as equalities (to its
+# eps_abs per row), so the two residuals agree to solver precision: comparing them exactly
+# chose between two different force sets on the last bits, which proxsuite's SIMD builds
+# do not reproduce from run to run (where its work buffers fall in memory).
+EQUALITY_SLACK = 1e-8   # [N], weighted residual
+RESIDUAL_FLOOR = 1e-7   # [N], weighted: below this every residual counts as exact
+
+
+def keeps_minimum_force(residual: WrenchResidual, minimum: WrenchResidual,
+                        config: RefineConfig) -> bool:
+    """Whether the minimum-force solution (residual `minimum`) replaces the residual QP's
+    (`residual`): within tolerance, and no worse than it beyond solver precision."""
+    return minimum.within(config) and \
+        minimum.weighted <= max(residual.weighted, RESIDUAL_FLOOR) + EQUALITY_SLACK
+
+
 def residual_norms(achieved: np.ndarray, target: np.ndarray, weights: np.ndarray) -> WrenchResidual:
     e = achieved - target
     return WrenchResidual(float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:])),
@@ -225,7 +241,7 @@ class ContactForceSolver:
             if ok and np.all(np.isfinite(f_min)):
                 f_min_local = polish_forces(f_min.reshape(self.K, 3), cfg, self.cone_mu)
                 res_min = residual_norms(Gm @ f_min_local.ravel(), wrench, weights)
-                if res_min.within(cfg) and res_min.weighted <= max(residual.weighted, 1e-7):
+                if keeps_minimum_force(residual, res_min, cfg):
                     f_local, residual, minimal = f_min_local, res_min, True
         achieved = Gm @ f_local.ravel()
         return ForceSolution(
