@@ -32,8 +32,8 @@ from unicontact_perception.wrench import cone_margin_deg
 
 NORMAL_FIELDS = ("normal_x", "normal_y", "normal_z")
 # A cloud without normals larger than this is subsampled (seeded) before its normals are
-# estimated: Open3D's estimation is not interruptible and grows with N (300 k points
-# took ~25 s on a loaded 2-core machine); the pipeline keeps at most max_points anyway.
+# estimated: Open3D's estimation is not interruptible and grows with N (docs/tuning.md);
+# the pipeline keeps at most max_points anyway.
 NORMAL_ESTIMATION_POINTS = 32768
 
 
