@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-import proxsuite
+
+from ..qp import proxsuite
 
 
 @dataclass(frozen=True)

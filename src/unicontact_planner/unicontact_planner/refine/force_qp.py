@@ -23,11 +23,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from proxsuite import proxqp
 
 from unicontact_perception.errors import InvalidInput, OptimizationFailed
 from unicontact_perception.wrench import friction_cone_facets, tangent_basis, wrench_basis
 
+from ..qp import proxqp
 from .config import RefineConfig, characteristic_length
 
 _INF = 1e20
