@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 
 from unicontact_perception.errors import InvalidInput
 from unicontact_planner.scenarios.objects import (KINDS, SIZE_RANGE, bench_tasks, kinect_axial_sigma,
-                                              make_object, make_objects, task_wrench)
+                                                  make_object, make_objects, task_wrench)
 from unicontact_planner.scenarios.shapes import ConvexHull, _point_triangle_distance
 
 G = 9.80665

@@ -9,7 +9,7 @@ from helpers.clouds import box_cloud, sphere_cloud
 
 from unicontact_planner.scenarios.objects import make_object
 from unicontact_planner.ik.object_sdf import (EnvironmentSDF, Obstacles, object_sdf,
-                                           obstacle_depth)
+                                              obstacle_depth)
 from unicontact_planner.ik.potential_field import PotentialField
 
 RADIUS, CENTRE = 0.035, np.array([0.01, -0.02, 0.03])

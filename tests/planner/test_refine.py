@@ -12,7 +12,7 @@ from unicontact_perception.wrench import (cone_violation, friction_cone_edges, n
                                           tangent_basis)
 from unicontact_planner.bench import refine as bench
 from unicontact_planner.refine.trust_region import (RefineConfig, RegionSurfaces, refine,
-                                       solve_contact_forces)
+                                                    solve_contact_forces)
 from unicontact_planner.refine.config import characteristic_length
 
 BOX = (0.10, 0.06, 0.04)

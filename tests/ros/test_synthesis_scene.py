@@ -31,7 +31,7 @@ from unicontact_perception.segmentation import SegmentationConfig, segment  # no
 from unicontact_planner.nodes.synthesis_request import (JointStateCache, parse_request,  # noqa: E402
                                                         solve_task)
 from unicontact_planner.ik.object_sdf import (obstacle_depth, scene_obstacles,  # noqa: E402
-                                           transform_scene)
+                                              transform_scene)
 from unicontact_planner.stages import feasible_region_sets, refine_stage  # noqa: E402
 
 CAMERA = "kinect2_rgb_optical_frame"

@@ -44,7 +44,8 @@ from .stages import (ADAPT_REFINE, PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPL
 from .synthesis_loop import MIN_REGIONS, IKAttempt, LoopSettings, Refinement, run_synthesis
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
 __all__ = ["ContactSynthesizer", "SynthesisConfig", "SynthesisResult", "ContactResult",
-           "InProcessBackend", "MIN_REGIONS", "failure_result", "PIPELINE_IK", "VERIFY_PENETRATION", "VERIFY_SAMPLING", "STAGES"]
+           "InProcessBackend", "MIN_REGIONS", "failure_result", "PIPELINE_IK",
+           "VERIFY_PENETRATION", "VERIFY_SAMPLING", "STAGES"]
 
 
 # The work budget (max_attempts, the IK's seeds x iterations) decides the outcome; the

@@ -41,9 +41,9 @@ from .ik.batch import BatchCandidate, BatchContactIK, BatchIKConfig
 from .ik.batch_seeds import fixed_seeds, floating_seeds
 from .ik.config import PIPELINE_IK
 from .ik.solver import (IKConfig, IKResult, PotentialField, default_collisions, push_out,
-                 solve_contact_ik)
+                        solve_contact_ik)
 from .ik.object_sdf import (EnvironmentSDF, Obstacles, approachable, obstacle_depth, object_sdf,
-                         robot_reach)
+                            robot_reach)
 from .proposals.initializers import make_initializer
 from .refine.trust_region import RefineConfig, RefineResult, RegionSurfaces, refine
 from .refine.config import check_friction_margin

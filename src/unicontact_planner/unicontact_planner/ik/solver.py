@@ -36,9 +36,9 @@ from unicontact_perception.errors import InvalidInput, NoIKSolution
 from .config import IKConfig
 from .kinematics import BoxedLeastSquares, PointKinematics, tangent_bounds
 from .seeds import (Candidate, fixed_candidates, floating_candidates,
-                       hungarian_assignment, named_poses)
+                    hungarian_assignment, named_poses)
 from .stage_one import (ContactTask, StageOneResult, blocked_by_limits,
-                           realign_contact_points, stage_one)
+                        realign_contact_points, stage_one)
 from .stage_two import SampleSet, counted_samples, stage_two, thinned
 from .potential_field import PotentialField
 

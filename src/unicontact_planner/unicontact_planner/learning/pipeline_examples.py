@@ -107,7 +107,7 @@ def generate_pipeline_shard(out_dir: str, shard: int, config: DatasetConfig) -> 
     """Write one shard of `objects_per_shard` tasks (skipped if it exists); its count of
     verified examples."""
     from ..scenarios.objects import (KINDS, TASK_NAMES, BenchTask, make_object, task_wrench,
-                                 viewable_partial_cloud)
+                                     viewable_partial_cloud)
 
     check_hands(config.hands)
     path = shard_path(Path(out_dir), shard, "pipeline")

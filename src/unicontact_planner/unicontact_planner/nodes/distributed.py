@@ -118,7 +118,6 @@ class DistributedSynthesis:
                                stage)
         return future.result()
 
-
     def timed_call(self, stage: str, request, deadline: Deadline, ms: dict[str, float],
                    ticket: StageTracker | None,
                    work_ms: Callable[[Any], dict[str, float]] | None = None):
@@ -195,16 +194,14 @@ class RosBackend:
     """The synthesis loop's stages as service calls (synthesis_loop.SynthesisBackend):
     one request of DistributedSynthesis for one robot. whole: the bounded cloud the robot
     avoids; cloud: the contact cloud; limit [m]: the accepted depth for the cloud's depth
-    noise (stages.penetration_limit: the IK node sees the smoothed cloud only);
-    friction_margin: sent with every refinement, None: refinement_node's parameter."""
+    noise (stages.penetration_limit: the IK node sees the smoothed cloud only). The
+    friction margin is refinement_node's own parameter (the request carries none)."""
 
     def __init__(self, synthesis: DistributedSynthesis, task, robot: str, locked: dict | None,
                  whole: ObjectCloud, cloud: ObjectCloud, limit: float, deadline: Deadline,
-                 ms: dict[str, float], ticket: StageTracker | None = None,
-                 friction_margin: float | None = None) -> None:
+                 ms: dict[str, float], ticket: StageTracker | None = None) -> None:
         self.synthesis, self.task, self.robot, self.cloud = synthesis, task, robot, cloud
         self.limit, self.deadline, self.ms, self.ticket = limit, deadline, ms, ticket
-        self.friction_margin = friction_margin
         self.seed_state = set_joint_state(JointState(), locked or {})
         # the object the contacts lie on (set by propose) and what the IK node avoids: the
         # whole cloud (one region) and the scene when it is larger than the contact cloud
@@ -247,9 +244,7 @@ class RosBackend:
         req = RefineContacts.Request(object=self.obj, point_indices=[int(i) for i in indices],
                                      friction_coefficient=t.mu,
                                      max_normal_force=float(t.max_normal_force or 0.0),
-                                     adapted=bool(adapted),
-                                     use_friction_margin=self.friction_margin is not None,
-                                     friction_margin=float(self.friction_margin or 0.0))
+                                     adapted=bool(adapted), use_friction_margin=False)
         set_wrench(req.target_wrench, t.wrench)
         res = self.synthesis.timed_call("optimization", req, self.deadline, self.ms, self.ticket)
         if res.error_code not in REFINE_OUTCOMES:
