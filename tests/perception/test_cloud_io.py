@@ -16,7 +16,8 @@ from unicontact_perception.cloud_io import (FLOAT32, FLOAT64, UINT8, UINT32, Clo
                                             cloud_to_xyz, read_fields, xyz_to_cloud)
 from unicontact_perception.errors import InvalidInput
 from unicontact_perception.object_cloud import (ObjectCloud, estimate_inward_normals,
-                                                finite_points, load_object_cloud)
+                                                finite_points, load_object_cloud,
+                                                fitted_normals, smoothing)
 
 
 def organised_xyz(h=4, w=5, seed=0) -> np.ndarray:
@@ -165,6 +166,134 @@ def test_estimated_normals_centroid_and_viewpoint_rules():
     assert np.mean(np.einsum("ij,ij->i", n_cons, n_c) > 0) > 0.97  # signs (rims blur)
     with pytest.raises(InvalidInput, match="viewpoint"):
         estimate_inward_normals(p, orientation="viewpoint")
+
+
+def _degrees_off(normals, true):
+    return np.degrees(np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", normals, true)), -1, 1)))
+
+
+def _sample_triangles(vertices, triangles, n, rng):
+    """n area-uniform samples [n, 3] of a triangle mesh and their facets' unit normals
+    (unsigned: the tests compare |cos|)."""
+    tri = vertices[triangles]                                     # [T, 3 corners, 3]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = np.linalg.norm(cross, axis=1)
+    which = rng.choice(len(tri), size=n, p=area / area.sum())
+    a, b = rng.random((2, n))
+    flip = a + b > 1
+    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+    t = tri[which]
+    points = t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
+    return points, cross[which] / area[which, None]
+
+
+def _pca_normals(points, k=30):
+    """The plain estimate fitted_normals starts from (Open3D's: PCA over k)."""
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(k))
+    return np.asarray(pcd.normals)
+
+
+def test_fitted_normals_take_one_face_beside_an_edge():
+    """Noise-free samples of a box and of a tetrahedron: a plane fitted across an edge
+    blends the two faces (PCA over 30 neighbours: a third or more of the points > 10 deg
+    off the true face normal); the shifted estimate gives almost all of them their own
+    face's normal (signs aside: orientation is not this step's job)."""
+    p, true = box_cloud(2048, size=(0.06, 0.04, 0.08), rng=5)
+    plain = _pca_normals(p)
+    sharp = fitted_normals(p, plain, knn=30)
+    assert np.mean(_degrees_off(plain, true) > 10) > 0.3          # the blur is real
+    assert np.mean(_degrees_off(sharp, true) > 10) < 0.02
+    np.testing.assert_allclose(np.linalg.norm(sharp, axis=1), 1.0, atol=1e-12)
+    assert np.all(np.einsum("ij,ij->i", sharp, plain) >= 0)      # signs kept
+    # a coarsely sampled box (a cereal box's 2048 points): the median fit straddles an
+    # edge by more than CLEAN_OFFSET, yet there is no noise to average
+    p, true = box_cloud(2048, size=(0.1, 0.07, 0.13), rng=5)
+    plain = _pca_normals(p)
+    assert np.mean(_degrees_off(plain, true) > 10) > 0.3
+    assert np.mean(_degrees_off(fitted_normals(p, plain, knn=30), true) > 10) < 0.02
+    # a tetrahedron: faces meeting at 70.5 deg, corners as sharp as 60 deg
+    corners = np.array([[1.0, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) * 0.025
+    faces = np.array([(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)])
+    q, face_n = _sample_triangles(corners, faces, 2048, np.random.default_rng(6))
+    plain = _pca_normals(q)
+    sharp = fitted_normals(q, plain, knn=30)
+    assert np.mean(_degrees_off(plain, face_n) > 10) > 0.3
+    assert np.mean(_degrees_off(sharp, face_n) > 10) < 0.05
+
+
+def test_fitted_normals_resolve_the_facets_of_a_clean_low_poly_mesh():
+    """Noise-free samples of an 80-facet geodesic sphere (radius 4 cm, facets ~20 deg
+    apart): a 30-point plane blurs across the facet edges; on a clean cloud the fits stay
+    small (12 points) and most normals are their facet's."""
+    import open3d as o3d
+
+    mesh = o3d.geometry.TriangleMesh.create_icosahedron(1.0).subdivide_midpoint(1)
+    v = np.asarray(mesh.vertices)
+    mesh.vertices = o3d.utility.Vector3dVector(0.04 * v / np.linalg.norm(v, axis=1, keepdims=True))
+    assert len(mesh.triangles) == 80
+    p, true = _sample_triangles(np.asarray(mesh.vertices), np.asarray(mesh.triangles), 2048,
+                                np.random.default_rng(3))
+    plain = _pca_normals(p)
+    fitted = fitted_normals(p, plain, knn=30)
+    assert np.mean(_degrees_off(plain, true) > 5) > 0.4
+    assert np.mean(_degrees_off(fitted, true) > 5) < 0.5 * np.mean(_degrees_off(plain, true) > 5)
+
+
+def test_fitted_normals_average_the_noise_on_smooth_patches():
+    """On a smooth surface the wide quadric fit (3 x 30 points) replaces the plain
+    estimate: on a 1 mm-noisy sphere the median error falls by at least a quarter and the
+    share more than 5 deg off by at least a third; on an exact sphere nothing gets worse;
+    on a noisy box (creases hidden in the noise) no worse than plain PCA."""
+    rng = np.random.default_rng(7)
+    p, true = sphere_cloud(2048, radius=0.03, rng=7)
+    noisy = p + rng.normal(scale=0.001, size=p.shape)
+    plain = _pca_normals(noisy)
+    fitted = fitted_normals(noisy, plain, knn=30)
+    e_plain, e_fit = _degrees_off(plain, true), _degrees_off(fitted, true)
+    assert np.median(e_fit) < 0.75 * np.median(e_plain)
+    assert np.mean(e_fit > 5) < (2 / 3) * np.mean(e_plain > 5)
+    plain = _pca_normals(p)
+    fitted = fitted_normals(p, plain, knn=30)
+    for q in (50, 95):
+        assert (np.percentile(_degrees_off(fitted, true), q)
+                <= np.percentile(_degrees_off(plain, true), q) + 0.5)
+    b, true = box_cloud(2048, size=(0.06, 0.04, 0.08), rng=8)
+    b = b + rng.normal(scale=0.0013, size=b.shape)
+    plain = _pca_normals(b)
+    fitted = fitted_normals(b, plain, knn=30)
+    worse = np.mean(_degrees_off(fitted, true) > 10) - np.mean(_degrees_off(plain, true) > 10)
+    assert worse <= 0.02
+    # too few points for a quadric: returned as given
+    np.testing.assert_array_equal(fitted_normals(p[:6], true[:6], knn=30), true[:6])
+
+
+def test_estimated_normals_are_marked_and_the_mark_survives_the_pipeline_copies(tmp_path):
+    """load_object_cloud marks the normals it estimated (N x 3), not those it read (N x 6);
+    smoothing, subsampling (bounded_cloud) and re-framing keep the mark."""
+    from dataclasses import replace
+
+    from unicontact_planner.pipeline import SynthesisConfig
+    from unicontact_planner.ros_conversions import transform_cloud
+    from unicontact_planner.stages import bounded_cloud
+
+    p, n = box_cloud(3000, size=(0.06, 0.04, 0.08), rng=9)
+    p = p + np.random.default_rng(9).normal(scale=0.001, size=p.shape)
+    np.save(tmp_path / "xyz.npy", p)
+    np.save(tmp_path / "xyzn.npy", np.hstack([p, n]))
+    estimated = load_object_cloud(tmp_path / "xyz.npy")
+    given = load_object_cloud(tmp_path / "xyzn.npy")
+    assert estimated.normals_estimated and not given.normals_estimated
+    assert not ObjectCloud.create(p, n).normals_estimated
+    smoothed, noise = smoothing(estimated)
+    assert noise > 0 and smoothed.normals_estimated               # really smoothed
+    config = replace(SynthesisConfig(), max_points=1000)
+    bounded, _ = bounded_cloud(estimated, config, seed=0)
+    assert bounded.num_points == 1000 and bounded.normals_estimated
+    assert transform_cloud(estimated, np.eye(4), "world").normals_estimated
+    assert not transform_cloud(given, np.eye(4), "world").normals_estimated
 
 
 def test_file_readers(tmp_path):

@@ -656,6 +656,41 @@ def test_forces_stay_in_the_true_cone_when_one_normal_is_off(monkeypatch):
     assert np.max(angles_to_true(control)) > np.degrees(np.arctan(config.mu)) + 5
 
 
+def test_a_contact_whose_normal_may_be_off_by_the_whole_cone_is_refused(monkeypatch):
+    """Step 7 at its limit, on the two plates (exact normals), pushed along contact i's
+    normal (forces along the normals would do): a contact whose normal uncertainty u
+    leaves nothing of its planning cone (u >= atan(mu_opt)) cannot press along its normal
+    either (the true normal may be u away): the refinement stops "normal_uncertain". Just
+    below the limit it converges, the force at that contact within atan(mu_opt) - u of
+    its normal."""
+    points, normals, labels = two_plates(spacing=0.002)
+    left = np.flatnonzero(labels == 0)
+    i = int(left[np.argmin(np.linalg.norm(points[left, 1:], axis=1))])
+    right = np.flatnonzero(labels == 1)
+    j = int(right[np.argmin(np.linalg.norm(points[right, 1:], axis=1))])
+    wrench = 1.5 * np.concatenate([normals[i], np.zeros(3)])
+    config = RefineConfig(polish_radius=0.0)
+    limit = float(np.arctan(config.mu_opt))
+
+    def plan(u_i):
+        surfaces = RegionSurfaces(points, normals, labels)
+        u = np.zeros(len(points))
+        u[i] = u_i
+        monkeypatch.setattr(surfaces, "normal_uncertainty", lambda: u)
+        return refine(points, normals, labels, np.array([i, j]), wrench, np.zeros(3), config,
+                      surfaces=surfaces)
+
+    refused = plan(limit + 1e-3)
+    assert not refused.success and refused.stop_reason == "normal_uncertain"
+    margin = np.radians(3.0)
+    kept = plan(limit - margin)
+    assert kept.success and list(kept.contact_indices) == [i, j]
+    f = kept.forces[0] / np.linalg.norm(kept.forces[0])
+    angle = float(np.arccos(np.clip(f @ kept.normals[0], -1.0, 1.0)))
+    assert angle <= margin + 1e-6
+    assert within_tolerance(kept.residual_after)
+
+
 def test_minimum_force_is_kept_when_its_residual_ties_to_solver_precision():
     """The minimum-force QP holds the residual QP's achieved wrench as equalities, so the
     two residuals tie to solver precision; the decision must not hang on the last bit."""

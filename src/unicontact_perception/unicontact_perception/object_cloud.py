@@ -6,16 +6,23 @@ of `estimate_inward_normals` (Open3D estimates the unoriented normals):
   normals toward the camera (= outward for every visible surface); we negate them, so
   inward = away from the camera. Correct for any visible surface, convex or not.
 - "centroid": a complete cloud of a roughly star-shaped object. Each normal is flipped
-  to point toward the cloud centroid. Wrong on deep concavities.
+  to point toward the cloud centroid. Wrong wherever the surface faces away from the
+  centroid: deep concavities, the inner side of a torus or a handle.
 - "consistent": Open3D's tangent-plane propagation (Hoppe et al.) makes the signs
   consistent along the surface, then one global sign is chosen so that the majority
-  points toward the centroid. For complete non-convex clouds.
-`estimate_inward_normals` uses "viewpoint" when a viewpoint is given, else "centroid".
+  points toward the centroid. For complete clouds, convex or not.
+`estimate_inward_normals` uses "viewpoint" when a viewpoint is given, else "consistent".
+
+The plain estimate (Open3D: a plane fitted to each point's nearest neighbours) is then
+refined by local quadric fits (`fitted_normals`): a plane fitted across a crease has a
+normal between the two faces' (45 deg off at a box edge), and a contact planned on it
+pushes outside the true friction cone; on a smooth patch a wider fit averages the depth
+noise down.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,12 +41,19 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class ObjectCloud:
     """Object surface samples: points [N, 3] m, inward unit normals [N, 3], both in `frame`;
-    com [3] m is the wrench reference point (centre of mass) in the same frame."""
+    com [3] m is the wrench reference point (centre of mass) in the same frame.
+
+    normals_estimated: the normals were estimated from the points here
+    (`estimate_inward_normals`), not given with them. The planner then treats them as
+    estimates everywhere (refinement's normal uncertainty), also where they look exact:
+    on a noise-free faceted cloud neighbours share their estimated normals to the last
+    bit, as a mesh's do, while those beside an edge may still be off."""
 
     points: np.ndarray
     normals: np.ndarray
     frame: str
     com: np.ndarray
+    normals_estimated: bool = False
 
     def __post_init__(self) -> None:
         p = np.asarray(self.points, dtype=np.float64)
@@ -66,7 +80,7 @@ class ObjectCloud:
 
     @classmethod
     def create(cls, points: np.ndarray, normals: np.ndarray, frame: str = "object",
-               com: np.ndarray | None = None) -> ObjectCloud:
+               com: np.ndarray | None = None, normals_estimated: bool = False) -> ObjectCloud:
         """Validate, normalise the normals (zero-norm ones are an error) and default com to
         the point centroid (an approximation: a surface-sample centroid, uniform density)."""
         p = np.asarray(points, dtype=np.float64)
@@ -83,7 +97,8 @@ class ObjectCloud:
             raise InvalidInput(f"{int(bad.sum())} normals have zero (or non-finite) norm",
                                bad=int(bad.sum()), first=int(np.argmax(bad)))
         c = p.mean(axis=0) if com is None else np.asarray(com, dtype=np.float64).reshape(-1)
-        return cls(points=p, normals=n / norms[:, None], frame=frame, com=c)
+        return cls(points=p, normals=n / norms[:, None], frame=frame, com=c,
+                   normals_estimated=bool(normals_estimated))
 
     @property
     def num_points(self) -> int:
@@ -133,7 +148,7 @@ def estimate_inward_normals(points: np.ndarray, *, viewpoint: np.ndarray | None 
                            shape=p.shape)
     if not np.all(np.isfinite(p)):
         raise InvalidInput("normal estimation needs finite points")
-    mode = orientation or ("viewpoint" if viewpoint is not None else "centroid")
+    mode = orientation or ("viewpoint" if viewpoint is not None else "consistent")
     if mode not in ORIENTATIONS:
         raise InvalidInput(f"unknown normal orientation '{mode}' (use {ORIENTATIONS})", mode=mode)
     if mode == "viewpoint" and viewpoint is None:
@@ -143,6 +158,7 @@ def estimate_inward_normals(points: np.ndarray, *, viewpoint: np.ndarray | None 
     param = (o3d.geometry.KDTreeSearchParamKNN(k) if radius is None
              else o3d.geometry.KDTreeSearchParamHybrid(radius=float(radius), max_nn=k))
     pcd.estimate_normals(param)
+    fitted = fitted_normals(p, np.asarray(pcd.normals), k)
     centroid = p.mean(axis=0)
     if mode == "viewpoint":
         pcd.orient_normals_towards_camera_location(np.asarray(viewpoint, float).reshape(3))
@@ -151,16 +167,145 @@ def estimate_inward_normals(points: np.ndarray, *, viewpoint: np.ndarray | None 
         n = np.asarray(pcd.normals).copy()
         n[np.einsum("ij,ij->i", n, centroid - p) < 0] *= -1.0
     else:
-        pcd.orient_normals_consistent_tangent_plane(min(k, 10))
+        pcd.orient_normals_consistent_tangent_plane(k)  # a denser graph flips fewer patches
         n = np.asarray(pcd.normals).copy()
         if np.mean(np.einsum("ij,ij->i", n, centroid - p) > 0) < 0.5:
             n = -n
+    # The signs are propagated on the plain estimate, whose normals turn gradually around
+    # an edge (Hoppe's propagation is ambiguous across a 90 deg crease), and then given to
+    # the fitted one: the two differ by less than 90 deg.
+    n = np.where(np.einsum("ij,ij->i", fitted, n)[:, None] < 0, -fitted, fitted)
     norms = np.linalg.norm(n, axis=1, keepdims=True)
     return n / np.where(norms > 0, norms, 1.0)
 
 
+CLEAN_OFFSET = 4e-4        # [m] fit residual level below which a cloud counts as noise-free
+SHARP_FIT_RATIO = 2.0      # a neighbourhood's quadric fits this much better: a crease is near
+SHARP_FIT_TOLERANCE = 3.0  # the point lies on that quadric within this x its fit residual
+CLEAN_KNN = 12             # neighbours of a clean cloud's fits (and of the noise level's)
+WIDE_SCALE = 3             # the wide fit and the candidates: the WIDE_SCALE x k nearest points
+WIDE_FIT_RATIO = 1.2       # a wide fit this close to the small ones' residuals is one smooth patch
+FIT_CHUNK = 2048           # points per vectorised block (bounds memory on huge clouds)
+
+
+def fitted_normals(points: np.ndarray, normals: np.ndarray, knn: int = 30) -> np.ndarray:
+    """Unit normals [N, 3] (unoriented, signs as `normals`) re-estimated from local
+    quadric fits (`_fit_quadrics`).
+
+    First the cloud's noise level: the lower quartile of the residuals of fits over each
+    point's CLEAN_KNN nearest (most such small neighbourhoods lie on one facet or smooth
+    patch, even on a coarsely sampled box). Below CLEAN_OFFSET the cloud is clean (a
+    mesh's samples): nothing to average, so the fits stay small (CLEAN_KNN points: on a
+    low-poly mesh wider fits round off facets the small ones resolve) and each point
+    starts from its own small fit's plane. A noisy cloud is fitted over `knn` points,
+    starting from `normals`.
+    - Beside a crease: a fit across an edge blends the two faces (45 deg off at a box
+      edge). Among the neighbourhoods of the point's WIDE_SCALE x k nearest, the one
+      with the smallest residual that still passes through the point (within
+      SHARP_FIT_TOLERANCE x that residual) lies on one side; where it fits better than
+      the point's own by more than SHARP_FIT_RATIO (and, on a noisy cloud, the own fit is
+      that much worse than the noise level: the best of many noisy fits is low by
+      chance), the normal becomes its quadric's at the point (neighbourhood shifting).
+    - One smooth patch of a noisy cloud: where the quadric over the WIDE_SCALE x knn
+      nearest fits about as well as the point's own and the noise level do
+      (WIDE_FIT_RATIO), the normal is the wide quadric's at the point: three times the
+      points average the noise down, and a quadric, unlike a plane, follows the curvature.
+    points [N, 3] m, normals [N, 3] unit (the plain estimate, e.g. Open3D's PCA).
+    Measurements behind the constants: docs/tuning.md."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points, dtype=np.float64)
+    given = np.asarray(normals, dtype=np.float64)
+    out = given.copy()
+    small = int(min(CLEAN_KNN, len(p)))
+    if small <= 6:                   # a quadric needs more than its 6 coefficients
+        return out
+    tree = cKDTree(p)
+    k_noisy = int(min(knn, len(p)))
+    distance, near = tree.query(p, k=int(min(len(p), WIDE_SCALE * max(k_noisy, small))))
+    fits = _neighbourhood_quadrics(p, near[:, :small])
+    noisy = k_noisy > 6 and float(np.percentile(fits[3], 25)) >= CLEAN_OFFSET
+    if noisy:
+        k = k_noisy
+        fits = _neighbourhood_quadrics(p, near[:, :k])
+    else:
+        k = small
+        plane = fits[1][:, :, 0]
+        out = np.where(np.einsum("ij,ij->i", plane, given)[:, None] < 0, -plane, plane)
+    centroids, frames, coefs, rms = fits
+    near = near[:, :int(min(len(p), WIDE_SCALE * k))]
+    # below this residual [m] a fit is exact (rounding of a noise-free plane)
+    floor = 1e-6 * float(np.median(distance[:, k - 1]))
+    rms = np.maximum(rms, floor)
+    noise = float(np.percentile(rms, 25))
+    for start in range(0, len(p), FIT_CHUNK):
+        rows = np.arange(start, min(start + FIT_CHUNK, len(p)))
+        here = np.arange(len(rows))
+        cand = near[rows]                               # [n, reach] candidate neighbourhoods
+        normal, offset = _quadric_normals(centroids[cand], frames[cand], coefs[cand],
+                                          p[rows][:, None, :])
+        score = np.where(offset <= SHARP_FIT_TOLERANCE * rms[cand], rms[cand], np.inf)
+        best = np.argmin(score, axis=1)
+        shift = rms[rows] > SHARP_FIT_RATIO * score[here, best]
+        chosen = normal[here, best]
+        smooth = np.zeros(len(rows), dtype=bool)
+        if noisy:
+            shift &= rms[rows] > SHARP_FIT_RATIO * noise
+            wide_c, wide_f, wide_q, wide_rms = _neighbourhood_quadrics(p, cand)
+            smooth = ((wide_rms <= WIDE_FIT_RATIO * rms[rows])
+                      & (wide_rms <= WIDE_FIT_RATIO * noise))
+            chosen[smooth] = _quadric_normals(wide_c, wide_f, wide_q, p[rows])[0][smooth]
+        chosen *= np.where(np.einsum("ij,ij->i", chosen, given[rows]) < 0, -1.0, 1.0)[:, None]
+        replace_rows = shift | smooth
+        out[rows[replace_rows]] = chosen[replace_rows]
+    return out
+
+
+def _neighbourhood_quadrics(points: np.ndarray, neighbours: np.ndarray):
+    """(centroids [n, 3] m, frames [n, 3, 3], quadric coefficients [n, 6], RMS residuals
+    [n] m) of the neighbourhoods `neighbours` [n, k] (indices into points [N, 3])."""
+    centroids = points[neighbours].mean(axis=1)
+    centred = points[neighbours] - centroids[:, None]
+    _, frames = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))
+    coefs, rms = _fit_quadrics(centred, frames)
+    return centroids, frames, coefs, rms
+
+
+def _fit_quadrics(centred: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares quadric heights h = c0 + c1 u + c2 v + c3 u^2 + c4 u v + c5 v^2 of
+    neighbourhoods (centred [n, k, 3]: the neighbours about their centroid [m]; frames
+    [n, 3, 3]: covariance eigenvectors, column 0 the plane normal, h along it):
+    coefficients [n, 6] and the RMS residuals [n] [m] (k - 6 degrees of freedom; needs
+    k > 6)."""
+    n, k, _ = centred.shape
+    local = np.einsum("nki,nij->nkj", centred, frames)   # (h, u, v) per neighbour
+    h, u, v = local[..., 0], local[..., 1], local[..., 2]
+    A = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)
+    AtA = np.einsum("nki,nkj->nij", A, A)
+    scale = np.einsum("nii->n", AtA)[:, None, None] / 6.0
+    coef = np.linalg.solve(AtA + 1e-12 * scale * np.eye(6),
+                           np.einsum("nki,nk->ni", A, h)[..., None])[..., 0]
+    residual = h - np.einsum("nki,ni->nk", A, coef)
+    return coef, np.sqrt(np.sum(residual ** 2, axis=1) / (k - 6))
+
+
+def _quadric_normals(centroids: np.ndarray, frames: np.ndarray, coefs: np.ndarray,
+                     query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals [..., 3] of quadrics (`_fit_quadrics`; centroids [..., 3] m, frames
+    [..., 3, 3], coefs [..., 6]) at the query points [..., 3] m (broadcast), and the
+    query points' distances [...] [m] from the quadrics along their frames' normals."""
+    local = np.einsum("...i,...ij->...j", query - centroids, frames)
+    h, u, v = local[..., 0], local[..., 1], local[..., 2]
+    c = np.moveaxis(coefs, -1, 0)
+    height = c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v
+    slope_u = c[1] + 2.0 * c[3] * u + c[4] * v
+    slope_v = c[2] + c[4] * u + 2.0 * c[5] * v
+    normal = (frames[..., :, 0] - slope_u[..., None] * frames[..., :, 1]
+              - slope_v[..., None] * frames[..., :, 2])
+    return normal / np.linalg.norm(normal, axis=-1, keepdims=True), np.abs(h - height)
+
+
 EDGE_COSINE = 0.95     # mean normal agreement with the neighbours below which a point stays
-CLEAN_OFFSET = 4e-4    # [m] median plane offset below which the cloud counts as noise-free
 EDGE_MIN_SIDE = 6      # an edge point is fitted to at least this many same-side neighbours
 
 
@@ -197,9 +342,12 @@ def smoothing(cloud: ObjectCloud, neighbours: int = 16) -> tuple[ObjectCloud, fl
     plane_n = vecs[:, :, 0]
     plane_n *= np.sign(np.einsum("ij,ij->i", plane_n, normals))[:, None]
     offset = np.einsum("ij,ij->i", points - points[idx].mean(axis=1), plane_n)
-    # Edges and corners are not planes: points whose neighbours' normals disagree are
-    # fitted to their own side only (_own_side_offsets).
-    smooth = np.einsum("nkj,nj->nk", normals[idx], normals).mean(axis=1) >= EDGE_COSINE
+    # Edges and corners are not planes: points whose neighbours' normals disagree, and
+    # whose own normal is not the plane's either (one face's normal beside a crease; a
+    # noisy normal on a smooth surface is), are fitted to their own side only
+    # (_own_side_offsets).
+    smooth = ((np.einsum("nkj,nj->nk", normals[idx], normals).mean(axis=1) >= EDGE_COSINE)
+              | (np.einsum("ij,ij->i", plane_n, normals) >= EDGE_COSINE))
     noise = float(np.median(np.abs(offset[smooth]))) if smooth.any() else 0.0
     # Clean is judged on quadric fits: a plane's offsets on a clean but curved or sparse
     # cloud are its curvature (r^2 / 2R), not noise, and smoothing them away would move
@@ -211,27 +359,17 @@ def smoothing(cloud: ObjectCloud, neighbours: int = 16) -> tuple[ObjectCloud, fl
     edges = np.flatnonzero(~smooth)
     if edges.size:
         along[edges] = _own_side_offsets(points, normals, tree, edges, 2 * k)
-    return ObjectCloud(points=points - along[:, None] * normals, normals=normals,
-                       frame=cloud.frame, com=cloud.com), noise
+    return replace(cloud, points=points - along[:, None] * normals), noise
 
 
 def _quadric_residual(centred: np.ndarray, frames: np.ndarray) -> float:
-    """Median over neighbourhoods of the RMS residual [m] of a least-squares quadric height
-    h = c0 + c1 u + c2 v + c3 u^2 + c4 u v + c5 v^2 over their plane-fit frames (centred
-    [n, k, 3]: the neighbours about their centroid; frames [n, 3, 3]: covariance
-    eigenvectors, column 0 the normal); inf when there are too few neighbours."""
+    """Median over neighbourhoods of the RMS residual [m] of their quadric fits
+    (`_fit_quadrics`; centred [n, k, 3], frames [n, 3, 3]); inf when there are too few
+    neighbours."""
     n, k, _ = centred.shape
     if n == 0 or k <= 6:
         return float("inf")
-    local = np.einsum("nki,nij->nkj", centred, frames)   # (h, u, v) per neighbour
-    h, u, v = local[..., 0], local[..., 1], local[..., 2]
-    A = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=2)
-    AtA = np.einsum("nki,nkj->nij", A, A)
-    scale = np.einsum("nii->n", AtA)[:, None, None] / 6.0
-    coef = np.linalg.solve(AtA + 1e-12 * scale * np.eye(6),
-                           np.einsum("nki,nk->ni", A, h)[..., None])[..., 0]
-    residual = h - np.einsum("nki,ni->nk", A, coef)
-    return float(np.median(np.sqrt(np.sum(residual ** 2, axis=1) / (k - 6))))
+    return float(np.median(_fit_quadrics(centred, frames)[1]))
 
 
 def _own_side_offsets(points: np.ndarray, normals: np.ndarray, tree, edges: np.ndarray,
@@ -294,7 +432,8 @@ def load_object_cloud(path: str | Path, *, frame: str = "object", com: np.ndarra
     if not np.any(keep):
         raise InvalidInput(f"{path.name}: no finite points", n=int(pts.shape[0]))
     pts = pts[keep]
-    if nrm is None or normals == "estimate":
+    estimated = nrm is None or normals == "estimate"
+    if estimated:
         nrm = estimate_inward_normals(pts, viewpoint=viewpoint, knn=knn)
     else:
         nrm = nrm[keep]
@@ -304,4 +443,4 @@ def load_object_cloud(path: str | Path, *, frame: str = "object", com: np.ndarra
             centroid = pts.mean(axis=0)
             if np.mean(np.einsum("ij,ij->i", nrm, centroid - pts) > 0) < 0.5:
                 nrm = -nrm
-    return ObjectCloud.create(pts, nrm, frame=frame, com=com)
+    return ObjectCloud.create(pts, nrm, frame=frame, com=com, normals_estimated=estimated)

@@ -211,6 +211,7 @@ def extract_object(cloud: Any, config: SceneConfig = SceneConfig(), *,
     camera = T[:3, 3].copy()
     normals = estimate_inward_normals(points, viewpoint=camera, knn=config.normal_knn)
     clutter = op[(labels >= 0) & (labels != chosen)]
-    return SceneObject(cloud=ObjectCloud.create(points, normals, frame=config.object_frame),
+    return SceneObject(cloud=ObjectCloud.create(points, normals, frame=config.object_frame,
+                                                normals_estimated=True),
                        plane=plane, num_clusters=num_clusters, camera_position=camera,
                        outline=outline, clutter=clutter)

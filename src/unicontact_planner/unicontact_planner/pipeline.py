@@ -211,7 +211,8 @@ class InProcessBackend:
             return None
         rng = np.random.default_rng(self.seed)
         self.labels = regions.labels
-        self.surfaces = RegionSurfaces(self.cloud.points, self.cloud.normals, regions.labels)
+        self.surfaces = RegionSurfaces(self.cloud.points, self.cloud.normals, regions.labels,
+                                       normals_estimated=self.cloud.normals_estimated)
         self.potential = PotentialField(self.whole.points, self.whole.normals)
         pairs = iter_proposals(self.initializer, self.cloud, regions, feasible, self.wrench,
                                c.proposals_per_set, rng, self.deadline)

@@ -147,7 +147,8 @@ def request_object_cloud(cloud_msg: Any, com=None, use_centroid: bool = False,
         normals = estimate_inward_normals(points)
     center = None if use_centroid else (np.zeros(3) if com is None else np.asarray(com, float))
     return ObjectCloud.create(points, normals, frame=frame if frame is not None
-                              else cloud_frame_id(cloud_msg), com=center)
+                              else cloud_frame_id(cloud_msg), com=center,
+                              normals_estimated=not has_normals)
 
 
 def object_cloud_message64(cloud: ObjectCloud):
@@ -335,7 +336,7 @@ def transform_cloud(cloud: ObjectCloud, T: np.ndarray, frame: str) -> ObjectClou
     """ObjectCloud expressed in `frame`, given T = pose of cloud.frame in `frame` (4x4)."""
     R, t = np.asarray(T)[:3, :3], np.asarray(T)[:3, 3]
     return ObjectCloud.create(cloud.points @ R.T + t, cloud.normals @ R.T, frame=frame,
-                              com=R @ cloud.com + t)
+                              com=R @ cloud.com + t, normals_estimated=cloud.normals_estimated)
 
 
 def fill_synthesis_request(req: Any, cloud: ObjectCloud, wrench, robot: str, num_contacts: int,

@@ -125,8 +125,7 @@ def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> tuple[ObjectCloud, f
                            "is refused (downsample it first)", n=n)
     if n > config.max_points:
         keep = np.sort(np.random.default_rng(seed).choice(n, config.max_points, replace=False))
-        cloud = ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
-                            frame=cloud.frame, com=cloud.com)
+        cloud = replace(cloud, points=cloud.points[keep], normals=cloud.normals[keep])
     if config.smooth_neighbours > 1:
         return smoothing(cloud, config.smooth_neighbours)
     return cloud, 0.0
@@ -241,8 +240,7 @@ def contact_cloud(cloud: ObjectCloud, obstacles: Obstacles | None,
         raise InvalidInput(f"only {int(keep.sum())} of {cloud.num_points} object points can "
                            f"be approached from {approach_distance} m out clear of the scene "
                            "(support plane, obstacles)", approachable=int(keep.sum()))
-    return ObjectCloud(points=cloud.points[keep], normals=cloud.normals[keep],
-                       frame=cloud.frame, com=cloud.com)
+    return replace(cloud, points=cloud.points[keep], normals=cloud.normals[keep])
 
 
 def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wrench, mu: float,

@@ -41,9 +41,10 @@ Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i)
    estimate blurred, or a flipped normal), its true normal may be that much further from
    the given one (about half the blur's error at a box edge, and 0 on a noisy sphere,
    docs/benchmarks.md). Each contact's planning cone is narrowed by its point's uncertainty u:
-   atan(mu_i) = atan(mu_opt) - u (0 when u exceeds it: a push along the normal only). If
-   a force leaves its narrowed cone, the forces are solved again at the final contacts
-   in those cones; if no forces there reach the wrench, stop "normal_uncertain". Exact
+   atan(mu_i) = atan(mu_opt) - u. Where u reaches atan(mu_opt), no direction, not even
+   the normal, is surely inside the true cone: stop "normal_uncertain". If a force leaves
+   its narrowed cone, the forces are solved again at the final contacts in those cones;
+   if no forces there reach the wrench, stop "normal_uncertain". Exact
    normals (a mesh's, shared by neighbours on one face, or a smooth surface's, that its
    shape operators predict) have no uncertainty.
 """
@@ -112,9 +113,12 @@ class RegionSurfaces:
     """The cloud split by region label, with one cKDTree per region (built on first use).
 
     Build it once per cloud and pass it to `refine` to reuse the trees across calls.
+    normals_estimated: the normals are estimates from the points (ObjectCloud's flag), so
+    `normal_uncertainty` never takes them for exact.
     """
 
-    def __init__(self, points: np.ndarray, normals: np.ndarray, labels: np.ndarray) -> None:
+    def __init__(self, points: np.ndarray, normals: np.ndarray, labels: np.ndarray, *,
+                 normals_estimated: bool = False) -> None:
         self.points = np.asarray(points, dtype=np.float64)
         normals = np.asarray(normals, dtype=np.float64)
         self.labels = np.asarray(labels)
@@ -134,6 +138,7 @@ class RegionSurfaces:
         if np.any(length < 1e-9):
             raise InvalidInput("cloud normals must be non-zero", bad=int(np.sum(length < 1e-9)))
         self.normals = normals / length[:, None]
+        self.normals_estimated = bool(normals_estimated)
         self._regions: dict[int, tuple[cKDTree, np.ndarray]] = {}
         self._shapes: dict[tuple, np.ndarray] = {}
         self._hulls: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
@@ -207,7 +212,8 @@ class RegionSurfaces:
         crease, a flipped normal. All 0 when the normals are exact, as no estimate from
         noisy points is: a faceted mesh's (most points share their normal with at least
         two neighbours to EXACT_AGREEMENT; a point beside a sharp edge then has its own
-        face's normal) or a smooth surface's (normal_noise below EXACT_NOISE). Cached."""
+        face's normal) or a smooth surface's (normal_noise below EXACT_NOISE), unless
+        `normals_estimated` says they are estimates. Cached."""
         if self._normal_uncertainty is not None:
             return self._normal_uncertainty
         self._normal_uncertainty = np.zeros(len(self.points))
@@ -219,7 +225,8 @@ class RegionSurfaces:
             cos = np.einsum("nkj,nj->nk", self.normals[near[:, 1:]], self.normals)
             angles = np.arccos(np.clip(cos, -1.0, 1.0))
             shared = np.sum(angles < EXACT_AGREEMENT, axis=1) >= 2
-            if np.mean(shared) < 0.5 and self.normal_noise() >= EXACT_NOISE:
+            exact = np.mean(shared) >= 0.5 or self.normal_noise() < EXACT_NOISE
+            if self.normals_estimated or not exact:
                 d = np.percentile(angles, 75, axis=1)
                 self._normal_uncertainty = np.maximum(0.0, d - UNCERTAINTY_FACTOR * np.median(d))
         return self._normal_uncertainty
@@ -441,18 +448,22 @@ def polish_normal_tolerance(config: RefineConfig) -> float:
     return 0.5 * float(np.arctan(config.mu) - np.arctan(config.mu_opt))
 
 
-def uncertain_cone_mu(uncertainty: np.ndarray, config: RefineConfig) -> np.ndarray:
+def uncertain_cone_mu(uncertainty: np.ndarray, config: RefineConfig) -> np.ndarray | None:
     """[K] planning-cone coefficients narrowed by each contact's normal uncertainty
-    [rad] (module doc, step 7): tan(max(0, atan(mu_opt) - u))."""
+    [rad] (module doc, step 7): tan(atan(mu_opt) - u); None when some u reaches
+    atan(mu_opt) (that contact has no cone left)."""
     angle = np.arctan(config.mu_opt) - np.asarray(uncertainty, dtype=np.float64)
-    return np.tan(np.maximum(angle, 0.0))
+    return None if np.any(angle <= 0.0) else np.tan(angle)
 
 
 def _within_uncertain_cones(positions, normals, uncertainty, sol: ForceSolution, w, com,
                             weights, config: RefineConfig) -> ForceSolution | None:
     """`sol` when every force lies in its contact's narrowed cone; else the forces solved
-    again in those cones at the same contacts, or None when they cannot reach the wrench."""
+    again in those cones at the same contacts, or None when they cannot reach the wrench
+    or a contact has no cone left."""
     cone_mu = uncertain_cone_mu(uncertainty, config)
+    if cone_mu is None:
+        return None
     frames = tangent_basis(normals)
     local = np.einsum("kji,kj->ki", frames, sol.forces)
     angle = np.arctan2(np.linalg.norm(local[:, :2], axis=1), local[:, 2])

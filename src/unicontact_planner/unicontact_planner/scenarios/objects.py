@@ -96,7 +96,8 @@ class BenchObject:
         hits = render_view(self.shape, camera, self.size)
         points = kinect_returns(*hits, rng, n, noise, self.name)
         normals = estimate_inward_normals(points, viewpoint=camera, knn=knn)
-        return ObjectCloud.create(points, normals, frame="object", com=self.com)
+        return ObjectCloud.create(points, normals, frame="object", com=self.com,
+                                  normals_estimated=True)
 
 
 def camera_position(rng: np.random.Generator, view: np.ndarray | None = None,
