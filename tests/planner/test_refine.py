@@ -11,7 +11,7 @@ from unicontact_perception.errors import InvalidInput
 from unicontact_perception.wrench import (cone_violation, friction_cone_edges, net_wrench,
                                           tangent_basis)
 from unicontact_planner.bench import refine as bench
-from unicontact_planner.refine.trust_region import (RefineConfig, RegionSurfaces, refine,
+from unicontact_planner.refine.trust_region import (EDGE_CLEARANCE, RefineConfig, RegionSurfaces, refine,
                                                     solve_contact_forces)
 from unicontact_planner.refine.config import characteristic_length
 
@@ -35,11 +35,20 @@ def labelled_cloud(kind, n=1500, seed=0):
     return p, nrm, face_labels(nrm).astype(np.int64)
 
 
+def box_edge_distance(points, size=BOX):
+    """[N] [m] distance of points on the box's faces to its nearest edge."""
+    gap = np.sort(np.asarray(size) / 2 - np.abs(points), axis=1)   # [on-face 0, u, v]
+    return gap[:, 1]
+
+
 def feasible_instance(rng, kind, K, config):
-    """Contacts in K distinct regions and a wrench their in-cone forces produce."""
+    """Contacts in K distinct regions and a wrench their in-cone forces produce. Box
+    contacts keep EDGE_CLEARANCE from the edges (closer, either face's normal is the
+    surface's, and refinement treats the contact as uncertain)."""
     p, n, labels = labelled_cloud(kind, seed=int(rng.integers(1000)))
+    clear = np.ones(len(p), dtype=bool) if kind == "sphere" else box_edge_distance(p) > EDGE_CLEARANCE
     regions = rng.choice(np.unique(labels), size=K, replace=False)
-    idx = np.array([rng.choice(np.flatnonzero(labels == r)) for r in regions])
+    idx = np.array([rng.choice(np.flatnonzero((labels == r) & clear)) for r in regions])
     coeffs = rng.uniform(0.0, 1.0, (K, config.num_edges))
     f_local = coeffs @ friction_cone_edges(config.mu, config.num_edges)
     f_local *= np.maximum(1.0, (config.eta + 0.1) / f_local[:, 2])[:, None]
@@ -576,7 +585,12 @@ def test_normal_uncertainty_flags_blurred_box_edges_and_spares_a_noisy_sphere():
     assert np.mean(np.degrees(u) >= 5) < 0.01
 
     p, n, labels = labelled_cloud("box")      # a faceted solid's exact normals
-    assert np.all(RegionSurfaces(p, n, labels).normal_uncertainty() == 0.0)
+    u = RegionSurfaces(p, n, labels).normal_uncertainty()
+    near_edge = box_edge_distance(p) < EDGE_CLEARANCE
+    assert near_edge.sum() >= 5                # the crease rule is exercised
+    np.testing.assert_allclose(u[near_edge], np.pi / 2, atol=1e-9)   # either face's normal
+    # beyond the clearance (and 1 um of rounding) none
+    assert np.all(u[box_edge_distance(p) > EDGE_CLEARANCE + 1e-6] == 0.0)
     # a smooth solid's exact normals (its uneven sampling alone gives up to 0.8 deg)
     p, n = sphere_cloud(2048, 0.03, rng=3)
     assert np.all(RegionSurfaces(p, n, octant_labels(p)).normal_uncertainty() == 0.0)

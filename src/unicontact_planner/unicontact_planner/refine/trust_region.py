@@ -80,6 +80,8 @@ UNCERTAINTY_NEIGHBOURS = 10
 EXACT_AGREEMENT = np.radians(0.05)  # [rad] neighbours' normals this close are one face's
 EXACT_NOISE = np.radians(0.5)  # [rad] a smooth exact cloud's normal noise is below this
 NARROWING_RESOLUTION = np.radians(0.1)  # [rad] forces this close to a narrowed cone stay
+EDGE_CLEARANCE = 3e-4  # [m] a contact this close to a crease may touch the face beyond it
+CREASE_SIDE = 0.25     # ... and the crease is nearer it than this part of the way to a neighbour
 
 
 @dataclass(frozen=True)
@@ -213,7 +215,10 @@ class RegionSurfaces:
         noisy points is: a faceted mesh's (most points share their normal with at least
         two neighbours to EXACT_AGREEMENT; a point beside a sharp edge then has its own
         face's normal) or a smooth surface's (normal_noise below EXACT_NOISE), unless
-        `normals_estimated` says they are estimates. Cached."""
+        `normals_estimated` says they are estimates. Exact normals still leave the
+        contacts beside a crease in doubt: u_i is at least the angle to a neighbour's
+        normal whose plane meets point i's own within EDGE_CLEARANCE of it
+        (`_crease_proximity`; at the crease the surface normal is either face's). Cached."""
         if self._normal_uncertainty is not None:
             return self._normal_uncertainty
         self._normal_uncertainty = np.zeros(len(self.points))
@@ -229,6 +234,10 @@ class RegionSurfaces:
             if self.normals_estimated or not exact:
                 d = np.percentile(angles, 75, axis=1)
                 self._normal_uncertainty = np.maximum(0.0, d - UNCERTAINTY_FACTOR * np.median(d))
+            if exact:
+                self._normal_uncertainty = np.maximum(
+                    self._normal_uncertainty,
+                    _crease_proximity(self.points, self.normals, near[:, 1:], angles))
         return self._normal_uncertainty
 
     def tangent_hull(self, index: int, frame: np.ndarray, k: int = 16,
@@ -435,6 +444,22 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
         residual_after=sol.residual, optimization_distance=od, iterations=iterations,
         time_ms=1e3 * (time.perf_counter() - start), stop_reason=stop,
         success=stop == "converged", wrench_margin=sol.wrench_margin)
+
+
+def _crease_proximity(points: np.ndarray, normals: np.ndarray, neighbours: np.ndarray,
+                      angles: np.ndarray) -> np.ndarray:
+    """[N] [rad]: for each point i (points [N, 3] m, unit normals [N, 3], taken as exact
+    face normals), the largest angle `angles` [N, k] to a neighbour j (`neighbours` [N, k])
+    whose plane meets i's plane within EDGE_CLEARANCE of point i, and nearer i than
+    CREASE_SIDE of the way to j (a smooth surface's tangent planes meet about halfway
+    between two points). The distance from p_i to the two planes' intersection line is
+    |(p_j - p_i) . n_j| / sin(angle)."""
+    delta = points[neighbours] - points[:, None]
+    offset = np.abs(np.einsum("nkj,nkj->nk", delta, normals[neighbours]))
+    sine = np.sin(angles)
+    reach = np.minimum(EDGE_CLEARANCE, CREASE_SIDE * np.linalg.norm(delta, axis=2))
+    close = (sine > 1e-9) & (offset < reach * sine)
+    return np.max(np.where(close, angles, 0.0), axis=1)
 
 
 def polish_normal_tolerance(config: RefineConfig) -> float:
