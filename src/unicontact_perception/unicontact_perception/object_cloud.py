@@ -238,20 +238,28 @@ def fitted_normals(points: np.ndarray, normals: np.ndarray, knn: int = 30) -> np
     floor = 1e-6 * float(np.median(distance[:, k - 1]))
     rms = np.maximum(rms, floor)
     noise = float(np.percentile(rms, 25))
+    # A shift needs a candidate that fits SHARP_FIT_RATIO x better than the point's own
+    # (and, noisy, an own fit that much worse than the noise): only those rows are tried.
+    can_shift = rms > SHARP_FIT_RATIO * rms[near].min(axis=1)
+    if noisy:
+        can_shift &= rms > SHARP_FIT_RATIO * noise
     for start in range(0, len(p), FIT_CHUNK):
         rows = np.arange(start, min(start + FIT_CHUNK, len(p)))
-        here = np.arange(len(rows))
-        cand = near[rows]                               # [n, reach] candidate neighbourhoods
-        normal, offset = _quadric_normals(centroids[cand], frames[cand], coefs[cand],
-                                          p[rows][:, None, :])
-        score = np.where(offset <= SHARP_FIT_TOLERANCE * rms[cand], rms[cand], np.inf)
-        best = np.argmin(score, axis=1)
-        shift = rms[rows] > SHARP_FIT_RATIO * score[here, best]
-        chosen = normal[here, best]
+        chosen = np.zeros((len(rows), 3))
+        shift = np.zeros(len(rows), dtype=bool)
+        tried = np.flatnonzero(can_shift[rows])
+        if tried.size:
+            cand = near[rows[tried]]                    # [n, reach] candidate neighbourhoods
+            normal, offset = _quadric_normals(centroids[cand], frames[cand], coefs[cand],
+                                              p[rows[tried]][:, None, :])
+            score = np.where(offset <= SHARP_FIT_TOLERANCE * rms[cand], rms[cand], np.inf)
+            best = np.argmin(score, axis=1)
+            here = np.arange(len(tried))
+            shift[tried] = rms[rows[tried]] > SHARP_FIT_RATIO * score[here, best]
+            chosen[tried] = normal[here, best]
         smooth = np.zeros(len(rows), dtype=bool)
         if noisy:
-            shift &= rms[rows] > SHARP_FIT_RATIO * noise
-            wide_c, wide_f, wide_q, wide_rms = _neighbourhood_quadrics(p, cand)
+            wide_c, wide_f, wide_q, wide_rms = _neighbourhood_quadrics(p, near[rows])
             smooth = ((wide_rms <= WIDE_FIT_RATIO * rms[rows])
                       & (wide_rms <= WIDE_FIT_RATIO * noise))
             chosen[smooth] = _quadric_normals(wide_c, wide_f, wide_q, p[rows])[0][smooth]
