@@ -18,6 +18,7 @@ from unicontact_perception.errors import InvalidInput
 from unicontact_perception.object_cloud import (ObjectCloud, estimate_inward_normals,
                                                 finite_points, load_object_cloud,
                                                 fitted_normals, smoothing)
+from unicontact_planner.robots.surfaces import sample_triangles
 
 
 def organised_xyz(h=4, w=5, seed=0) -> np.ndarray:
@@ -172,21 +173,6 @@ def _degrees_off(normals, true):
     return np.degrees(np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", normals, true)), -1, 1)))
 
 
-def _sample_triangles(vertices, triangles, n, rng):
-    """n area-uniform samples [n, 3] of a triangle mesh and their facets' unit normals
-    (unsigned: the tests compare |cos|)."""
-    tri = vertices[triangles]                                     # [T, 3 corners, 3]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area = np.linalg.norm(cross, axis=1)
-    which = rng.choice(len(tri), size=n, p=area / area.sum())
-    a, b = rng.random((2, n))
-    flip = a + b > 1
-    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
-    t = tri[which]
-    points = t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0])
-    return points, cross[which] / area[which, None]
-
-
 def _pca_normals(points, k=30):
     """The plain estimate fitted_normals starts from (Open3D's: PCA over k)."""
     import open3d as o3d
@@ -217,7 +203,7 @@ def test_fitted_normals_take_one_face_beside_an_edge():
     # a tetrahedron: faces meeting at 70.5 deg, corners as sharp as 60 deg
     corners = np.array([[1.0, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) * 0.025
     faces = np.array([(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)])
-    q, face_n = _sample_triangles(corners, faces, 2048, np.random.default_rng(6))
+    q, face_n = sample_triangles(corners, faces, 2048, np.random.default_rng(6))
     plain = _pca_normals(q)
     sharp = fitted_normals(q, plain, knn=30)
     assert np.mean(_degrees_off(plain, face_n) > 10) > 0.3
@@ -234,8 +220,8 @@ def test_fitted_normals_resolve_the_facets_of_a_clean_low_poly_mesh():
     v = np.asarray(mesh.vertices)
     mesh.vertices = o3d.utility.Vector3dVector(0.04 * v / np.linalg.norm(v, axis=1, keepdims=True))
     assert len(mesh.triangles) == 80
-    p, true = _sample_triangles(np.asarray(mesh.vertices), np.asarray(mesh.triangles), 2048,
-                                np.random.default_rng(3))
+    p, true = sample_triangles(np.asarray(mesh.vertices), np.asarray(mesh.triangles), 2048,
+                               np.random.default_rng(3))
     plain = _pca_normals(p)
     fitted = fitted_normals(p, plain, knn=30)
     assert np.mean(_degrees_off(plain, true) > 5) > 0.4

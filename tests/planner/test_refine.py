@@ -11,8 +11,8 @@ from unicontact_perception.errors import InvalidInput
 from unicontact_perception.wrench import (cone_violation, friction_cone_edges, net_wrench,
                                           tangent_basis)
 from unicontact_planner.bench import refine as bench
-from unicontact_planner.refine.trust_region import (EDGE_CLEARANCE, RefineConfig, RegionSurfaces, refine,
-                                                    solve_contact_forces)
+from unicontact_planner.refine.trust_region import (EDGE_CLEARANCE, RefineConfig, RegionSurfaces,
+                                                    refine, solve_contact_forces)
 from unicontact_planner.refine.config import characteristic_length
 
 BOX = (0.10, 0.06, 0.04)
@@ -46,7 +46,8 @@ def feasible_instance(rng, kind, K, config):
     contacts keep EDGE_CLEARANCE from the edges (closer, either face's normal is the
     surface's, and refinement treats the contact as uncertain)."""
     p, n, labels = labelled_cloud(kind, seed=int(rng.integers(1000)))
-    clear = np.ones(len(p), dtype=bool) if kind == "sphere" else box_edge_distance(p) > EDGE_CLEARANCE
+    clear = (np.ones(len(p), dtype=bool) if kind == "sphere"
+             else box_edge_distance(p) > EDGE_CLEARANCE)
     regions = rng.choice(np.unique(labels), size=K, replace=False)
     idx = np.array([rng.choice(np.flatnonzero((labels == r) & clear)) for r in regions])
     coeffs = rng.uniform(0.0, 1.0, (K, config.num_edges))

@@ -174,7 +174,7 @@ def estimate_inward_normals(points: np.ndarray, *, viewpoint: np.ndarray | None 
     # The signs are propagated on the plain estimate, whose normals turn gradually around
     # an edge (Hoppe's propagation is ambiguous across a 90 deg crease), and then given to
     # the fitted one: the two differ by less than 90 deg.
-    n = np.where(np.einsum("ij,ij->i", fitted, n)[:, None] < 0, -fitted, fitted)
+    n = _aligned(fitted, n)
     norms = np.linalg.norm(n, axis=1, keepdims=True)
     return n / np.where(norms > 0, norms, 1.0)
 
@@ -231,7 +231,7 @@ def fitted_normals(points: np.ndarray, normals: np.ndarray, knn: int = 30) -> np
     else:
         k = small
         plane = fits[1][:, :, 0]
-        out = np.where(np.einsum("ij,ij->i", plane, given)[:, None] < 0, -plane, plane)
+        out = _aligned(plane, given)
     centroids, frames, coefs, rms = fits
     near = near[:, :int(min(len(p), WIDE_SCALE * k))]
     # below this residual [m] a fit is exact (rounding of a noise-free plane)
@@ -263,10 +263,15 @@ def fitted_normals(points: np.ndarray, normals: np.ndarray, knn: int = 30) -> np
             smooth = ((wide_rms <= WIDE_FIT_RATIO * rms[rows])
                       & (wide_rms <= WIDE_FIT_RATIO * noise))
             chosen[smooth] = _quadric_normals(wide_c, wide_f, wide_q, p[rows])[0][smooth]
-        chosen *= np.where(np.einsum("ij,ij->i", chosen, given[rows]) < 0, -1.0, 1.0)[:, None]
+        chosen = _aligned(chosen, given[rows])
         replace_rows = shift | smooth
         out[rows[replace_rows]] = chosen[replace_rows]
     return out
+
+
+def _aligned(vectors: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """vectors [N, 3], each negated where it points away from its reference [N, 3]."""
+    return np.where(np.einsum("ij,ij->i", vectors, reference)[:, None] < 0, -vectors, vectors)
 
 
 def _neighbourhood_quadrics(points: np.ndarray, neighbours: np.ndarray):
