@@ -30,6 +30,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from helpers.friction_cases import tilted_push_on_a_face  # noqa: E402
 from helpers.physical_checks import check_result  # noqa: E402
 from helpers.ros_graph import (PLANNER_YAML, Diagnostics, RosClient,  # noqa: E402
                                check_node_names, start_graph, synthesis_request)
@@ -183,11 +184,12 @@ def test_distributed_and_in_process_agree(answers):
 # Beyond the first attempt (issue 24: one loop, two backends), on kinova_kg3 (the graph's
 # preloaded HAND), bench_tasks(4, seed=0, partial_fraction=0.0, num_points=1024) sent as
 # this request's float32 cloud; attempts as the in-process pipeline gave them:
-# - superquadric_3, "combined" wrench, seed 0: the first 5 proposals fail and the 6th
-#   succeeds; 1-2 of the failed IKs are followed by adaptation rounds (the contacts
-#   moved, the forces re-solved with ADAPT_REFINE, the IK warm-started: how many
-#   depends on proxsuite's last bits, architecture.md "Reproducibility"; the answer
-#   was the same in each of 5 in-process runs with the heap laid out differently);
+# - superquadric_3, "combined" wrench, seed 0: the IKs of the first 3 proposals fail
+#   and the 4th proposal's adaptation round succeeds (the contacts moved, the forces
+#   re-solved with ADAPT_REFINE, the IK warm-started; which rounds adapt depends on
+#   proxsuite's last bits, architecture.md "Reproducibility"; the answer was the same in
+#   each of 5 in-process runs with the heap laid out differently, when it took 6
+#   attempts, before region sets were decided in the planning cones);
 # - sphere_0, "lift", seed 0, max_normal_force 0.5 N: no refinement can lift it, so the
 #   whole work budget (max_attempts = 24, proposals fetched in 4 doubling prefixes) is
 #   spent and the answer is OPTIMIZATION_FAILED in stage optimization.
@@ -196,7 +198,7 @@ def test_distributed_and_in_process_agree(answers):
 #   of the cloud as contacts, so ik_node adapts on the contact object it is sent.
 # task: the index in bench_tasks, or None for the sphere; max_normal_force [N] (0: none)
 LATER_CASES = {
-    "adapted_and_later_proposal": dict(task=3, seed=0, status="SUCCESS", attempts=6),
+    "adapted_and_later_proposal": dict(task=3, seed=0, status="SUCCESS", attempts=4),
     "every_attempt_fails": dict(task=0, seed=0, max_normal_force=0.5,
                                 status="OPTIMIZATION_FAILED", attempts=24,
                                 stage="optimization"),
@@ -446,6 +448,32 @@ def test_absurd_requests_are_refused_at_once_naming_the_limit(graph, client, sph
     assert good.error_code == C["SUCCESS"], good.error_message
     print(f"\n{service}: refused after arrival / round trip: " + ", ".join(
         f"{k} {a * 1e3:.1f} ms / {b:.2f} s" for k, (a, b) in times.items()))
+
+
+def test_inference_node_decides_region_sets_in_the_planning_cones(graph, client):
+    """A push only the full cone makes (helpers.friction_cases): INFEASIBLE_WRENCH with the
+    node's margin (0.2, refinement_node's too) or the request's 0.2, feasible sets with
+    the request's margin 0."""
+    cloud, wrench = tilted_push_on_a_face()
+    regions = segment(cloud, SegmentationConfig(num_regions=4, seed=0))
+    obj = fill_segmented_object64(SegmentedObject(), cloud, regions)
+
+    def propose(**margin):
+        req = ProposeContacts.Request(object=obj, robot=HAND, num_contacts=2, seed=0,
+                                      init="random", **margin)
+        f, m = req.target_wrench.force, req.target_wrench.torque
+        f.x, f.y, f.z, m.x, m.y, m.z = (float(v) for v in wrench)
+        return client.call(ProposeContacts, PROPOSE, req, timeout=30.0)
+
+    for margin in ({}, {"use_friction_margin": True, "friction_margin": 0.2}):
+        refused = propose(**margin)
+        assert refused.error_code == C["INFEASIBLE_WRENCH"], (margin, refused.error_message)
+        assert refused.feasible_sets == 0 and "= 0.4)" in refused.error_message
+    free = propose(use_friction_margin=True, friction_margin=0.0)
+    assert free.error_code == C["SUCCESS"] and free.feasible_sets > 0, free.error_message
+    assert len(free.point_indices) == 2 * len(free.region_sets) > 0
+    assert propose(use_friction_margin=True, friction_margin=1.5).error_code == C["INVALID_INPUT"]
+    graph.check_alive()
 
 
 def test_stage_services_refuse_absurd_k_and_s(graph, client, sphere):

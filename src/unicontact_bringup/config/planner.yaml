@@ -6,8 +6,8 @@
 # Pipeline tuning (init, time_budget_s, num_regions, friction_margin, max_region_sets,
 # proposals_per_set, max_points) defaults to unicontact_planner.pipeline.SynthesisConfig,
 # the CLI's values; set them here only to deviate (give synthesis_node and inference_node
-# the same ones, and refinement_node the same friction_margin: in distributed mode its
-# own value decides).
+# the same ones, and refinement_node the same friction_margin: in distributed mode the
+# refinement plans in its own value and inference_node decides region sets in its own).
 /**/synthesis_node:
   ros__parameters:
     mode: distributed            # distributed | in_process (read-only)

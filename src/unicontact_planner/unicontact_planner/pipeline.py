@@ -40,7 +40,7 @@ from .robots import RobotModel, load_robot
 from .ik.object_sdf import Obstacles
 from .stages import (ADAPT_REFINE, PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage,
                      adapted_contacts, bounded_cloud, contact_cloud, feasible_region_sets,
-                     iter_proposals, penetration_limit, refine_stage)
+                     iter_proposals, penetration_limit, planning_mu, refine_stage)
 from .synthesis_loop import MIN_REGIONS, IKAttempt, LoopSettings, Refinement, run_synthesis
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
 __all__ = ["ContactSynthesizer", "SynthesisConfig", "SynthesisResult", "ContactResult",
@@ -203,7 +203,8 @@ class InProcessBackend:
     def propose(self, regions: Regions) -> _LazyProposals | None:
         c = self.synth.config
         start = time.perf_counter()
-        feasible = feasible_region_sets(self.cloud, regions, self.wrench, self.K, self.mu,
+        mu_plan = planning_mu(self.mu, self.friction_margin, c.refine)
+        feasible = feasible_region_sets(self.cloud, regions, self.wrench, self.K, mu_plan,
                                         self.seed, c.max_region_sets, c.region_sets,
                                         self.deadline)
         self._charge("region_sets", start)
@@ -350,7 +351,8 @@ class ContactSynthesizer:
                                    seed_q=seed_q, max_normal_force=max_normal_force,
                                    friction_margin=margin)
         settings = LoopSettings(num_contacts=K, mu=mu, seed=seed, segmentation=seg_cfg,
-                                max_attempts=c.max_attempts, adapt_rounds=c.adapt_rounds)
+                                max_attempts=c.max_attempts, adapt_rounds=c.adapt_rounds,
+                                planning_mu=planning_mu(mu, margin, c.refine))
         outcome = run_synthesis(backend, cloud, settings, deadline, timer.ms)
         if outcome.success:
             return self._success(outcome.refinement.contacts, outcome.ik.solution,

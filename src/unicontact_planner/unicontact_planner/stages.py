@@ -7,6 +7,8 @@ service at a time (nodes/distributed.RosBackend).
                      margin first, one shared seeded rng (so the first P proposals are the
                      ones the in-process loop draws first, whatever P is)
   refine_stage       refine() with the pipeline's RefineConfig (mu)
+  planning_mu        the friction coefficient refine_stage plans in (mu x (1 - margin)):
+                     region sets are decided in the same cones
   IKStage            the batched search (batch_ik, BATCH_IK / BATCH_IK_ARM work), the
                      exact checks the pipeline accepts results with (dense surface against
                      the cloud, VERIFY_SAMPLING / penetration_limit; coal self-collision;
@@ -241,6 +243,18 @@ def contact_cloud(cloud: ObjectCloud, obstacles: Obstacles | None,
                            f"be approached from {approach_distance} m out clear of the scene "
                            "(support plane, obstacles)", approachable=int(keep.sum()))
     return replace(cloud, points=cloud.points[keep], normals=cloud.normals[keep])
+
+
+def planning_mu(mu: float, friction_margin: float | None = None,
+                config: RefineConfig | None = None) -> float:
+    """The friction coefficient of the cones refine_stage plans the forces in (mu x (1 -
+    friction_margin) in the config's error-tolerance mode; the config's margin when None).
+    Region sets are decided in the same cones: a set that only the full cone makes
+    feasible cannot be refined to a plan."""
+    cfg = replace(config or RefineConfig(), mu=mu)
+    if friction_margin is not None:
+        cfg = replace(cfg, friction_margin=check_friction_margin(friction_margin))
+    return cfg.mu_opt
 
 
 def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wrench, mu: float,

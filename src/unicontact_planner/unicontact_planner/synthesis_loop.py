@@ -128,6 +128,7 @@ class LoopSettings:
     segmentation: SegmentationConfig   # S and the seed included
     max_attempts: int                  # the work budget: proposals refined
     adapt_rounds: int                  # adaptation rounds per attempt
+    planning_mu: float | None = None   # the cones region sets are decided in (messages)
 
 
 @dataclass(frozen=True)
@@ -161,7 +162,8 @@ def run_synthesis(backend: SynthesisBackend, cloud: ObjectCloud, settings: LoopS
         if proposals is None:
             return LoopOutcome("INFEASIBLE_WRENCH",
                                f"no set of {settings.num_contacts} contact regions can produce "
-                               f"the wrench (S={regions.num_regions}, mu={settings.mu})",
+                               f"the wrench (S={regions.num_regions}, "
+                               f"{_friction_text(settings.mu, settings.planning_mu)})",
                                "region_sets", 0)
         furthest, message = "INFEASIBLE_WRENCH", ""
         while attempts < settings.max_attempts:
@@ -195,6 +197,14 @@ def run_synthesis(backend: SynthesisBackend, cloud: ObjectCloud, settings: LoopS
         return LoopOutcome(status, text, stage, 0)
     return LoopOutcome(furthest, message or "every proposal failed",
                        FAILED_STAGE.get(furthest, ""), attempts)
+
+
+def _friction_text(mu: float, mu_plan: float | None) -> str:
+    """'mu=0.5' and, when the forces are planned in narrower cones (a friction margin),
+    the planning cones' coefficient."""
+    if mu_plan is None or abs(mu_plan - mu) < 1e-12:
+        return f"mu={mu:g}"
+    return f"mu={mu:g}, forces planned in mu x (1 - friction_margin) = {mu_plan:.3g}"
 
 
 def _feasible_segmentation(backend: SynthesisBackend, cloud: ObjectCloud,

@@ -195,7 +195,8 @@ class RosBackend:
     one request of DistributedSynthesis for one robot. whole: the bounded cloud the robot
     avoids; cloud: the contact cloud; limit [m]: the accepted depth for the cloud's depth
     noise (stages.penetration_limit: the IK node sees the smoothed cloud only). The
-    friction margin is refinement_node's own parameter (the request carries none)."""
+    friction margin is refinement_node's and inference_node's own parameter (the request
+    carries none)."""
 
     def __init__(self, synthesis: DistributedSynthesis, task, robot: str, locked: dict | None,
                  whole: ObjectCloud, cloud: ObjectCloud, limit: float, deadline: Deadline,
@@ -219,7 +220,8 @@ class RosBackend:
         t = self.task
         req = ProposeContacts.Request(object=self.obj, robot=self.robot,
                                       num_contacts=t.num_contacts, friction_coefficient=t.mu,
-                                      max_proposals=min(limit, 65535), seed=t.seed, init=t.init)
+                                      max_proposals=min(limit, 65535), seed=t.seed, init=t.init,
+                                      use_friction_margin=False)
         set_wrench(req.target_wrench, t.wrench)
         res = self.synthesis.timed_call(
             "initialization", req, self.deadline, self.ms, self.ticket,

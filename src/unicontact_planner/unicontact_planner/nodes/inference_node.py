@@ -4,7 +4,8 @@ Service  unicontact/propose_contacts  unicontact_msgs/srv/ProposeContacts (relat
          root namespace /unicontact/propose_contacts)
 Out      /diagnostics
 The request's SegmentedObject (cloud + region labels) and target wrench give the feasible
-region sets (eq. 1, best margin first) and, per set, `proposals_per_set` initializer
+region sets (eq. 1, best margin first; decided in the cones of mu x (1 - friction_margin)
+the refinement plans in) and, per set, `proposals_per_set` initializer
 proposals from one rng seeded with `seed` (stages.ProposalStage, the pipeline's own loop):
 answer = the first max_proposals (0 = parameter) of them, flattened K per proposal,
 region_sets[i] the set proposal i was drawn from. No feasible set -> INFEASIBLE_WRENCH;
@@ -27,10 +28,11 @@ from unicontact_perception.limits import check_contacts
 from unicontact_perception.nodes.toolkit import RELIABLE, Param, UniContactNode, run_node
 
 from ..pipeline import SynthesisConfig
+from ..refine.config import DEFAULT_FRICTION_MARGIN, MAX_FRICTION_MARGIN
 from ..ros_conversions import request_wrench_and_mu, segmented_object_from_msg64
 from .common import (SUCCESS, DiagnosticsPublisher, StageStats, elapsed_ms, error_answer,
                      request_deadline)
-from ..stages import ProposalStage
+from ..stages import ProposalStage, planning_mu
 
 _D = SynthesisConfig()
 PARAMS = (
@@ -41,6 +43,8 @@ PARAMS = (
     Param("max_proposals", _D.max_region_sets * _D.proposals_per_set,
           "request max_proposals = 0 uses this", 1, 65535),
     Param("preload_robots", "", "comma-separated robots the initializer is built for at start-up"),
+    Param("friction_margin", DEFAULT_FRICTION_MARGIN, "region sets decided in the cones of "
+          "mu x (1 - margin) (refinement_node's friction_margin)", 0.0, MAX_FRICTION_MARGIN),
     Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.05, 60.0),
 )
 
@@ -79,9 +83,12 @@ class InferenceNode(UniContactNode):
             K = check_contacts(int(request.num_contacts))  # bounded before work
             limit = int(request.max_proposals) or self.p["max_proposals"]
             init = str(request.init).strip() or self.p["init"]
+            margin = (request.friction_margin if request.use_friction_margin
+                      else self.p["friction_margin"])
+            mu_plan = planning_mu(mu, margin)   # checks the margin's range
             pairs, feasible, times = self.stage.propose(
-                cloud, regions, w, str(request.robot), K, mu, int(request.seed), init, limit,
-                deadline)
+                cloud, regions, w, str(request.robot), K, mu_plan, int(request.seed), init,
+                limit, deadline)
             response.feasible_sets, response.init = int(feasible), init
             response.region_sets = [RegionSet(regions=list(s.regions), feasible=s.feasible,
                                               margin=float(s.margin)) for s, _ in pairs]
@@ -91,7 +98,8 @@ class InferenceNode(UniContactNode):
                 status = "INFEASIBLE_WRENCH"
                 response.error_code = ERROR_CODES["INFEASIBLE_WRENCH"]
                 response.error_message = (f"no set of {K} contact regions can produce the wrench "
-                                          f"(S={regions.num_regions}, mu={mu if mu > 0 else 0.5})")
+                                          f"(S={regions.num_regions}, mu={mu:g}, forces planned "
+                                          f"in mu x (1 - friction_margin) = {mu_plan:.3g})")
             else:
                 response.error_code = SUCCESS
         except Exception as exc:  # noqa: BLE001 - bad input is an answer, never a crash
