@@ -259,10 +259,9 @@ def test_fitted_normals_average_the_noise_on_smooth_patches():
 def test_fitted_normals_average_a_single_views_noise_up_to_its_rim():
     """A Kinect-like single view of a 3.5 cm sphere 0.65 m away (scenarios.objects:
     axial noise ~1.3 mm, growing towards grazing incidence): the wide fit is taken where it
-    fits as well as the point's own fit and its neighbours' own fits there, so the rim's
-    noisier returns are averaged too (5.1 % > 10 deg off, 15 % > 5 deg, median 2.1 deg;
-    plain PCA 17 %, 5.1 deg). A gate on the cloud's overall noise level refused most of
-    the rim: 16 %, 42 %, 3.8 deg."""
+    fits as well as the neighbours' own fits there, so the rim's noisier returns are
+    averaged too (2.4 % > 10 deg off, median 1.9 deg; plain PCA 17 %, 5.1 deg). A gate on
+    the cloud's overall noise level refused most of the rim: 16 %, 3.8 deg."""
     import open3d as o3d
 
     from unicontact_planner.scenarios.objects import KINECT_FX, camera_rays, kinect_returns
@@ -283,8 +282,7 @@ def test_fitted_normals_average_a_single_views_noise_up_to_its_rim():
     e_plain = _degrees_off(plain, true)
     e_fit = _degrees_off(fitted_normals(points, plain, knn=30), true)
     assert np.mean(e_plain > 10) > 0.1                 # the noise is real
-    assert np.mean(e_fit > 10) < 0.08 and np.mean(e_fit > 5) < 0.25
-    assert np.median(e_fit) < 2.6
+    assert np.mean(e_fit > 10) < 0.05 and np.median(e_fit) < 2.5
 
 
 def test_estimated_normals_are_marked_and_the_mark_survives_the_pipeline_copies(tmp_path):
