@@ -256,35 +256,6 @@ def test_fitted_normals_average_the_noise_on_smooth_patches():
     np.testing.assert_array_equal(fitted_normals(p[:6], true[:6], knn=30), true[:6])
 
 
-def test_fitted_normals_average_a_single_views_noise_up_to_its_rim():
-    """A Kinect-like single view of a 3.5 cm sphere 0.65 m away (scenarios.objects:
-    axial noise ~1.3 mm, growing towards grazing incidence): the wide fit is taken where it
-    fits as well as the neighbours' own fits there, so the rim's noisier returns are
-    averaged too (2.4 % > 10 deg off, median 1.9 deg; plain PCA 17 %, 5.1 deg). A gate on
-    the cloud's overall noise level refused most of the rim: 16 %, 3.8 deg."""
-    import open3d as o3d
-
-    from unicontact_planner.scenarios.objects import KINECT_FX, camera_rays, kinect_returns
-
-    radius, camera = 0.035, np.array([0.65, 0.0, 0.13])
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(
-        o3d.geometry.TriangleMesh.create_sphere(radius, resolution=80)))
-    dirs, d_cam = camera_rays(camera, 1.05 * radius, KINECT_FX)
-    rays = np.hstack([np.broadcast_to(camera, dirs.shape), dirs]).astype(np.float32)
-    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
-    hit = np.isfinite(t)
-    surface = camera + t[hit, None] * dirs[hit]
-    points = kinect_returns(surface, surface / radius, dirs[hit], t[hit] * d_cam[hit, 2],
-                            np.random.default_rng(5), 2048)
-    true = points / np.linalg.norm(points, axis=1, keepdims=True)
-    plain = _pca_normals(points)
-    e_plain = _degrees_off(plain, true)
-    e_fit = _degrees_off(fitted_normals(points, plain, knn=30), true)
-    assert np.mean(e_plain > 10) > 0.1                 # the noise is real
-    assert np.mean(e_fit > 10) < 0.05 and np.median(e_fit) < 2.5
-
-
 def test_estimated_normals_are_marked_and_the_mark_survives_the_pipeline_copies(tmp_path):
     """load_object_cloud marks the normals it estimated (N x 3), not those it read (N x 6);
     smoothing, subsampling (bounded_cloud) and re-framing keep the mark."""

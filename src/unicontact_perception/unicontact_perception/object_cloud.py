@@ -206,13 +206,10 @@ def fitted_normals(points: np.ndarray, normals: np.ndarray, knn: int = 30) -> np
       the point's own by more than SHARP_FIT_RATIO (and, on a noisy cloud, the own fit is
       that much worse than the noise level: the best of many noisy fits is low by
       chance), the normal becomes its quadric's at the point (neighbourhood shifting).
-    - One smooth patch of a noisy cloud (and no shift): where the quadric over the
-      WIDE_SCALE x knn nearest fits about as well (WIDE_FIT_RATIO) as the point's knn
-      nearest neighbours' own fits do (their median residual: the noise level there; a
-      sensor's noise grows towards grazing incidence, so the cloud's overall level would
-      refuse most of a single view's rim), the normal is the wide quadric's at the point:
-      three times the points average the noise down, and a quadric, unlike a plane,
-      follows the curvature.
+    - One smooth patch of a noisy cloud: where the quadric over the WIDE_SCALE x knn
+      nearest fits about as well as the point's own and the noise level do
+      (WIDE_FIT_RATIO), the normal is the wide quadric's at the point: three times the
+      points average the noise down, and a quadric, unlike a plane, follows the curvature.
     points [N, 3] m, normals [N, 3] unit (the plain estimate, e.g. Open3D's PCA).
     Measurements behind the constants: docs/tuning.md."""
     from scipy.spatial import cKDTree
@@ -263,8 +260,8 @@ def fitted_normals(points: np.ndarray, normals: np.ndarray, knn: int = 30) -> np
         smooth = np.zeros(len(rows), dtype=bool)
         if noisy:
             wide_c, wide_f, wide_q, wide_rms = _neighbourhood_quadrics(p, near[rows])
-            local_noise = np.median(rms[near[rows, :k]], axis=1)
-            smooth = (wide_rms <= WIDE_FIT_RATIO * local_noise) & ~shift
+            smooth = ((wide_rms <= WIDE_FIT_RATIO * rms[rows])
+                      & (wide_rms <= WIDE_FIT_RATIO * noise))
             chosen[smooth] = _quadric_normals(wide_c, wide_f, wide_q, p[rows])[0][smooth]
         chosen = _aligned(chosen, given[rows])
         replace_rows = shift | smooth
