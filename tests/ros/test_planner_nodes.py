@@ -196,7 +196,8 @@ def test_distributed_and_in_process_agree(answers):
 # - the `sphere` cloud on a table (support plane 5 mm under it), lift, seed 1: the first
 #   IK fails and its adaptation round succeeds (attempt 1); the table leaves only part
 #   of the cloud as contacts, so ik_node adapts on the contact object it is sent.
-# task: the index in bench_tasks, or None for the sphere; max_normal_force [N] (0: none)
+# task: the index in bench_tasks, "tilted_push" or None for the sphere; max_normal_force [N]
+# (0: none)
 LATER_CASES = {
     "adapted_and_later_proposal": dict(task=3, seed=0, status="SUCCESS", attempts=4),
     "every_attempt_fails": dict(task=0, seed=0, max_normal_force=0.5,
@@ -204,6 +205,10 @@ LATER_CASES = {
                                 stage="optimization"),
     "adapted_on_a_table": dict(task=None, seed=1, support_plane=[0.0, 0.0, 1.0, RADIUS + 0.005],
                                status="SUCCESS", attempts=1),
+    # a push only the full cone makes (helpers.friction_cases): refused before any attempt
+    "infeasible_in_the_planning_cone": dict(task="tilted_push", seed=0,
+                                            status="INFEASIBLE_WRENCH", attempts=0,
+                                            stage="region_sets"),
 }
 
 
@@ -217,8 +222,12 @@ def bench_clouds():
 @pytest.mark.parametrize("case", sorted(LATER_CASES))
 def test_both_modes_agree_beyond_the_first_attempt(client, bench_clouds, sphere, ready, case):
     spec = LATER_CASES[case]
-    task = bench_clouds[spec["task"]] if spec["task"] is not None else None
-    cloud, wrench = (task.cloud, task.wrench) if task is not None else (sphere, LIFT)
+    if spec["task"] == "tilted_push":
+        cloud, wrench = tilted_push_on_a_face()
+    elif spec["task"] is not None:
+        cloud, wrench = bench_clouds[spec["task"]].cloud, bench_clouds[spec["task"]].wrench
+    else:
+        cloud, wrench = sphere, LIFT
     answers = {}
     for service in (DISTRIBUTED, IN_PROCESS):
         req = synthesis_request(cloud, wrench, HAND, 3, seed=spec["seed"], timeout_sec=300.0)
@@ -229,6 +238,8 @@ def test_both_modes_agree_beyond_the_first_attempt(client, bench_clouds, sphere,
     assert (a.error_code, a.attempts, a.failed_stage) == \
         (C[spec["status"]], spec["attempts"], spec.get("stage", "")), a.error_message
     _assert_same_answer(a, answers[IN_PROCESS])
+    if spec["status"] == "INFEASIBLE_WRENCH":   # the message names the planning cone
+        assert "mu=0.5, forces planned in mu x (1 - friction_margin) = 0.4)" in a.error_message
 
 
 @pytest.mark.parametrize("service", [DISTRIBUTED, IN_PROCESS])

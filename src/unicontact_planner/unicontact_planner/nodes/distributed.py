@@ -49,7 +49,7 @@ from ..robots.catalog import bundled_specs
 from ..ros_conversions import (contact_arrays, fill_scene64, fill_segmented_object64,
                                joint_state_dict, pose_arrays, set_joint_state, set_wrench,
                                wrench_array, xyz)
-from ..stages import bounded_cloud, contact_cloud, penetration_limit
+from ..stages import bounded_cloud, contact_cloud, penetration_limit, planning_mu
 from ..synthesis_loop import (IKAttempt, LoopSettings, Refinement, StageFailure, StageTracker,
                               run_synthesis)
 
@@ -158,7 +158,9 @@ class DistributedSynthesis:
             num_contacts=task.num_contacts, mu=task.mu, seed=task.seed,
             segmentation=replace(c.segmentation or SegmentationConfig(),
                                  num_regions=c.num_regions, seed=task.seed),
-            max_attempts=c.max_attempts, adapt_rounds=c.adapt_rounds)
+            max_attempts=c.max_attempts, adapt_rounds=c.adapt_rounds,
+            # messages only: inference_node decides in its own margin, set equal to this
+            planning_mu=planning_mu(task.mu, c.friction_margin, c.refine))
         base = dict(robot=robot, wrench_target=task.wrench, mu=task.mu,
                     com=np.asarray(cloud.com))
 
