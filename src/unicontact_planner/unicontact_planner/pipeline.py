@@ -192,6 +192,7 @@ class InProcessBackend:
         self.K, self.mu, self.seed, self.init, self.deadline = K, mu, seed, init, deadline
         self.times, self.limit, self.obstacles, self.seed_q = times, limit, obstacles, seed_q
         self.max_normal_force, self.friction_margin = max_normal_force, friction_margin
+        self.mu_plan = planning_mu(mu, friction_margin, synth.config.refine)  # region sets' cones
         self.initializer = synth.initializer(init)  # an unknown name fails before any work
         self.labels: np.ndarray | None = None       # of the segmentation proposed on
         self.surfaces: RegionSurfaces | None = None
@@ -203,8 +204,7 @@ class InProcessBackend:
     def propose(self, regions: Regions) -> _LazyProposals | None:
         c = self.synth.config
         start = time.perf_counter()
-        mu_plan = planning_mu(self.mu, self.friction_margin, c.refine)
-        feasible = feasible_region_sets(self.cloud, regions, self.wrench, self.K, mu_plan,
+        feasible = feasible_region_sets(self.cloud, regions, self.wrench, self.K, self.mu_plan,
                                         self.seed, c.max_region_sets, c.region_sets,
                                         self.deadline)
         self._charge("region_sets", start)
@@ -352,7 +352,7 @@ class ContactSynthesizer:
                                    friction_margin=margin)
         settings = LoopSettings(num_contacts=K, mu=mu, seed=seed, segmentation=seg_cfg,
                                 max_attempts=c.max_attempts, adapt_rounds=c.adapt_rounds,
-                                planning_mu=planning_mu(mu, margin, c.refine))
+                                planning_mu=backend.mu_plan)
         outcome = run_synthesis(backend, cloud, settings, deadline, timer.ms)
         if outcome.success:
             return self._success(outcome.refinement.contacts, outcome.ik.solution,

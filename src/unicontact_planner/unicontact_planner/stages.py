@@ -245,16 +245,34 @@ def contact_cloud(cloud: ObjectCloud, obstacles: Obstacles | None,
     return replace(cloud, points=cloud.points[keep], normals=cloud.normals[keep])
 
 
+def _stage_refine_config(mu: float, config: RefineConfig | None,
+                         max_normal_force: float | None = None,
+                         friction_margin: float | None = None) -> RefineConfig:
+    """`config` (default RefineConfig()) with mu, and f_max / friction_margin replaced
+    where given (the margin's range checked)."""
+    cfg = replace(config or RefineConfig(), mu=mu)
+    if max_normal_force is not None:
+        cfg = replace(cfg, f_max=float(max_normal_force))
+    if friction_margin is not None:
+        cfg = replace(cfg, friction_margin=check_friction_margin(friction_margin))
+    return cfg
+
+
 def planning_mu(mu: float, friction_margin: float | None = None,
                 config: RefineConfig | None = None) -> float:
     """The friction coefficient of the cones refine_stage plans the forces in (mu x (1 -
     friction_margin) in the config's error-tolerance mode; the config's margin when None).
     Region sets are decided in the same cones: a set that only the full cone makes
     feasible cannot be refined to a plan."""
-    cfg = replace(config or RefineConfig(), mu=mu)
-    if friction_margin is not None:
-        cfg = replace(cfg, friction_margin=check_friction_margin(friction_margin))
-    return cfg.mu_opt
+    return _stage_refine_config(mu, config, friction_margin=friction_margin).mu_opt
+
+
+def no_region_set_message(K: int, num_regions: int, mu: float, mu_plan: float) -> str:
+    """The INFEASIBLE_WRENCH message when no set of K regions can produce the wrench in
+    the planning cones (the same text in process and from inference_node)."""
+    cones = f"mu={mu:g}" if abs(mu_plan - mu) < 1e-12 else \
+        f"mu={mu:g}, forces planned in mu x (1 - friction_margin) = {mu_plan:.3g}"
+    return f"no set of {K} contact regions can produce the wrench (S={num_regions}, {cones})"
 
 
 def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wrench, mu: float,
@@ -267,11 +285,7 @@ def refine_stage(cloud: ObjectCloud, labels: np.ndarray, indices: np.ndarray, wr
     max_normal_force [N]: the most a contact may press (the hand's limit), replacing the
     config's f_max when given; friction_margin: forces planned in the cones of
     mu x (1 - friction_margin), replacing the config's when given."""
-    cfg = replace(config or RefineConfig(), mu=mu)
-    if max_normal_force is not None:
-        cfg = replace(cfg, f_max=float(max_normal_force))
-    if friction_margin is not None:
-        cfg = replace(cfg, friction_margin=check_friction_margin(friction_margin))
+    cfg = _stage_refine_config(mu, config, max_normal_force, friction_margin)
     return refine(cloud.points, cloud.normals, labels, np.asarray(indices, dtype=np.int64),
                   np.asarray(wrench, dtype=float), cloud.com, cfg, surfaces=surfaces,
                   deadline=deadline)

@@ -37,7 +37,7 @@ from unicontact_perception.errors import UniContactError
 from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.segmentation import Regions, SegmentationConfig, segment
 
-from .stages import further_failure, no_proposal_failure
+from .stages import further_failure, no_proposal_failure, no_region_set_message
 
 MIN_REGIONS = 4    # coarsest segmentation tried when no region set is feasible
 # The stage a failure status is reported against (SynthesisResult.failed_stage).
@@ -160,10 +160,10 @@ def run_synthesis(backend: SynthesisBackend, cloud: ObjectCloud, settings: LoopS
         proposals, regions = _feasible_segmentation(backend, cloud, settings, deadline,
                                                     times, tracker)
         if proposals is None:
+            mu_plan = settings.mu if settings.planning_mu is None else settings.planning_mu
             return LoopOutcome("INFEASIBLE_WRENCH",
-                               f"no set of {settings.num_contacts} contact regions can produce "
-                               f"the wrench (S={regions.num_regions}, "
-                               f"{_friction_text(settings.mu, settings.planning_mu)})",
+                               no_region_set_message(settings.num_contacts, regions.num_regions,
+                                                     settings.mu, mu_plan),
                                "region_sets", 0)
         furthest, message = "INFEASIBLE_WRENCH", ""
         while attempts < settings.max_attempts:
@@ -197,14 +197,6 @@ def run_synthesis(backend: SynthesisBackend, cloud: ObjectCloud, settings: LoopS
         return LoopOutcome(status, text, stage, 0)
     return LoopOutcome(furthest, message or "every proposal failed",
                        FAILED_STAGE.get(furthest, ""), attempts)
-
-
-def _friction_text(mu: float, mu_plan: float | None) -> str:
-    """'mu=0.5' and, when the forces are planned in narrower cones (a friction margin),
-    the planning cones' coefficient."""
-    if mu_plan is None or abs(mu_plan - mu) < 1e-12:
-        return f"mu={mu:g}"
-    return f"mu={mu:g}, forces planned in mu x (1 - friction_margin) = {mu_plan:.3g}"
 
 
 def _feasible_segmentation(backend: SynthesisBackend, cloud: ObjectCloud,

@@ -32,7 +32,7 @@ from ..refine.config import DEFAULT_FRICTION_MARGIN, MAX_FRICTION_MARGIN
 from ..ros_conversions import request_wrench_and_mu, segmented_object_from_msg64
 from .common import (SUCCESS, DiagnosticsPublisher, StageStats, elapsed_ms, error_answer,
                      request_deadline)
-from ..stages import ProposalStage, planning_mu
+from ..stages import ProposalStage, no_region_set_message, planning_mu
 
 _D = SynthesisConfig()
 PARAMS = (
@@ -97,9 +97,8 @@ class InferenceNode(UniContactNode):
             if feasible == 0:
                 status = "INFEASIBLE_WRENCH"
                 response.error_code = ERROR_CODES["INFEASIBLE_WRENCH"]
-                response.error_message = (f"no set of {K} contact regions can produce the wrench "
-                                          f"(S={regions.num_regions}, mu={mu:g}, forces planned "
-                                          f"in mu x (1 - friction_margin) = {mu_plan:.3g})")
+                response.error_message = no_region_set_message(K, regions.num_regions, mu,
+                                                               mu_plan)
             else:
                 response.error_code = SUCCESS
         except Exception as exc:  # noqa: BLE001 - bad input is an answer, never a crash
