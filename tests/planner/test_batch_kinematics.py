@@ -10,7 +10,43 @@ import torch
 from unicontact_planner.ik.batch_kinematics import BatchKinematics
 from unicontact_planner.robots import load_robot
 
-ROBOTS = ("allegro", "panda_hand", "kinova_kg3", "movo_right", "m_allegro")
+ROBOTS = ("allegro", "panda_hand", "kinova_kg3", "movo_right", "m_allegro",
+          "negative_mimic")
+
+
+def _box_link(name: str, size: str = "0.02 0.02 0.04") -> str:
+    return (f'<link name="{name}"><collision><origin xyz="0 0 0.02"/><geometry>'
+            f'<box size="{size}"/></geometry></collision></link>')
+
+
+# A gripper whose followers move against their leaders (negative <mimic> multipliers, as
+# the Robotiq 2F-140's linkage and 3-finger scissor are in robosuite's MJCF): pinocchio's
+# mimic motion subspaces carry the multiplier, a sign the batched axes must not take twice.
+NEGATIVE_MIMIC_URDF = f"""<robot name="negative_mimic">
+  {_box_link("palm", "0.06 0.03 0.02")}{_box_link("finger_a")}{_box_link("finger_b")}
+  {_box_link("tip_b")}{_box_link("slider")}
+  <joint name="a" type="revolute"><parent link="palm"/><child link="finger_a"/>
+    <origin xyz="0.03 0 0.01" rpy="0.3 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="b" type="revolute"><parent link="palm"/><child link="finger_b"/>
+    <origin xyz="-0.03 0 0.01" rpy="0 0 0.2"/><axis xyz="0.6 0.8 0"/>
+    <limit lower="-2" upper="2" effort="1" velocity="1"/>
+    <mimic joint="a" multiplier="-0.6667" offset="0.1"/></joint>
+  <joint name="b_tip" type="revolute"><parent link="finger_b"/><child link="tip_b"/>
+    <origin xyz="0 0 0.04"/><axis xyz="1 0 0"/>
+    <limit lower="-2" upper="2" effort="1" velocity="1"/>
+    <mimic joint="a" multiplier="-0.1905"/></joint>
+  <joint name="slide" type="prismatic"><parent link="palm"/><child link="slider"/>
+    <origin xyz="0 0.02 0.01"/><axis xyz="0 1 0"/>
+    <limit lower="-0.02" upper="0.02" effort="1" velocity="1"/>
+    <mimic joint="a" multiplier="-0.01"/></joint>
+</robot>"""
+
+
+def _robot(name: str):
+    if name == "negative_mimic":
+        return load_robot(NEGATIVE_MIMIC_URDF, contact_frames=["finger_a", "tip_b"])
+    return load_robot(name)
 
 
 def _random_qs(robot, rng, n):
@@ -26,7 +62,7 @@ def _random_qs(robot, rng, n):
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_frame_placements_and_round_trip_match_pinocchio(name):
-    robot = load_robot(name)
+    robot = _robot(name)
     kin = BatchKinematics(robot)
     rng = np.random.default_rng(0)
     qs = _random_qs(robot, rng, 16)
@@ -46,7 +82,7 @@ def test_frame_placements_and_round_trip_match_pinocchio(name):
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_point_jacobians_match_pinocchio_and_finite_differences(name):
-    robot = load_robot(name)
+    robot = _robot(name)
     kin = BatchKinematics(robot)
     rng = np.random.default_rng(1)
     qs = _random_qs(robot, rng, 4)

@@ -128,6 +128,15 @@ class BatchKinematics:
                 offsets.append(0.0)
                 continue
             S = np.asarray(data.joints[j].S).reshape(6, -1)[:, 0]
+            if kind_name == "JointModelMimic":
+                # a mimic's motion subspace is its leader's scaled by `scaling`: divided
+                # out, its sign would otherwise be applied twice (axis and scaling)
+                scaling = float(joint.extract().scaling)
+                if abs(scaling) < 1e-12:
+                    raise RobotModelError(f"robot {robot.name}: mimic joint {model.names[j]} "
+                                          "has scaling 0 (a constant joint: lock it)",
+                                          joint=model.names[j])
+                S = S / scaling
             linear, angular = S[:3], S[3:]
             if np.linalg.norm(angular) > 1e-9:
                 kinds.append(REVOLUTE)
