@@ -208,3 +208,50 @@ def test_batched_rigid_fit_equals_the_fit_one_set_at_a_time():
         assert residual[a] == pytest.approx(r1, abs=1e-12)
         assert np.linalg.det(R[a]) == pytest.approx(1.0)
 
+
+
+def _sphere_cloud(radius: float, n: int = 800) -> tuple[np.ndarray, np.ndarray]:
+    """Fibonacci samples of a sphere at the origin [m] and their inward normals."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    phi = np.pi * (1.0 + 5 ** 0.5) * i
+    outward = np.stack([np.sqrt(1 - z ** 2) * np.cos(phi), np.sqrt(1 - z ** 2) * np.sin(phi), z],
+                       axis=1)
+    return radius * outward, -outward
+
+
+def test_a_floating_hands_palm_inside_the_object_counts_as_penetration():
+    """The palm of a floating hand hangs on the base joint alone: its samples must count
+    (they once did not: only links below an actuated joint did)."""
+    from dataclasses import replace
+
+    from unicontact_planner.ik.batch import BatchContactIK, Seeds
+
+    robot = load_robot("panda_hand")
+    stage = IKStage(robot)
+    radius = 0.025
+    points, normals = _sphere_cloud(radius)
+    env = stage.environment(PotentialField(points, normals))
+    palm = robot.model.getFrameId("panda_hand")
+    q = robot.with_base_pose(robot.neutral(), np.zeros(3), [0, 0, 0, 1])
+    dense = robot.point_positions(q, stage._verify.frame_ids, stage._verify.points)
+    far = dense[np.argmin(dense[:, 2])]   # the back of the palm (the fingers point along +z)
+    # the sphere's centre on the back of the palm: palm samples inside, the fingers not
+    q = robot.with_base_pose(robot.neutral(), -far, [0, 0, 0, 1])
+    world = robot.point_positions(q, stage._verify.frame_ids, stage._verify.points)
+    inside = np.linalg.norm(world, axis=1) < radius
+    assert inside[stage._verify.frame_ids == palm].any()
+    assert not inside[stage._verify.frame_ids != palm].any()
+    frames = [robot.contact_surfaces[f].frame_id for f in robot.contact_frames]
+    tips = np.stack([robot.point_positions(q, [fid], robot.contact_surfaces[f].points[
+        [robot.contact_surfaces[f].tip_index]])[0] for f, fid in zip(robot.contact_frames, frames)])
+    # one step of at most a micrometre: the row is scored where it starts
+    tiny = replace(stage.batch_config, iterations=1, halving=(), joint_step=1e-6,
+                   base_translation_step=1e-6, base_rotation_step=1e-6)
+    batch = BatchContactIK(robot, tiny)
+    rows = batch.solve(tips, -tips / np.linalg.norm(tips, axis=1, keepdims=True), env,
+                       Seeds(qs=q[None], assignments=[(0, 1)]))
+    counted = robot.point_positions(rows[0].q, batch.sample_frames, batch.sample_local)
+    deepest = radius - np.linalg.norm(counted, axis=1).min()   # the exact sphere's depth
+    assert deepest > 5e-3
+    assert abs(rows[0].penetration - deepest) < 1e-3          # the grid's error

@@ -33,7 +33,7 @@ import torch
 
 from unicontact_perception.errors import InvalidInput
 
-from .batch_kinematics import BatchConfiguration, BatchKinematics, BatchPoses
+from .batch_kinematics import FREE_FLYER, BatchConfiguration, BatchKinematics, BatchPoses
 
 FACING_COS = float(np.cos(np.radians(75.0)))  # realign: surface points facing the object
 REALIGN_GAIN = 3e-4   # [m] a contact point moves only to a point this much further along n
@@ -198,10 +198,11 @@ class BatchContactIK:
                                              device=kin.device)
         self.sample_frames_t = torch.as_tensor(self.sample_frames, device=kin.device)
         self.sample_local_t = kin.tensor(self.sample_local)
-        # samples on links no joint moves (a fixed arm's base) cannot be steered: not counted
-        moving = np.array([bool(np.any(kin.support[j] & (np.abs(kin.column_map.cpu().numpy())
-                                                         .sum(axis=1) > 0)))
-                           for j in self.sample_joints])
+        # samples on links no joint moves (a fixed arm's base) cannot be steered: not counted;
+        # a floating base moves every link (its joint has no column in column_map)
+        drives = np.abs(kin.column_map.cpu().numpy()).sum(axis=1) > 0
+        drives |= np.array(kin.kinds) == FREE_FLYER
+        moving = np.array([bool(np.any(kin.support[j] & drives)) for j in self.sample_joints])
         self.sample_static = torch.as_tensor(~moving, device=kin.device)
         contact_ids = [s.frame_id for s in self.surfaces]
         self.sample_on_contact_link = torch.as_tensor(np.isin(self.sample_frames, contact_ids),
