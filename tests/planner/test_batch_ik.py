@@ -251,7 +251,48 @@ def test_a_floating_hands_palm_inside_the_object_counts_as_penetration():
     batch = BatchContactIK(robot, tiny)
     rows = batch.solve(tips, -tips / np.linalg.norm(tips, axis=1, keepdims=True), env,
                        Seeds(qs=q[None], assignments=[(0, 1)]))
-    counted = robot.point_positions(rows[0].q, batch.sample_frames, batch.sample_local)
+    counted = robot.point_positions(rows[0].q, batch.samples.frames, batch.samples.local)
     deepest = radius - np.linalg.norm(counted, axis=1).min()   # the exact sphere's depth
     assert deepest > 5e-3
     assert abs(rows[0].penetration - deepest) < 1e-3          # the grid's error
+
+
+def test_the_finish_clears_what_passes_between_the_coarse_samples():
+    """A small ball pressed 4 mm into the back of a Panda hand's palm, between the batch's
+    coarse samples (~2 cm apart there): they do not see it, the dense samples of the
+    exact check do. Without the finish the row stays in the ball; with it, the row ends
+    clear of the exact ball with its fingertips still on their targets."""
+    from unicontact_planner.ik.batch import BatchContactIK, Seeds
+
+    robot = load_robot("panda_hand")
+    stage = IKStage(robot)
+    palm = robot.model.getFrameId("panda_hand")
+    q = robot.with_base_pose(robot.neutral(), np.zeros(3), [0, 0, 0, 1])
+    dense_palm = stage._verify.points[stage._verify.frame_ids == palm]
+    coarse = BatchContactIK(robot, stage.batch_config).samples
+    coarse_palm = coarse.local[coarse.frames == palm]
+    # the back of the palm (fingers along +z): the dense sample farthest from every coarse one
+    back = dense_palm[dense_palm[:, 2] < dense_palm[:, 2].min() + 1e-3]
+    gap = np.linalg.norm(back[:, None] - coarse_palm[None], axis=2).min(axis=1)
+    foot = back[np.argmax(gap)]
+    radius, depth = 0.008, 0.004
+    centre = foot + np.array([0.0, 0.0, radius - depth])   # 4 mm inside, towards +z
+    points, normals = _sphere_cloud(radius, 400)
+    env = stage.environment(PotentialField(points + centre, normals))
+    frames = [robot.contact_surfaces[f].frame_id for f in robot.contact_frames]
+    tips = np.stack([robot.point_positions(q, [fid], robot.contact_surfaces[f].points[
+        [robot.contact_surfaces[f].tip_index]])[0] for f, fid in zip(robot.contact_frames, frames)])
+    normals_in = np.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
+    seeds = Seeds(qs=q[None], assignments=[(0, 1)])
+
+    def exact_depth(batch):
+        rows = batch.solve(tips, normals_in, env, seeds)
+        world = robot.point_positions(rows[0].q, stage._verify.frame_ids, stage._verify.points)
+        return rows[0], radius - np.linalg.norm(world - centre, axis=1).min()
+
+    coarse_row, coarse_depth = exact_depth(BatchContactIK(robot, stage.batch_config))
+    assert coarse_depth > 3e-3        # the coarse samples never saw the ball
+    finished_row, finished_depth = exact_depth(stage._batch)
+    assert finished_depth < stage.batch_config.penetration_tolerance
+    assert finished_row.reach_error.max() < stage.batch_config.reach_tolerance
+    assert finished_row.penetration < stage.batch_config.penetration_tolerance

@@ -317,8 +317,9 @@ class IKStage:
       1. the paper's two-stage IK (ik.solve_contact_ik), seeded with the hand templates:
          cheap, and on convex objects it solves most attempts (docs/benchmarks.md);
       2. when it fails, the batched search (batch_ik.BatchContactIK: BATCH_IK's seeds x
-         iterations, fixed work), whose best VERIFY_CANDIDATES rows are checked: it
-         solves the attempts the first cannot (concave objects, tight clearances).
+         iterations, fixed work, finished on the dense samples of the exact check), whose
+         best VERIFY_CANDIDATES rows are checked: it solves the attempts the first cannot
+         (concave objects, tight clearances).
     """
 
     def __init__(self, robot: RobotModel, config: IKConfig = PIPELINE_IK,
@@ -333,7 +334,8 @@ class IKStage:
                                  for f in self._verify.frame_ids], dtype=bool)
         self._templates = hand_templates(robot) if robot.floating_base else None
         self.batch_config = batch or (BATCH_IK if robot.floating_base else BATCH_IK_ARM)
-        self._batch = BatchContactIK(robot, self.batch_config)
+        self._batch = BatchContactIK(robot, self.batch_config,
+                                     dense_samples=(self._verify.frame_ids, self._verify.points))
         self._ignored = default_collisions(robot)
         stride = max(1, config.avoidance_stride)
         self._rank_samples = (robot.link_samples.frame_ids[::stride],

@@ -17,6 +17,12 @@ limits (an active set freezes a joint its step would push past a limit). Every f
 iterations each contact's link point moves to where the link touches the object first
 (the realign of ik_stage_one: among the link's surface points whose normal faces the
 contact normal best, the one furthest along it). Successive halving keeps the best rows.
+The link samples are coarse (~6 mm apart, every sample_stride-th): a sharp object edge or
+corner can reach between them a few millimetres into a large link (a jaw, a palm). So the
+search ends with a finish: when the coarse samples call enough rows feasible (or the
+iterations run out with some row reaching its contacts), the best finish_rows rows take
+up to finish_iterations more steps scored on the dense samples the exact check uses, and
+are feasible only by those.
 The work is fixed by the config (seeds x iterations): the same input gives the same result
 on any machine. Exact checks (coal self-collision, the dense penetration test) and the
 paper's null-space step as polish are the caller's (stages.IKStage).
@@ -73,6 +79,8 @@ class BatchIKConfig:
     enough: int = 2                       # ... stop once this many rows are feasible
     reach_tolerance: float = 1e-3         # a row "reaches" below this
     penetration_tolerance: float = 1e-3   # a row is "clear" below this depth
+    finish_iterations: int = 16           # then the best finish_rows go on with the dense
+    finish_rows: int = 4                  # samples (when given): what the coarse ones miss
 
     def __post_init__(self) -> None:
         if self.seeds < 1 or self.iterations < 1:
@@ -142,35 +150,46 @@ def fit_spheres(points: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]
     return centres, radii
 
 
+@dataclass(frozen=True)
+class LinkSampleSet:
+    """Link surface samples as the batch scores them: frames [L] and points [L, 3] in
+    their link frames, the same in joint frames (joints [L], points [L, 3] tensor), one
+    bounding sphere per joint's samples (links whose sphere misses the object and
+    obstacles skip their lookups), and which samples are never counted (static: on links
+    no joint moves) or lie on a contact link."""
+
+    frames: np.ndarray
+    local: np.ndarray
+    joints: np.ndarray
+    joints_t: torch.Tensor
+    points: torch.Tensor
+    frames_t: torch.Tensor
+    local_t: torch.Tensor
+    group_joints: torch.Tensor
+    group_centres: torch.Tensor
+    group_radii: torch.Tensor
+    group: torch.Tensor
+    static: torch.Tensor
+    on_contact_link: torch.Tensor
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
 class BatchContactIK:
-    """The batched search for one robot (built once, reused across calls)."""
+    """The batched search for one robot (built once, reused across calls).
+
+    dense_samples: (frame ids [L], points [L, 3] in link frames) of the finish (module
+    doc); None: no finish."""
 
     def __init__(self, robot, config: BatchIKConfig = BatchIKConfig(),
-                 dtype: torch.dtype = torch.float64, device: str = "cpu") -> None:
+                 dtype: torch.dtype = torch.float64, device: str = "cpu",
+                 dense_samples: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         torch.set_num_threads(TORCH_THREADS)
         self.robot, self.config = robot, config
         self.iterations_run = 0           # of the last solve
         self.kin = BatchKinematics(robot, dtype=dtype, device=device)
         kin = self.kin
-        samples = robot.link_samples
-        stride = max(1, config.sample_stride)
-        self.sample_frames = np.asarray(samples.frame_ids)[::stride]
-        self.sample_local = np.asarray(samples.points, dtype=float)[::stride]
-        self.sample_joints, self.sample_points = kin.frame_points(self.sample_frames,
-                                                                  self.sample_local)
-        self.sample_joints_t = torch.as_tensor(self.sample_joints, device=kin.device)
-        # one bounding sphere per joint's samples: links whose sphere misses the object
-        # (and obstacles) skip their samples' lookups
-        groups = np.unique(self.sample_joints)
-        pts = self.sample_points.cpu().numpy()
-        centres = np.stack([pts[self.sample_joints == j].mean(axis=0) for j in groups])
-        radii = np.array([np.linalg.norm(pts[self.sample_joints == j] - c, axis=1).max()
-                          for j, c in zip(groups, centres)])
-        self.group_joints = torch.as_tensor(groups, device=kin.device)
-        self.group_centres = kin.tensor(centres)
-        self.group_radii = kin.tensor(radii)
-        self.sample_group = torch.as_tensor(np.searchsorted(groups, self.sample_joints),
-                                            device=kin.device)
         frames = list(robot.contact_frames)
         self.frames = frames
         self.surfaces = [robot.contact_surfaces[f] for f in frames]
@@ -196,19 +215,39 @@ class BatchContactIK:
         self.surface_link_points = kin.tensor(link_pts)   # [F, M, 3] in the link frames
         self.surface_frame = torch.as_tensor([s.frame_id for s in self.surfaces],
                                              device=kin.device)
-        self.sample_frames_t = torch.as_tensor(self.sample_frames, device=kin.device)
-        self.sample_local_t = kin.tensor(self.sample_local)
+        self.surface_tips = np.array([s.tip_index for s in self.surfaces])
+        stride = max(1, config.sample_stride)
+        self.samples = self._sample_set(np.asarray(robot.link_samples.frame_ids)[::stride],
+                                        np.asarray(robot.link_samples.points)[::stride])
+        self.dense = None if dense_samples is None else self._sample_set(*dense_samples)
+        self._build_spheres()
+
+    def _sample_set(self, frame_ids: np.ndarray, points: np.ndarray) -> LinkSampleSet:
+        kin = self.kin
+        frame_ids = np.asarray(frame_ids, dtype=int)
+        local = np.asarray(points, dtype=float)
+        joints, joint_points = kin.frame_points(frame_ids, local)
+        groups = np.unique(joints)
+        pts = joint_points.cpu().numpy()
+        centres = np.stack([pts[joints == j].mean(axis=0) for j in groups])
+        radii = np.array([np.linalg.norm(pts[joints == j] - c, axis=1).max()
+                          for j, c in zip(groups, centres)])
         # samples on links no joint moves (a fixed arm's base) cannot be steered: not counted;
         # a floating base moves every link (its joint has no column in column_map)
         drives = np.abs(kin.column_map.cpu().numpy()).sum(axis=1) > 0
         drives |= np.array(kin.kinds) == FREE_FLYER
-        moving = np.array([bool(np.any(kin.support[j] & drives)) for j in self.sample_joints])
-        self.sample_static = torch.as_tensor(~moving, device=kin.device)
+        moving = np.array([bool(np.any(kin.support[j] & drives)) for j in joints])
         contact_ids = [s.frame_id for s in self.surfaces]
-        self.sample_on_contact_link = torch.as_tensor(np.isin(self.sample_frames, contact_ids),
-                                                      device=kin.device)
-        self.surface_tips = np.array([s.tip_index for s in self.surfaces])
-        self._build_spheres()
+        device = kin.device
+        return LinkSampleSet(
+            frames=frame_ids, local=local, joints=joints,
+            joints_t=torch.as_tensor(joints, device=device), points=joint_points,
+            frames_t=torch.as_tensor(frame_ids, device=device), local_t=kin.tensor(local),
+            group_joints=torch.as_tensor(groups, device=device),
+            group_centres=kin.tensor(centres), group_radii=kin.tensor(radii),
+            group=torch.as_tensor(np.searchsorted(groups, joints), device=device),
+            static=torch.as_tensor(~moving, device=device),
+            on_contact_link=torch.as_tensor(np.isin(frame_ids, contact_ids), device=device))
 
     # ----- self-collision model ---------------------------------------------------------
     def _build_spheres(self) -> None:
@@ -288,8 +327,7 @@ class BatchContactIK:
         tips = torch.as_tensor(self.surface_tips, device=kin.device)
         link_idx = tips[assign]                                                 # [B, K]
         halving = dict(cfg.halving)
-        n_samples = len(self.sample_joints)
-        sample_joint_of = self.sample_joints_t
+        samples = self.samples            # the dense ones once the finish begins
         contact_joint_np = self.surface_joint
         contact_joint = torch.as_tensor(contact_joint_np, device=kin.device)[assign]  # [B, K]
         need = None
@@ -303,7 +341,12 @@ class BatchContactIK:
         # by 1.5 when it fell (damps the oscillation of competing terms near convergence)
         trust = torch.ones(B, dtype=kin.dtype, device=kin.device)
         last_merit = torch.full((B,), np.inf, dtype=kin.dtype, device=kin.device)
-        it, pruned = 0, set()
+        it, pruned, finish_end = 0, set(), None
+
+        def select(keep):
+            return (state.index(keep), assign[keep], link_idx[keep], contact_joint[keep],
+                    trust[keep], last_merit[keep], pose_targets[keep] if posing else None)
+
         while True:
             B = state.batch
             poses = kin.forward(state)
@@ -312,18 +355,18 @@ class BatchContactIK:
                 state = kin.retract(state, self._step(H, g, state, trust))
                 it += 1
                 continue
-            if (cfg.realign_from <= it < cfg.iterations - cfg.realign_until
+            if (finish_end is None and cfg.realign_from <= it < cfg.iterations - cfg.realign_until
                     and (it - cfg.realign_from) % cfg.realign_every == 0 and it not in pruned):
                 link_idx = self._realign(poses, assign, target_normals, link_idx)
                 need = None
             if need is None:
-                need = self._sample_clearance(assign, link_idx, B, n_samples)   # [B, L]
+                need = self._sample_clearance(assign, link_idx, B, samples)     # [B, L]
             local_pts = self.surface_points[assign, link_idx]                   # [B, K, 3]
             local_nrm = self.surface_normals[assign, link_idx]
             tip_world = kin.points(poses, contact_joint, local_pts)             # [B, K, 3]
             error = tip_world - targets                                         # [B, K, 3]
             reach = torch.linalg.norm(error, dim=-1)                            # [B, K]
-            b_idx, l_idx, world, d = self._near_samples(poses, env, need, cfg)
+            b_idx, l_idx, world, d = self._near_samples(poses, env, need, cfg, samples)
             need_near = need[b_idx, l_idx]
             violation = need_near - d
             # depth below the contact-link floor counts from that floor (a touching pad: 0)
@@ -340,21 +383,31 @@ class BatchContactIK:
                 pair_overlap = self.sphere_radii[self.pair_a] + self.sphere_radii[self.pair_b] - dist
                 overlap = pair_overlap.amax(dim=1).clamp(min=0.0)
             # decisions on the current state: stop, or keep the best rows
-            finished = it >= cfg.iterations or (
-                deadline is not None and it > 0 and time.perf_counter() > deadline)
-            checking = it >= cfg.check_from and (it - cfg.check_from) % cfg.check_every == 0
-            if finished or (checking and int(self._feasible(reach, depth, overlap, cfg).sum())
-                            >= cfg.enough):
+            if deadline is not None and it > 0 and time.perf_counter() > deadline:
                 break
-            if it in halving and it not in pruned and B > halving[it]:
+            checking = finish_end is not None or (
+                it >= cfg.check_from and (it - cfg.check_from) % cfg.check_every == 0)
+            rank = reach.max(dim=1).values + 2.0 * depth + overlap
+            if (it >= (cfg.iterations if finish_end is None else finish_end) or (
+                    checking and int(self._feasible(reach, depth, overlap, cfg).sum())
+                    >= min(cfg.enough, B))):
+                reaching = bool((reach.max(dim=1).values < cfg.reach_tolerance).any())
+                if (finish_end is not None or self.dense is None or cfg.finish_iterations < 1
+                        or not reaching):
+                    break
+                # the finish: the best rows go on, scored on the dense samples
+                finish_end, samples = it + cfg.finish_iterations, self.dense
+                keep = torch.argsort(rank, stable=True)[:cfg.finish_rows]
+                state, assign, link_idx, contact_joint, trust, last_merit, pose_targets = \
+                    select(keep)
+                need, last_merit = None, torch.full_like(last_merit, np.inf)  # new terms
+                continue                                     # the kept rows, evaluated anew
+            if finish_end is None and it in halving and it not in pruned and B > halving[it]:
                 pruned.add(it)
-                rank = reach.max(dim=1).values + 2.0 * depth + overlap
                 keep = torch.argsort(rank, stable=True)[:halving[it]]
-                state, assign, link_idx = state.index(keep), assign[keep], link_idx[keep]
-                contact_joint, need = contact_joint[keep], need[keep]
-                trust, last_merit = trust[keep], last_merit[keep]
-                if posing:
-                    pose_targets = pose_targets[keep]
+                need = need[keep]
+                state, assign, link_idx, contact_joint, trust, last_merit, pose_targets = \
+                    select(keep)
                 continue                                     # the kept rows, evaluated anew
             H = torch.zeros(B, kin.nv, kin.nv, dtype=kin.dtype, device=kin.device)
             g = torch.zeros(B, kin.nv, dtype=kin.dtype, device=kin.device)
@@ -376,12 +429,12 @@ class BatchContactIK:
                 g += w_pad ** 2 * torch.einsum("brc,br->bc", J_n, e_n)
             # penetration of link samples (object, plane, scene)
             w_pen = cfg.penetration_weight + (cfg.penetration_weight_final
-                                              - cfg.penetration_weight) * it / max(
-                                                  1, cfg.iterations - 1)
+                                              - cfg.penetration_weight) * min(
+                                                  1.0, it / max(1, cfg.iterations - 1))
             active = violation > 0
             if active.any():
                 rows_b, rows_l, rows_x = b_idx[active], l_idx[active], world[active]
-                rows = self._rows(poses, state, rows_b, sample_joint_of[rows_l], rows_x,
+                rows = self._rows(poses, state, rows_b, samples.joints_t[rows_l], rows_x,
                                   env.gradient(rows_x))
                 # residual w (need - d): d(residual)/dq = -w grad . J
                 self._accumulate(H, g, rows_b, -w_pen * rows, w_pen * violation[active])
@@ -426,32 +479,33 @@ class BatchContactIK:
         return ((reach.max(dim=1).values < 0.5 * cfg.reach_tolerance)
                 & (depth < 0.5 * cfg.penetration_tolerance) & (overlap <= 0))
 
-    def _near_samples(self, poses: BatchPoses, env, need: torch.Tensor, cfg: BatchIKConfig):
+    def _near_samples(self, poses: BatchPoses, env, need: torch.Tensor, cfg: BatchIKConfig,
+                      samples: LinkSampleSet):
         """(rows [A], samples [A], world [A, 3], d [A]) of the counted samples on links
         whose bounding sphere reaches the object or an obstacle."""
         kin = self.kin
-        centres = kin.points(poses, self.group_joints, self.group_centres)      # [B, G, 3]
-        near = env.near(centres, self.group_radii + cfg.clearance)              # [B, G]
-        mask = near[:, self.sample_group] & torch.isfinite(need)                # [B, L]
+        centres = kin.points(poses, samples.group_joints, samples.group_centres)  # [B, G, 3]
+        near = env.near(centres, samples.group_radii + cfg.clearance)           # [B, G]
+        mask = near[:, samples.group] & torch.isfinite(need)                    # [B, L]
         b_idx, l_idx = torch.nonzero(mask, as_tuple=True)
-        world = kin.points_at(poses, b_idx, self.sample_joints_t[l_idx],
-                              self.sample_points[l_idx])
+        world = kin.points_at(poses, b_idx, samples.joints_t[l_idx], samples.points[l_idx])
         return b_idx, l_idx, world, env.value(world)
 
-    def _sample_clearance(self, assign, link_idx, B, L) -> torch.Tensor:
+    def _sample_clearance(self, assign, link_idx, B, samples: LinkSampleSet) -> torch.Tensor:
         """[B, L] how far outside each sample must end: contact_link_clearance on every
         contact link (an unassigned fingertip may touch, as a mimic finger beside an
         assigned one must), -inf (not counted) near the assigned contact points,
         clearance elsewhere."""
         cfg, kin = self.config, self.kin
-        need = torch.where(self.sample_on_contact_link[None].expand(B, L),
+        L = len(samples)
+        need = torch.where(samples.on_contact_link[None].expand(B, L),
                            torch.full((B, L), cfg.contact_link_clearance, dtype=kin.dtype,
                                       device=kin.device),
                            torch.full((B, L), cfg.clearance, dtype=kin.dtype,
                                       device=kin.device))
-        need = torch.where(self.sample_static[None].expand(B, L),
+        need = torch.where(samples.static[None].expand(B, L),
                            torch.full_like(need, -np.inf), need)
-        frames, local = self.sample_frames_t, self.sample_local_t
+        frames, local = samples.frames_t, samples.local_t
         for k in range(assign.shape[1]):
             frame_of = self.surface_frame[assign[:, k]]                         # [B]
             on_link = frames[None, :] == frame_of[:, None]                      # [B, L]
