@@ -751,3 +751,95 @@ def test_two_contact_push_with_a_residual_returns_the_minimum_forces():
         _, f_ref = ref.min_force_qp(Gm, ours.wrench_achieved, config.mu_opt, config.num_edges,
                                     config.eta_opt, config.f_max)
         np.testing.assert_allclose(ours.forces_local.ravel(), f_ref, atol=1e-6, err_msg=case)
+
+
+def _area_uniform_samples(vertices: np.ndarray, triangles: np.ndarray, n: int,
+                          rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """n area-uniform samples of a triangle mesh [m] and their faces' outward normals."""
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    cross = np.cross(b - a, c - a)
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    face = rng.choice(len(triangles), n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    points = ((1 - s)[:, None] * a[face] + (s * (1 - r2))[:, None] * b[face]
+              + (s * r2)[:, None] * c[face])
+    return points, cross[face] / np.linalg.norm(cross[face], axis=1, keepdims=True)
+
+
+def test_normals_estimated_from_exact_samples_carry_the_facets_they_cannot_see():
+    """A low-poly torus (Open3D's 40 x 20 facets, `bench meshes`' own), 2048 exact samples
+    (about a facet apart), normals estimated from the points: the smooth estimate is up to
+    half a facet's turn off the facet's normal, often more than the friction margin's
+    room (atan 0.5 - atan 0.4). With exact_points, the uncertainty covers that excess at
+    nearly every such point; without it (noisy points, where the term would only count
+    the noise), almost none."""
+    import open3d as o3d
+
+    from unicontact_perception.object_cloud import estimate_inward_normals
+
+    torus = o3d.geometry.TriangleMesh.create_torus(0.045, 0.015, 40, 20)
+    torus.orient_triangles()
+    torus.compute_triangle_normals()
+    vertices, triangles = np.asarray(torus.vertices), np.asarray(torus.triangles)
+    points, outward = _area_uniform_samples(vertices, triangles, 2048, np.random.default_rng(0))
+    estimated = estimate_inward_normals(points, knn=30)
+    error = np.arccos(np.clip(np.einsum("ij,ij->i", estimated, -outward), -1, 1))
+    room = np.arctan(0.5) - np.arctan(0.4)
+    beyond = error > room
+    assert beyond.mean() > 0.3                      # the facets are real
+    labels = np.zeros(len(points), int)
+    u = RegionSurfaces(points, estimated, labels, normals_estimated=True,
+                       exact_points=True).normal_uncertainty()
+    assert np.mean(u[beyond] >= error[beyond] - room) > 0.9
+    assert np.mean(u < np.arctan(0.4)) > 0.9        # most points keep a cone
+    blind = RegionSurfaces(points, estimated, labels, normals_estimated=True).normal_uncertainty()
+    assert np.mean(blind[beyond] >= error[beyond] - room) < 0.1
+
+
+def test_contacts_outside_their_narrowed_cones_move_to_where_the_forces_fit():
+    """A pinch lifting a 3 cm ball with both contacts 18 deg above its equator: the squeeze
+    needs a friction ratio above tan 18 deg, inside the planning cone (mu_opt 0.4,
+    21.8 deg, linearized) but not inside the cones narrowed by the normals' doubt (taken
+    as estimated from exact samples: ~5 deg between neighbours). The forces at those contacts cannot
+    reach the lift in the narrowed cones, so the refinement runs again in them and moves
+    the contacts down until they can; every force ends inside its final point's narrowed
+    cone."""
+    from unicontact_planner.refine.force_qp import ContactForceSolver
+    from unicontact_planner.refine.trust_region import uncertain_cone_mu
+    from unicontact_perception.wrench import tangent_basis, wrench_basis
+
+    radius, tilt = 0.03, np.radians(18.0)
+    # symmetric under a half turn about z, so the pair's lift has no torque to meet
+    half, half_normals = sphere_cloud(1024, radius, rng=3)
+    turn = np.array([-1.0, -1.0, 1.0])
+    points, normals = np.vstack([half, half * turn]), np.vstack([half_normals, half_normals * turn])
+    labels = (points[:, 0] < 0).astype(int)
+    surfaces = RegionSurfaces(points, normals, labels, normals_estimated=True,
+                              exact_points=True)
+    first = int(np.argmin(np.linalg.norm(
+        half - radius * np.array([np.cos(tilt), 0.0, np.sin(tilt)]), axis=1)))
+    start = np.array([first, first + len(half)])
+    wrench = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    config = RefineConfig(polish_radius=0.0)
+    weights = config.weights(characteristic_length(points, np.zeros(3), config))
+    u = surfaces.normal_uncertainty()
+    assert np.all(np.degrees(u[start]) > 3.0)
+
+    def reaches(indices, cone_mu):
+        frames = tangent_basis(normals[indices])
+        G = wrench_basis(points[indices], normals[indices], np.zeros(3), frames=frames)
+        return ContactForceSolver(2, config, cone_mu=cone_mu).solve(
+            G, frames, wrench, weights).feasible
+
+    assert reaches(start, None)                                        # the planning cones
+    assert not reaches(start, uncertain_cone_mu(u[start], config))     # the narrowed ones
+    result = refine(points, normals, labels, start, wrench, np.zeros(3), config,
+                    surfaces=surfaces)
+    assert result.success, result.stop_reason
+    assert within_tolerance(result.residual_after)
+    assert not np.array_equal(result.contact_indices, start)
+    final = result.contact_indices
+    local = np.einsum("kji,kj->ki", tangent_basis(normals[final]), result.forces)
+    angle = np.arctan2(np.linalg.norm(local[:, :2], axis=1), local[:, 2])
+    assert np.all(angle <= np.arctan(config.mu_opt) - u[final] + 1e-6)

@@ -187,11 +187,13 @@ class InProcessBackend:
                  wrench: np.ndarray, K: int, mu: float, seed: int, init: str,
                  deadline: Deadline, times: dict[str, float], *, limit: float,
                  obstacles: Obstacles | None, seed_q: np.ndarray | None,
-                 max_normal_force: float | None, friction_margin: float) -> None:
+                 max_normal_force: float | None, friction_margin: float,
+                 exact_points: bool = False) -> None:
         self.synth, self.cloud, self.whole, self.wrench = synth, cloud, whole, wrench
         self.K, self.mu, self.seed, self.init, self.deadline = K, mu, seed, init, deadline
         self.times, self.limit, self.obstacles, self.seed_q = times, limit, obstacles, seed_q
         self.max_normal_force, self.friction_margin = max_normal_force, friction_margin
+        self.exact_points = exact_points    # the cloud has no depth noise (bounded_cloud)
         self.mu_plan = planning_mu(mu, friction_margin, synth.config.refine)  # region sets' cones
         self.initializer = synth.initializer(init)  # an unknown name fails before any work
         self.labels: np.ndarray | None = None       # of the segmentation proposed on
@@ -213,7 +215,8 @@ class InProcessBackend:
         rng = np.random.default_rng(self.seed)
         self.labels = regions.labels
         self.surfaces = RegionSurfaces(self.cloud.points, self.cloud.normals, regions.labels,
-                                       normals_estimated=self.cloud.normals_estimated)
+                                       normals_estimated=self.cloud.normals_estimated,
+                                       exact_points=self.exact_points)
         self.potential = PotentialField(self.whole.points, self.whole.normals)
         pairs = iter_proposals(self.initializer, self.cloud, regions, feasible, self.wrench,
                                c.proposals_per_set, rng, self.deadline)
@@ -349,7 +352,8 @@ class ContactSynthesizer:
         backend = InProcessBackend(self, cloud, whole, w, K, mu, seed, init, deadline, timer.ms,
                                    limit=penetration_limit(noise), obstacles=obstacles,
                                    seed_q=seed_q, max_normal_force=max_normal_force,
-                                   friction_margin=margin)
+                                   friction_margin=margin,
+                                   exact_points=c.smooth_neighbours > 1 and noise == 0.0)
         settings = LoopSettings(num_contacts=K, mu=mu, seed=seed, segmentation=seg_cfg,
                                 max_attempts=c.max_attempts, adapt_rounds=c.adapt_rounds,
                                 planning_mu=backend.mu_plan)

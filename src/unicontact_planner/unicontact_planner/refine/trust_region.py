@@ -44,15 +44,19 @@ Loop (trust-region method on the residual of eq. (2), r(p) = min_f ||W(Σ G(p_i)
    atan(mu_i) = atan(mu_opt) - u. Where u reaches atan(mu_opt), no direction, not even
    the normal, is surely inside the true cone: stop "normal_uncertain". If a force leaves
    its narrowed cone, the forces are solved again at the final contacts in those cones;
-   if no forces there reach the wrench, stop "normal_uncertain". Exact
+   if no forces there reach the wrench, the refinement runs once more from those
+   contacts with every force planned in its narrowed cone (the contacts may move to where
+   such forces reach it), then stops "normal_uncertain" if that too fails. Exact
    normals (a mesh's, shared by neighbours on one face, or a smooth surface's, that its
-   shape operators predict) have no uncertainty.
+   shape operators predict) have no uncertainty. A polished contact's uncertainty also
+   counts the angle its modelled normal turned from its point's (on a facet the point's
+   normal stays the true one).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
@@ -77,6 +81,7 @@ STATIONARY = 1e-6
 NOISE_TOLERANCE_FACTOR = 2.0   # polish hull: neighbours within this x the normal noise agree
 UNCERTAINTY_FACTOR = 1.5       # a normal is uncertain beyond this x the cloud's typical disagreement
 UNCERTAINTY_NEIGHBOURS = 10
+RESOLUTION_NEIGHBOURS = 6     # the sampling's resolution: a point's nearest few
 EXACT_AGREEMENT = np.radians(0.05)  # [rad] neighbours' normals this close are one face's
 EXACT_NOISE = np.radians(0.5)  # [rad] a smooth exact cloud's normal noise is below this
 NARROWING_RESOLUTION = np.radians(0.1)  # [rad] forces this close to a narrowed cone stay
@@ -116,11 +121,13 @@ class RegionSurfaces:
 
     Build it once per cloud and pass it to `refine` to reuse the trees across calls.
     normals_estimated: the normals are estimates from the points (ObjectCloud's flag), so
-    `normal_uncertainty` never takes them for exact.
+    `normal_uncertainty` never takes them for exact. exact_points: the points lie on the
+    surface (no depth noise), so an estimate from them is off by what the sampling cannot
+    resolve, which `normal_uncertainty` then bounds.
     """
 
     def __init__(self, points: np.ndarray, normals: np.ndarray, labels: np.ndarray, *,
-                 normals_estimated: bool = False) -> None:
+                 normals_estimated: bool = False, exact_points: bool = False) -> None:
         self.points = np.asarray(points, dtype=np.float64)
         normals = np.asarray(normals, dtype=np.float64)
         self.labels = np.asarray(labels)
@@ -141,6 +148,7 @@ class RegionSurfaces:
             raise InvalidInput("cloud normals must be non-zero", bad=int(np.sum(length < 1e-9)))
         self.normals = normals / length[:, None]
         self.normals_estimated = bool(normals_estimated)
+        self.exact_points = bool(exact_points)
         self._regions: dict[int, tuple[cKDTree, np.ndarray]] = {}
         self._shapes: dict[tuple, np.ndarray] = {}
         self._hulls: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
@@ -218,7 +226,12 @@ class RegionSurfaces:
         `normals_estimated` says they are estimates. Exact normals still leave the
         contacts beside a crease in doubt: u_i is at least the angle to a neighbour's
         normal whose plane meets point i's own within EDGE_CLEARANCE of it
-        (`_crease_proximity`; at the crease the surface normal is either face's). Cached."""
+        (`_crease_proximity`; at the crease the surface normal is either face's).
+        Normals estimated from `exact_points` are smooth where the surface may not be: a
+        low-poly mesh's facet edges can lie between samples, unseen, and the true normal
+        is then the facet's. u_i is at least the median angle between point i's normal and
+        those of its RESOLUTION_NEIGHBOURS nearest points (how far the surface turns from
+        one sample to the next) and the crease term above. Cached."""
         if self._normal_uncertainty is not None:
             return self._normal_uncertainty
         self._normal_uncertainty = np.zeros(len(self.points))
@@ -234,7 +247,12 @@ class RegionSurfaces:
             if self.normals_estimated or not exact:
                 d = np.percentile(angles, 75, axis=1)
                 self._normal_uncertainty = np.maximum(0.0, d - UNCERTAINTY_FACTOR * np.median(d))
-            if exact:
+            resolution = self.normals_estimated and self.exact_points
+            if resolution:
+                self._normal_uncertainty = np.maximum(
+                    self._normal_uncertainty,
+                    np.median(angles[:, :RESOLUTION_NEIGHBOURS], axis=1))
+            if exact or resolution:
                 self._normal_uncertainty = np.maximum(
                     self._normal_uncertainty,
                     _crease_proximity(self.points, self.normals, near[:, 1:], angles))
@@ -349,7 +367,7 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
            contact_indices: np.ndarray, wrench: np.ndarray, com: np.ndarray,
            config: RefineConfig | None = None,
            surfaces: RegionSurfaces | None = None,
-           deadline: Deadline | None = None) -> RefineResult:
+           deadline: Deadline | None = None, cone_mu: np.ndarray | None = None) -> RefineResult:
     """Refine the contacts `contact_indices` [K] of the cloud towards target `wrench` [6]
     ([N; N m] about `com` [3] [m], object frame). `surfaces` (built from the same arrays)
     reuses the per-region KD-trees between calls. Never raises for an unreachable wrench:
@@ -364,7 +382,7 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
     idx, w, com = _validate(surfaces.points, surfaces.normals, surfaces.labels, contact_indices, wrench, com)
     regions = surfaces.labels[idx]
     weights = config.weights(characteristic_length(surfaces.points, com, config))
-    solver = ContactForceSolver(idx.size, config)
+    solver = ContactForceSolver(idx.size, config, cone_mu=cone_mu)
     stepper = _PositionStep(solver, config)
 
     def evaluate(indices: np.ndarray) -> tuple[ForceSolution, np.ndarray, np.ndarray]:
@@ -428,11 +446,26 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
         if sol.feasible:
             stop = "converged"
     if stop == "converged":
-        narrowed = _within_uncertain_cones(positions, normals,
-                                           surfaces.normal_uncertainty()[idx], sol, w, com,
+        # a polished contact's modelled normal has turned away from its point's: where the
+        # surface is faceted the point's is the true one, so the turn adds to the doubt
+        turned = np.arccos(np.clip(np.einsum("ij,ij->i", normals, surfaces.normals[idx]),
+                                   -1.0, 1.0))
+        uncertainty = surfaces.normal_uncertainty()[idx] + turned
+        narrowed = _within_uncertain_cones(positions, normals, uncertainty, sol, w, com,
                                            weights, config)
         if narrowed is None:   # the result keeps the forces the given normals allow
             stop = "normal_uncertain"
+            narrowed_mu = uncertain_cone_mu(uncertainty, config)
+            if cone_mu is None and narrowed_mu is not None:
+                # once more from these contacts, every force planned in its narrowed cone
+                again = refine(points, normals, labels, idx, wrench, com, config, surfaces,
+                               deadline, cone_mu=narrowed_mu)
+                start_points = surfaces.points[np.asarray(contact_indices, dtype=np.int64)]
+                return replace(again, residual_before=residual_before,
+                               iterations=iterations + again.iterations,
+                               optimization_distance=float(np.mean(np.linalg.norm(
+                                   again.positions - start_points, axis=1))),
+                               time_ms=1e3 * (time.perf_counter() - start))
         else:
             sol = narrowed
     start_points = surfaces.points[np.asarray(contact_indices, dtype=np.int64)]
