@@ -296,3 +296,58 @@ def test_the_finish_clears_what_passes_between_the_coarse_samples():
     assert finished_depth < stage.batch_config.penetration_tolerance
     assert finished_row.reach_error.max() < stage.batch_config.reach_tolerance
     assert finished_row.penetration < stage.batch_config.penetration_tolerance
+
+
+def _box(size, xyz) -> str:
+    return (f'<collision><origin xyz="{xyz}"/><geometry><box size="{size}"/></geometry>'
+            '</collision>')
+
+
+# Two fingers closing along x, each with a pad welded on (a fixed joint, as MJCF pad
+# bodies are): the pad's face 0.4 mm proud of its finger's, so a finger lies within the
+# 1.5 mm clearance of other links whenever its pad touches.
+WELDED_PAD_URDF = f"""<robot name="welded_pads">
+  <link name="palm">{_box("0.08 0.03 0.02", "0 0 0")}</link>
+  <link name="left_finger">{_box("0.01 0.02 0.04", "0 0 0.02")}</link>
+  <link name="right_finger">{_box("0.01 0.02 0.04", "0 0 0.02")}</link>
+  <link name="left_pad">{_box("0.004 0.016 0.016", "0.0034 0 0.02")}</link>
+  <link name="right_pad">{_box("0.004 0.016 0.016", "-0.0034 0 0.02")}</link>
+  <joint name="left" type="prismatic"><parent link="palm"/><child link="left_finger"/>
+    <origin xyz="-0.03 0 0.01"/><axis xyz="1 0 0"/>
+    <limit lower="-0.01" upper="0.02" effort="1" velocity="1"/></joint>
+  <joint name="right" type="prismatic"><parent link="palm"/><child link="right_finger"/>
+    <origin xyz="0.03 0 0.01"/><axis xyz="1 0 0"/>
+    <limit lower="-0.02" upper="0.01" effort="1" velocity="1"/></joint>
+  <joint name="left_weld" type="fixed"><parent link="left_finger"/><child link="left_pad"/></joint>
+  <joint name="right_weld" type="fixed"><parent link="right_finger"/><child link="right_pad"/></joint>
+</robot>"""
+
+
+def test_a_pad_welded_to_its_finger_lets_the_finger_touch_with_it():
+    """The batch holds other links 1.5 mm clear, but a link welded to a contact link (one
+    rigid body in the joint frame) touches as the contact link does: a pinch of a 3 cm
+    box with the pads flat on its faces is feasible, exactly clear by the dense check."""
+    from unicontact_planner.ik.batch import Seeds
+
+    robot = load_robot(WELDED_PAD_URDF, contact_frames=["left_pad", "right_pad"])
+    stage = IKStage(robot)
+    half = 0.015
+    box = trimesh.creation.box(extents=(2 * half, 0.04, 0.04))
+    box.apply_translation([0.0, 0.0, 0.04])
+    points, face = trimesh.sample.sample_surface(box, 3000, seed=0)
+    env = stage.environment(PotentialField(points, -box.face_normals[face]))
+    finger = {robot.model.getFrameId(n) for n in ("left_finger", "right_finger")}
+    on_finger = np.isin(stage._batch.samples.frames, sorted(finger))
+    assert on_finger.any() and stage._batch.samples.on_contact_link.numpy()[on_finger].all()
+    # pads' faces on the box's faces: finger joint at 0.0096 (x = -0.03 + q + 0.0054)
+    q = robot.with_base_pose(robot.neutral(), np.zeros(3), [0, 0, 0, 1])
+    q[7:] = [half - 0.0246, 0.0246 - half]
+    contacts = np.array([[-half, 0.0, 0.04], [half, 0.0, 0.04]])
+    rows = stage._batch.solve(contacts, np.array([[1.0, 0, 0], [-1.0, 0, 0]]), env,
+                              Seeds(qs=q[None], assignments=[(0, 1)]))
+    best = rows[0]
+    assert best.feasible(stage.batch_config)
+    world = robot.point_positions(best.q, stage._verify.frame_ids, stage._verify.points)
+    # the box's exact depth: the smallest distance to a face, for points inside it
+    depth = np.min(np.array([half, 0.02, 0.02]) - np.abs(world - [0.0, 0.0, 0.04]), axis=1)
+    assert depth.max() < 1.2e-3

@@ -20,9 +20,9 @@ contact normal best, the one furthest along it). Successive halving keeps the be
 The link samples are coarse (~6 mm apart, every sample_stride-th): a sharp object edge or
 corner can reach between them a few millimetres into a large link (a jaw, a palm). So the
 search ends with a finish: when the coarse samples call enough rows feasible (or the
-iterations run out with some row reaching its contacts), the best finish_rows rows take
-up to finish_iterations more steps scored on the dense samples the exact check uses, and
-are feasible only by those.
+iterations run out with some row within reach_cap of its contacts), the best
+finish_rows rows take up to finish_iterations more steps scored on the dense samples the
+exact check uses, and are feasible only by those.
 The work is fixed by the config (seeds x iterations): the same input gives the same result
 on any machine. Exact checks (coal self-collision, the dense penetration test) and the
 paper's null-space step as polish are the caller's (stages.IKStage).
@@ -156,7 +156,7 @@ class LinkSampleSet:
     their link frames, the same in joint frames (joints [L], points [L, 3] tensor), one
     bounding sphere per joint's samples (links whose sphere misses the object and
     obstacles skip their lookups), and which samples are never counted (static: on links
-    no joint moves) or lie on a contact link."""
+    no joint moves) or lie on a contact link or a link welded to one."""
 
     frames: np.ndarray
     local: np.ndarray
@@ -238,6 +238,10 @@ class BatchContactIK:
         drives |= np.array(kin.kinds) == FREE_FLYER
         moving = np.array([bool(np.any(kin.support[j] & drives)) for j in joints])
         contact_ids = [s.frame_id for s in self.surfaces]
+        # links welded to a contact link (a pad body on its finger) are one rigid body with
+        # it: they may touch as it does (but not the base, which a fixed jaw hangs on)
+        welded = sorted({int(j) for j in self.surface_joint if kin.kinds[int(j)] != FREE_FLYER})
+        on_contact = np.isin(frame_ids, contact_ids) | np.isin(joints, welded)
         device = kin.device
         return LinkSampleSet(
             frames=frame_ids, local=local, joints=joints,
@@ -247,7 +251,7 @@ class BatchContactIK:
             group_centres=kin.tensor(centres), group_radii=kin.tensor(radii),
             group=torch.as_tensor(np.searchsorted(groups, joints), device=device),
             static=torch.as_tensor(~moving, device=device),
-            on_contact_link=torch.as_tensor(np.isin(frame_ids, contact_ids), device=device))
+            on_contact_link=torch.as_tensor(on_contact, device=device))
 
     # ----- self-collision model ---------------------------------------------------------
     def _build_spheres(self) -> None:
@@ -391,7 +395,8 @@ class BatchContactIK:
             if (it >= (cfg.iterations if finish_end is None else finish_end) or (
                     checking and int(self._feasible(reach, depth, overlap, cfg).sum())
                     >= min(cfg.enough, B))):
-                reaching = bool((reach.max(dim=1).values < cfg.reach_tolerance).any())
+                # a row within one capped step of its contacts may still get there
+                reaching = bool((reach.max(dim=1).values < cfg.reach_cap).any())
                 if (finish_end is not None or self.dense is None or cfg.finish_iterations < 1
                         or not reaching):
                     break
