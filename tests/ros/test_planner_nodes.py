@@ -30,7 +30,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from helpers.friction_cases import tilted_push_on_a_face  # noqa: E402
+from helpers.friction_cases import low_poly_torus_points, tilted_push_on_a_face  # noqa: E402
 from helpers.physical_checks import check_result  # noqa: E402
 from helpers.ros_graph import (PLANNER_YAML, Diagnostics, RosClient,  # noqa: E402
                                check_node_names, start_graph, synthesis_request)
@@ -40,7 +40,9 @@ from unicontact_msgs.srv import (ProposeContacts, RefineContacts, SolveContactIK
 
 from unicontact_bringup.graph import NodeGraph  # noqa: E402
 from unicontact_perception.errors import ERROR_CODES as C  # noqa: E402
+from unicontact_perception.cloud_io import build_cloud  # noqa: E402
 from unicontact_perception.object_cloud import ObjectCloud  # noqa: E402
+from unicontact_perception.ros_conversions import fill_point_cloud2  # noqa: E402
 from unicontact_perception.segmentation import SegmentationConfig, segment  # noqa: E402
 from unicontact_planner.robots import load_robot  # noqa: E402
 from unicontact_planner.ros_conversions import (fill_segmented_object64,  # noqa: E402
@@ -196,8 +198,12 @@ def test_distributed_and_in_process_agree(answers):
 # - the `sphere` cloud on a table (support plane 5 mm under it), lift, seed 1: the first
 #   IK fails and its adaptation round succeeds (attempt 1); the table leaves only part
 #   of the cloud as contacts, so ik_node adapts on the contact object it is sent.
-# task: the index in bench_tasks, "tilted_push" or None for the sphere; max_normal_force [N]
-# (0: none)
+# - a low-poly torus sent as x y z only (the node estimates the normals from exact
+#   points), lift 2.5 N, seed 1: with the exact-point normal uncertainty the first five
+#   attempts fail and the sixth succeeds (without it the first does): ik_node and
+#   refinement_node must judge the normals as the in-process pipeline does.
+# task: the index in bench_tasks, "tilted_push", "torus_xyz" or None for the sphere;
+# max_normal_force [N] (0: none)
 LATER_CASES = {
     "adapted_and_later_proposal": dict(task=3, seed=0, status="SUCCESS", attempts=4),
     "every_attempt_fails": dict(task=0, seed=0, max_normal_force=0.5,
@@ -209,6 +215,8 @@ LATER_CASES = {
     "infeasible_in_the_planning_cone": dict(task="tilted_push", seed=0,
                                             status="INFEASIBLE_WRENCH", attempts=0,
                                             stage="region_sets"),
+    "normals_estimated_from_exact_points": dict(task="torus_xyz", seed=1, status="SUCCESS",
+                                                attempts=6),
 }
 
 
@@ -222,8 +230,14 @@ def bench_clouds():
 @pytest.mark.parametrize("case", sorted(LATER_CASES))
 def test_both_modes_agree_beyond_the_first_attempt(client, bench_clouds, sphere, ready, case):
     spec = LATER_CASES[case]
+    xyz_only = spec["task"] == "torus_xyz"
     if spec["task"] == "tilted_push":
         cloud, wrench = tilted_push_on_a_face()
+    elif xyz_only:
+        points = low_poly_torus_points()
+        cloud = ObjectCloud.create(points, np.tile([0.0, 0.0, 1.0], (len(points), 1)),
+                                   frame="object", com=np.zeros(3))
+        wrench = np.array([0.0, 0.0, 2.5, 0.0, 0.0, 0.0])
     elif spec["task"] is not None:
         cloud, wrench = bench_clouds[spec["task"]].cloud, bench_clouds[spec["task"]].wrench
     else:
@@ -233,6 +247,9 @@ def test_both_modes_agree_beyond_the_first_attempt(client, bench_clouds, sphere,
         req = synthesis_request(cloud, wrench, HAND, 3, seed=spec["seed"], timeout_sec=300.0)
         req.max_normal_force = spec.get("max_normal_force", 0.0)
         req.support_plane = spec.get("support_plane", [])
+        if xyz_only:   # no normal fields: the node estimates them
+            fill_point_cloud2(req.cloud, build_cloud(
+                {k: cloud.points[:, i] for i, k in enumerate("xyz")}, frame_id="object"))
         answers[service] = client.call(SynthesizeContacts, service, req, timeout=400.0)
     a = answers[DISTRIBUTED]
     assert (a.error_code, a.attempts, a.failed_stage) == \

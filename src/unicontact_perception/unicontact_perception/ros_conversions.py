@@ -17,6 +17,7 @@ in a ROS-free interpreter and the ROS-free core stays the one implementation:
 from __future__ import annotations
 
 import colorsys
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -113,6 +114,7 @@ def fill_segmented_object(msg: Any, cloud: ObjectCloud, regions: Regions) -> Any
         out.append(reg)
     msg.regions = out
     msg.center_of_mass.x, msg.center_of_mass.y, msg.center_of_mass.z = map(float, cloud.com)
+    msg.normals_estimated = bool(cloud.normals_estimated)
     return msg
 
 
@@ -136,6 +138,8 @@ def segmented_object_from_msg(msg: Any) -> tuple[ObjectCloud, Regions]:
     """SegmentedObject -> (ObjectCloud with com = center_of_mass, Regions from the labels)."""
     com = np.array([msg.center_of_mass.x, msg.center_of_mass.y, msg.center_of_mass.z])
     cloud = object_cloud_from_msg(msg.cloud, com=com, frame=msg.header.frame_id or None)
+    if msg.normals_estimated and not cloud.normals_estimated:
+        cloud = replace(cloud, normals_estimated=True)
     return cloud, regions_from_labels(cloud, np.asarray(msg.labels),
                                       num_regions=len(msg.regions) or None)
 

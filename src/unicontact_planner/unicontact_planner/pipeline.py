@@ -40,7 +40,8 @@ from .robots import RobotModel, load_robot
 from .ik.object_sdf import Obstacles
 from .stages import (ADAPT_REFINE, PIPELINE_IK, VERIFY_PENETRATION, VERIFY_SAMPLING, IKStage,
                      adapted_contacts, bounded_cloud, contact_cloud, feasible_region_sets,
-                     iter_proposals, penetration_limit, planning_mu, refine_stage)
+                     iter_proposals, penetration_limit, planning_mu, points_on_surface,
+                     refine_stage)
 from .synthesis_loop import MIN_REGIONS, IKAttempt, LoopSettings, Refinement, run_synthesis
 STAGES = ("segmentation", "region_sets", "initialization", "optimization", "ik")
 __all__ = ["ContactSynthesizer", "SynthesisConfig", "SynthesisResult", "ContactResult",
@@ -353,7 +354,7 @@ class ContactSynthesizer:
                                    limit=penetration_limit(noise), obstacles=obstacles,
                                    seed_q=seed_q, max_normal_force=max_normal_force,
                                    friction_margin=margin,
-                                   exact_points=c.smooth_neighbours > 1 and noise == 0.0)
+                                   exact_points=points_on_surface(c, noise))
         settings = LoopSettings(num_contacts=K, mu=mu, seed=seed, segmentation=seg_cfg,
                                 max_attempts=c.max_attempts, adapt_rounds=c.adapt_rounds,
                                 planning_mu=backend.mu_plan)

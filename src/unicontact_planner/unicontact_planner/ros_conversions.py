@@ -158,9 +158,12 @@ def object_cloud_message64(cloud: ObjectCloud):
     return build_cloud(arrays, frame_id=cloud.frame)
 
 
-def fill_segmented_object64(msg: Any, cloud: ObjectCloud, regions: Regions) -> Any:
-    """unicontact_msgs/SegmentedObject with a float64 cloud (else as perception fills it)."""
+def fill_segmented_object64(msg: Any, cloud: ObjectCloud, regions: Regions,
+                            exact_points: bool = False) -> Any:
+    """unicontact_msgs/SegmentedObject with a float64 cloud (else as perception fills it);
+    exact_points: the cloud's depth noise read 0 (stages.points_on_surface)."""
     fill_segmented_object(msg, cloud, regions)
+    msg.exact_points = bool(exact_points)
     fill_point_cloud2(msg.cloud, object_cloud_message64(cloud))
     msg.cloud.header = msg.header
     return msg
@@ -208,10 +211,13 @@ def segmented_object_from_msg64(msg: Any) -> tuple[ObjectCloud, Regions]:
     frame = msg.header.frame_id or cloud_frame_id(msg.cloud)
     if not (np.all(np.isfinite(points)) and np.all(np.isfinite(normals))):
         raise InvalidInput("segmented object cloud has non-finite points or normals")
+    estimated = bool(msg.normals_estimated)
     if np.max(np.abs(np.linalg.norm(normals, axis=1) - 1.0)) < 1e-12:
-        cloud = ObjectCloud(points=points, normals=normals, frame=frame, com=com)
+        cloud = ObjectCloud(points=points, normals=normals, frame=frame, com=com,
+                            normals_estimated=estimated)
     else:
-        cloud = ObjectCloud.create(points, normals, frame=frame, com=com)
+        cloud = ObjectCloud.create(points, normals, frame=frame, com=com,
+                                   normals_estimated=estimated)
     labels = np.asarray(msg.labels, dtype=np.int64)
     return cloud, regions_from_labels(cloud, labels, num_regions=len(msg.regions) or None)
 

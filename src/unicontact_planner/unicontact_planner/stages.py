@@ -133,6 +133,14 @@ def bounded_cloud(cloud: ObjectCloud, config, seed: int) -> tuple[ObjectCloud, f
     return cloud, 0.0
 
 
+def points_on_surface(config, noise: float) -> bool:
+    """Whether the cloud bounded_cloud returned with this depth noise [m] lies on the
+    surface: smoothing (config.smooth_neighbours > 1) measured its noise and found none.
+    Normals estimated from such points are off only by what the sampling cannot resolve
+    (RegionSurfaces.normal_uncertainty)."""
+    return config.smooth_neighbours > 1 and noise == 0.0
+
+
 def penetration_limit(noise: float) -> float:
     """Deepest robot point [m] the pipeline accepts inside a cloud of this depth noise [m]
     (VERIFY_PENETRATION less NOISE_MARGIN x noise, never below NOISY_FLOOR)."""

@@ -49,7 +49,8 @@ from ..robots.catalog import bundled_specs
 from ..ros_conversions import (contact_arrays, fill_scene64, fill_segmented_object64,
                                joint_state_dict, pose_arrays, set_joint_state, set_wrench,
                                wrench_array, xyz)
-from ..stages import bounded_cloud, contact_cloud, penetration_limit, planning_mu
+from ..stages import (bounded_cloud, contact_cloud, penetration_limit, planning_mu,
+                      points_on_surface)
 from ..synthesis_loop import (IKAttempt, LoopSettings, Refinement, StageFailure, StageTracker,
                               run_synthesis)
 
@@ -152,7 +153,8 @@ class DistributedSynthesis:
         cloud = contact_cloud(whole, task.obstacles(self.p["scene_clearance_m"]),
                               self.config.approach_distance)
         backend = RosBackend(self, task, robot, locked, whole, cloud, penetration_limit(noise),
-                             deadline, ms, ticket)
+                             deadline, ms, ticket,
+                             exact_points=points_on_surface(self.config, noise))
         c = self.config
         settings = LoopSettings(
             num_contacts=task.num_contacts, mu=task.mu, seed=task.seed,
@@ -202,8 +204,10 @@ class RosBackend:
 
     def __init__(self, synthesis: DistributedSynthesis, task, robot: str, locked: dict | None,
                  whole: ObjectCloud, cloud: ObjectCloud, limit: float, deadline: Deadline,
-                 ms: dict[str, float], ticket: StageTracker | None = None) -> None:
+                 ms: dict[str, float], ticket: StageTracker | None = None,
+                 exact_points: bool = False) -> None:
         self.synthesis, self.task, self.robot, self.cloud = synthesis, task, robot, cloud
+        self.exact_points = exact_points    # the cloud has no depth noise (bounded_cloud)
         self.limit, self.deadline, self.ms, self.ticket = limit, deadline, ms, ticket
         self.seed_state = set_joint_state(JointState(), locked or {})
         # the object the contacts lie on (set by propose) and what the IK node avoids: the
@@ -211,7 +215,8 @@ class RosBackend:
         self.obj: SegmentedObject | None = None
         self.whole_obj = None if cloud is whole else self._with_scene(fill_segmented_object64(
             SegmentedObject(), whole, regions_from_labels(
-                whole, np.zeros(whole.num_points, dtype=np.int64), num_regions=1)))
+                whole, np.zeros(whole.num_points, dtype=np.int64), num_regions=1),
+            exact_points))
 
     def _with_scene(self, msg: SegmentedObject) -> SegmentedObject:
         t = self.task
@@ -236,7 +241,7 @@ class RosBackend:
 
     def propose(self, regions: Regions) -> _RosProposals | None:
         self.obj = self._with_scene(fill_segmented_object64(SegmentedObject(), self.cloud,
-                                                            regions))
+                                                            regions, self.exact_points))
         limit = self.synthesis.config.proposals_per_set
         res = self.fetch_proposals(limit)
         if res.error_code == ERROR_CODES["INFEASIBLE_WRENCH"]:
