@@ -215,9 +215,8 @@ class InProcessBackend:
             return None
         rng = np.random.default_rng(self.seed)
         self.labels = regions.labels
-        self.surfaces = RegionSurfaces(self.cloud.points, self.cloud.normals, regions.labels,
-                                       normals_estimated=self.cloud.normals_estimated,
-                                       exact_points=self.exact_points)
+        self.surfaces = RegionSurfaces.of_cloud(self.cloud, regions.labels,
+                                                exact_points=self.exact_points)
         self.potential = PotentialField(self.whole.points, self.whole.normals)
         pairs = iter_proposals(self.initializer, self.cloud, regions, feasible, self.wrench,
                                c.proposals_per_set, rng, self.deadline)

@@ -56,9 +56,8 @@ def _decode(msg):
 def _decode_regions(msg):
     """(labels [N], RegionSurfaces) of the object the contacts lie on (adaptation)."""
     cloud, regions = segmented_object_from_msg64(msg)
-    return regions.labels, RegionSurfaces(cloud.points, cloud.normals, regions.labels,
-                                          normals_estimated=cloud.normals_estimated,
-                                          exact_points=bool(msg.exact_points))
+    return regions.labels, RegionSurfaces.of_cloud(cloud, regions.labels,
+                                                   exact_points=bool(msg.exact_points))
 
 
 def _penetration_limit(value: float) -> float:

@@ -37,9 +37,8 @@ PARAMS = (Param("diagnostics_period_s", 1.0, "/diagnostics period [s]", 0.05, 60
 
 def _decode(msg):
     cloud, regions = segmented_object_from_msg64(msg)
-    return cloud, regions, RegionSurfaces(cloud.points, cloud.normals, regions.labels,
-                                          normals_estimated=cloud.normals_estimated,
-                                          exact_points=bool(msg.exact_points))
+    return cloud, regions, RegionSurfaces.of_cloud(cloud, regions.labels,
+                                                   exact_points=bool(msg.exact_points))
 
 
 class RefinementNode(UniContactNode):

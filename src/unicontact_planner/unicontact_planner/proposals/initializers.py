@@ -102,8 +102,7 @@ class HeuristicInitializer:
         """Potential field and per-region KD-trees of this cloud (built once per cloud)."""
         if self._cached is None or self._cached[0] is not cloud or self._cached[1] is not regions:
             self._cached = (cloud, regions, PotentialField(cloud.points, cloud.normals),
-                            RegionSurfaces(cloud.points, cloud.normals, regions.labels,
-                                           normals_estimated=cloud.normals_estimated))
+                            RegionSurfaces.of_cloud(cloud, regions.labels))
         return self._cached[2], self._cached[3]
 
     def _snap(self, cloud, surfaces, region_set, idx, template, amap) -> np.ndarray:

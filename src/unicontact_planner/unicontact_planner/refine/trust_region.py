@@ -63,6 +63,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from unicontact_perception.deadline import Deadline, check_deadline
 from unicontact_perception.errors import InvalidInput
+from unicontact_perception.object_cloud import ObjectCloud
 from unicontact_perception.wrench import (inscribed_polygon_halfspaces, skew, tangent_basis,
                                           wrench_basis, wrench_tangent_jacobian)
 
@@ -155,6 +156,13 @@ class RegionSurfaces:
         self._tree: cKDTree | None = None   # the whole cloud (tangent_hull)
         self._normal_noise: float | None = None
         self._normal_uncertainty: np.ndarray | None = None
+
+    @classmethod
+    def of_cloud(cls, cloud: ObjectCloud, labels: np.ndarray, *,
+                 exact_points: bool = False) -> "RegionSurfaces":
+        """The surfaces of an ObjectCloud, its normals' provenance carried along."""
+        return cls(cloud.points, cloud.normals, labels,
+                   normals_estimated=cloud.normals_estimated, exact_points=exact_points)
 
     def _region(self, label: int) -> tuple[cKDTree, np.ndarray]:
         if label not in self._regions:
@@ -384,6 +392,11 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
     weights = config.weights(characteristic_length(surfaces.points, com, config))
     solver = ContactForceSolver(idx.size, config, cone_mu=cone_mu)
     stepper = _PositionStep(solver, config)
+    start_points = surfaces.points[idx]
+
+    def distance_from_start(positions: np.ndarray) -> float:
+        """Mean distance [m] of the contacts from where they started."""
+        return float(np.mean(np.linalg.norm(positions - start_points, axis=1)))
 
     def evaluate(indices: np.ndarray) -> tuple[ForceSolution, np.ndarray, np.ndarray]:
         frames = tangent_basis(surfaces.normals[indices])
@@ -458,18 +471,15 @@ def refine(points: np.ndarray, normals: np.ndarray, labels: np.ndarray,
             narrowed_mu = uncertain_cone_mu(uncertainty, config)
             if cone_mu is None and narrowed_mu is not None:
                 # once more from these contacts, every force planned in its narrowed cone
-                again = refine(points, normals, labels, idx, wrench, com, config, surfaces,
-                               deadline, cone_mu=narrowed_mu)
-                start_points = surfaces.points[np.asarray(contact_indices, dtype=np.int64)]
+                again = refine(surfaces.points, surfaces.normals, surfaces.labels, idx, w, com,
+                               config, surfaces, deadline, cone_mu=narrowed_mu)
                 return replace(again, residual_before=residual_before,
                                iterations=iterations + again.iterations,
-                               optimization_distance=float(np.mean(np.linalg.norm(
-                                   again.positions - start_points, axis=1))),
+                               optimization_distance=distance_from_start(again.positions),
                                time_ms=1e3 * (time.perf_counter() - start))
         else:
             sol = narrowed
-    start_points = surfaces.points[np.asarray(contact_indices, dtype=np.int64)]
-    od = float(np.mean(np.linalg.norm(positions - start_points, axis=1)))
+    od = distance_from_start(positions)
     return RefineResult(
         contact_indices=idx.copy(), positions=positions,
         normals=normals, forces=sol.forces, forces_local=sol.forces_local,
